@@ -1,0 +1,190 @@
+"""Tests for renderer.dataset: atomic writes, codecs, manifest, resume."""
+
+import io
+import json
+
+import numpy as np
+import pytest
+
+from bsl.errors import BslError
+from renderer.dataset import (DatasetError, DatasetWriter, atomic_write_bytes, decode_png16, encode_exr,
+                              encode_npz, encode_png16, read_exr, read_manifest, sha256_file,
+                              verify_dataset)
+
+HEADER = {"scene": {"name": "tank", "turbidity": 0.1}, "seed": 7, "versions": {"bsl": "0.1.0"}}
+
+
+def frame_files(i):
+    dn = np.full((4, 5), 100 + i, dtype=np.uint16)
+    return {f"left/{i:06d}.png": encode_png16(dn), f"right/{i:06d}.png": encode_png16(dn + 1)}
+
+
+def test_atomic_write_leaves_no_temp_files(tmp_path):
+    p = tmp_path / "a.bin"
+    atomic_write_bytes(p, b"one")
+    atomic_write_bytes(p, b"two")
+    assert p.read_bytes() == b"two"
+    assert [x.name for x in tmp_path.iterdir()] == ["a.bin"]
+    with pytest.raises(TypeError):
+        atomic_write_bytes(p, "not bytes")
+    assert p.read_bytes() == b"two"
+    assert [x.name for x in tmp_path.iterdir()] == ["a.bin"]
+
+
+def test_png16_round_trip(tmp_path):
+    dn = np.random.default_rng(0).integers(0, 65536, size=(31, 47), dtype=np.uint16)
+    data = encode_png16(dn)
+    assert data == encode_png16(dn)
+    (tmp_path / "x.png").write_bytes(data)
+    out = decode_png16(tmp_path / "x.png")
+    assert out.dtype == np.uint16 and out.shape == (31, 47)
+    np.testing.assert_array_equal(out, dn)
+
+
+def test_png16_errors(tmp_path):
+    with pytest.raises(DatasetError, match="missing.png"):
+        decode_png16(tmp_path / "missing.png")
+    (tmp_path / "bad.png").write_bytes(b"not a png at all")
+    with pytest.raises(DatasetError, match="bad.png"):
+        decode_png16(tmp_path / "bad.png")
+    import cv2
+    ok, buf = cv2.imencode(".png", np.zeros((3, 3), np.uint8))
+    (tmp_path / "eight.png").write_bytes(buf.tobytes())
+    with pytest.raises(DatasetError, match="eight.png.*16-bit"):
+        decode_png16(tmp_path / "eight.png")
+    with pytest.raises(ValueError):
+        encode_png16(np.zeros((3, 3), np.float32))
+
+
+def test_exr_round_trip_exact(tmp_path):
+    rng = np.random.default_rng(1)
+    a = (rng.standard_normal((23, 17)) * 10.0 ** rng.uniform(-30, 30, (23, 17))).astype(np.float32)
+    a[0, 0], a[0, 1] = np.float32(1e-45), np.float32(3.4e38)  # denormal, near max
+    data = encode_exr(a)
+    (tmp_path / "r.exr").write_bytes(data)
+    out = read_exr(tmp_path / "r.exr")
+    assert out.dtype == np.float32 and out.shape == (23, 17)
+    assert out.tobytes() == a.tobytes()
+    assert encode_exr(a) == data  # deterministic bytes
+    with pytest.raises(DatasetError, match="nope.exr"):
+        read_exr(tmp_path / "nope.exr")
+    (tmp_path / "bad.exr").write_bytes(b"garbage")
+    with pytest.raises(DatasetError, match="bad.exr"):
+        read_exr(tmp_path / "bad.exr")
+
+
+def test_npz_round_trip_and_deterministic():
+    a, b = np.arange(12.0).reshape(3, 4), np.array([1, 2, 3], np.int32)
+    data = encode_npz(points=a, ids=b)
+    assert data == encode_npz(points=a, ids=b)
+    with np.load(io.BytesIO(data)) as z:
+        np.testing.assert_array_equal(z["points"], a)
+        np.testing.assert_array_equal(z["ids"], b)
+
+
+def test_sha256_file(tmp_path):
+    (tmp_path / "f").write_bytes(b"abc")
+    assert sha256_file(tmp_path / "f") == "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+
+
+def test_no_folder_created_until_first_write(tmp_path):
+    root = tmp_path / "out"
+    w = DatasetWriter(root, HEADER)
+    assert not root.exists()
+    assert not w.frame_done(0)
+    w.write_frame(0, frame_files(0))
+    assert (root / "manifest.json").is_file()
+
+
+def test_manifest_layout(tmp_path):
+    root = tmp_path / "ds"
+    w = DatasetWriter(root, HEADER)
+    w.write_static({"gt/points.npz": encode_npz(p=np.zeros((2, 3))), "scene.yaml": b"a: 1\n"})
+    w.write_frame(0, frame_files(0))
+    m = read_manifest(root)
+    assert m["format"] == "bsl-dataset/1" and m["seed"] == 7 and m["scene"] == HEADER["scene"]
+    assert m["complete"] is False
+    assert m["frames"] == {"000000": ["left/000000.png", "right/000000.png"]}
+    assert set(m["files"]) == {"gt/points.npz", "scene.yaml", "left/000000.png", "right/000000.png"}
+    assert m["files"]["scene.yaml"] == sha256_file(root / "scene.yaml")
+    raw = (root / "manifest.json").read_text()
+    assert raw == json.dumps(m, indent=1, sort_keys=True) + "\n"
+    w.finish()
+    assert read_manifest(root)["complete"] is True
+    assert verify_dataset(root) == []
+    assert not [p for p in root.rglob("*.tmp")]
+
+
+def test_resume_after_interruption(tmp_path):
+    root = tmp_path / "ds"
+    w = DatasetWriter(root, HEADER)
+    for i in range(3):
+        w.write_frame(i, frame_files(i))
+    # Simulate interruption: the manifest only got as far as 2 frames, frame 2's
+    # files are on disk but unrecorded; frame 1 has a corrupted file.
+    m = read_manifest(root)
+    for rel in m["frames"].pop("000002"):
+        m["files"].pop(rel)
+    (root / "manifest.json").write_text(json.dumps(m, indent=1, sort_keys=True))
+    (root / "left/000001.png").write_bytes(b"truncated")
+
+    w2 = DatasetWriter(root, dict(HEADER))
+    assert w2.resumed
+    assert [w2.frame_done(i) for i in range(4)] == [True, False, False, False]
+    (root / "right/000000.png").unlink()
+    assert not w2.frame_done(0)
+
+    for i in range(3):
+        if not w2.frame_done(i):
+            w2.write_frame(i, frame_files(i))
+    w2.finish()
+    assert all(w2.frame_done(i) for i in range(3))
+    assert verify_dataset(root) == []
+    assert read_manifest(root)["complete"] is True
+
+
+def test_different_header_is_refused(tmp_path):
+    root = tmp_path / "ds"
+    DatasetWriter(root, HEADER).write_frame(0, frame_files(0))
+    with pytest.raises(DatasetError, match="different scene or seed"):
+        DatasetWriter(root, {**HEADER, "seed": 8})
+    with pytest.raises(BslError):
+        DatasetWriter(root, {**HEADER, "scene": {"name": "other"}})
+
+
+def test_non_empty_folder_without_manifest_is_refused(tmp_path):
+    (tmp_path / "junk.txt").write_text("x")
+    with pytest.raises(DatasetError, match="no manifest.json"):
+        DatasetWriter(tmp_path, HEADER)
+    DatasetWriter(tmp_path / "empty_ok", HEADER)
+    (tmp_path / "empty").mkdir()
+    DatasetWriter(tmp_path / "empty", HEADER)  # empty folder: fresh dataset
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(DatasetError, match="reserved"):
+        DatasetWriter(tmp_path / "a", {"files": {}})
+    with pytest.raises(DatasetError, match="JSON"):
+        DatasetWriter(tmp_path / "a", {"seed": object()})
+    w = DatasetWriter(tmp_path / "a", HEADER)
+    for bad in ("../escape.png", "/abs.png", "manifest.json", ""):
+        with pytest.raises(DatasetError):
+            w.write_frame(0, {bad: b"x"})
+    with pytest.raises(DatasetError):
+        w.write_frame(-1, {"x.png": b"x"})
+    assert not (tmp_path / "a").exists()
+
+
+def test_verify_dataset_finds_corruption(tmp_path):
+    root = tmp_path / "ds"
+    w = DatasetWriter(root, HEADER)
+    w.write_static({"scene.yaml": b"a: 1\n"})
+    for i in range(2):
+        w.write_frame(i, frame_files(i))
+    w.finish()
+    assert verify_dataset(root) == []
+    (root / "right/000001.png").write_bytes(b"corrupt")
+    (root / "scene.yaml").unlink()
+    assert verify_dataset(root) == ["right/000001.png", "scene.yaml"]
+    with pytest.raises(DatasetError, match="manifest"):
+        verify_dataset(tmp_path / "nothing")
