@@ -1,0 +1,69 @@
+"""Load a scene description into Mitsuba and render stereo frames.
+
+Only this module (with :mod:`renderer.variant`) imports mitsuba. Per frame only
+the projector pose changes: it is updated through ``mi.traverse`` (no
+re-parsing, no recompilation).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from renderer.variant import active_variant, set_variant
+
+
+def materialise(d, mi):
+    """Turn the placeholders of :func:`renderer.scene_builder.build_scene_dict`
+    into Mitsuba objects (returns a new dict; ``d`` is not modified)."""
+    import drjit as dr
+
+    if isinstance(d, dict):
+        if d.get("type") == "mesh_arrays":
+            v = np.asarray(d["vertices"], np.float32)
+            f = np.asarray(d["faces"], np.uint32)
+            props = mi.Properties()
+            props["bsdf"] = mi.load_dict(materialise(d["bsdf"], mi))
+            mesh = mi.Mesh("target", len(v), len(f), props=props)
+            params = mi.traverse(mesh)
+            params["vertex_positions"] = dr.ravel(mi.TensorXf(v))
+            params["faces"] = dr.ravel(mi.TensorXu(f))
+            params.update()
+            return mesh
+        out = {}
+        for k, v in d.items():
+            if k == "to_world":
+                out[k] = mi.ScalarTransform4f(np.asarray(v, float).tolist())
+            elif k == "data" and d.get("type") == "bitmap":
+                out["bitmap"] = mi.Bitmap(np.ascontiguousarray(v, np.float32)[..., None])
+            else:
+                out[k] = materialise(v, mi)
+        return out
+    return d
+
+
+class MitsubaStereo:
+    """A loaded stereo scene: render left/right radiance for a laser pose.
+
+    Parameters
+    ----------
+    scene_dict : dict from :func:`renderer.scene_builder.build_scene_dict`.
+    variant, threads : see :func:`renderer.variant.set_variant`.
+    """
+
+    def __init__(self, scene_dict: dict, variant: str = "auto", threads: int = 0):
+        self.mi = mi = set_variant(variant, threads)
+        self.variant = active_variant()
+        self.scene = mi.load_dict(materialise(scene_dict, mi))
+        self.params = mi.traverse(self.scene)
+        self._sensors = {s.id(): s for s in self.scene.sensors()}
+        self._laser_key = "laser.to_world"
+
+    def set_laser_pose(self, to_world_mm: np.ndarray) -> None:
+        """Move the projector (Mitsuba ``to_world``, scene units)."""
+        self.params[self._laser_key] = self.mi.Transform4f(np.asarray(to_world_mm, float).tolist())
+        self.params.update()
+
+    def render(self, camera: str, spp: int, seed: int) -> np.ndarray:
+        """Radiance image (H, W) float32 of ``camera`` ('left'/'right'), W m^-2 sr^-1."""
+        img = self.mi.render(self.scene, sensor=self._sensors[camera], spp=int(spp), seed=int(seed))
+        a = np.array(img, dtype=np.float32)
+        return a[..., 0] if a.ndim == 3 else a

@@ -1,0 +1,115 @@
+"""Load scene and rig YAML files into validated specs.
+
+Errors are :class:`SceneError` with one line: the file, the key path and what
+was expected, e.g. ``tank.yaml: targets.0.size_m.1: Input should be greater
+than 0 (got -1.0)``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from bsl.errors import BslError
+from scenes.schema import RigSpec, SceneSpec
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+RIGS_DIR = PACKAGE_DIR / "rigs"
+
+
+class SceneError(BslError):
+    """A scene or rig file is missing, malformed or invalid."""
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise SceneError(f"{path}: file not found") from None
+    except OSError as e:
+        raise SceneError(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise SceneError(f"{path}:{where}: malformed YAML ({problem})") from None
+    if not isinstance(data, dict):
+        raise SceneError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
+def _one_line(path: Path, err: ValidationError, prefix: str = "") -> str:
+    first = err.errors()[0]
+    loc = ".".join(str(p) for p in first["loc"] if not str(p).startswith("function-"))
+    loc = prefix + loc
+    msg = first["msg"].removeprefix("Value error, ")
+    if first["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif "input" in first and first["type"] not in ("missing",) and not isinstance(first["input"], dict):
+        msg += f" (got {first['input']!r})"
+    more = len(err.errors()) - 1
+    tail = f" [and {more} more error{'s' if more > 1 else ''}]" if more else ""
+    return f"{path}: {loc or '<top>'}: {msg}{tail}"
+
+
+def _resolve_rig(value: Any, base: Path) -> tuple[dict, Path | None]:
+    if isinstance(value, str):
+        p = Path(value)
+        candidates = [p] if p.is_absolute() else [base / p, RIGS_DIR / p, RIGS_DIR / f"{value}.yaml"]
+        for c in candidates:
+            if c.is_file():
+                return _read_yaml(c), c
+        raise SceneError(f"rig file {value!r} not found (looked in {base} and {RIGS_DIR})")
+    return value, None
+
+
+def load_rig(path: str | Path) -> RigSpec:
+    """Load and validate a rig YAML file."""
+    path = Path(path)
+    data = _read_yaml(path)
+    try:
+        return RigSpec.model_validate(data)
+    except ValidationError as e:
+        raise SceneError(_one_line(path, e)) from None
+
+
+def scene_from_dict(data: dict, path: str | Path = "<scene>", base_dir: str | Path | None = None) -> SceneSpec:
+    """Validate a scene mapping. ``rig`` may be a file name; mesh ``file``
+    entries are resolved against ``base_dir`` (default: the scene's folder)."""
+    path = Path(path)
+    base = Path(base_dir) if base_dir is not None else path.parent
+    data = dict(data)
+    if "rig" in data:
+        rig, rig_path = _resolve_rig(data["rig"], base)
+        if rig_path is not None:
+            try:
+                RigSpec.model_validate(rig)
+            except ValidationError as e:
+                raise SceneError(_one_line(rig_path, e)) from None
+        data["rig"] = rig
+    targets = data.get("targets")
+    if isinstance(targets, list):
+        data["targets"] = [
+            {**t, "file": str((base / t["file"]).resolve())}
+            if isinstance(t, dict) and t.get("type") == "mesh" and isinstance(t.get("file"), str) else t
+            for t in targets
+        ]
+    try:
+        return SceneSpec.model_validate(data)
+    except ValidationError as e:
+        raise SceneError(_one_line(path, e)) from None
+
+
+def load_scene(path: str | Path) -> SceneSpec:
+    """Load and validate a scene YAML file (the rig inline or by file name)."""
+    path = Path(path)
+    return scene_from_dict(_read_yaml(path), path)
+
+
+def dump_scene(scene: SceneSpec) -> str:
+    """The fully resolved scene (rig inlined) as YAML text."""
+    return yaml.safe_dump(scene.model_dump(mode="json"), sort_keys=False)
