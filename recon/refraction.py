@@ -1,0 +1,305 @@
+"""Flat-port (air-glass-water) refraction: the paper's measurement model, Eq. 5-8.
+
+A camera in air looks through a flat glass port of thickness ``h`` whose inner
+face lies at distance ``d`` from the optical centre along the unit normal
+``n`` (pointing into the water). Everything is expressed in that camera's
+OpenCV frame (x right, y down, z forward), in metres.
+
+* :meth:`RefractiveCamera.backproject` follows the paper: Eq. 5 for the air
+  ray, Eq. 7 (vector Snell law) at both faces, Eq. 8 for the intersections.
+* :meth:`RefractiveCamera.project` is exact. The path lies in the plane of
+  refraction (the port axis through the optical centre and the point). With
+  ``rho`` the point's distance from the axis and ``z`` its depth along ``n``,
+  the path satisfies ``sum_i L_i tan(theta_i) = rho`` with
+  ``L = (d, h, z - d - h)`` and ``mu_i sin(theta_i)`` equal in all media. In
+  terms of ``u = tan`` of the angle in the medium of smallest index ``m``,
+  ``tan(theta_i) = c_i u / sqrt(1 + (1 - c_i^2) u^2)`` with ``c_i = m / mu_i``,
+  so the equation is increasing and concave in ``u`` with a linear term: Newton
+  started below the root climbs to it monotonically, without bracketing.
+  Because ``d, h > 0`` such a path exists for every point beyond the outer
+  face, and its water angle is automatically inside the critical angle
+  ``arcsin(mu_air / mu_water)``; ``project`` returns NaN only for points not
+  beyond the outer face and for air rays that would point behind the camera.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from recon.camera import (
+    PinholeCamera,
+    as_array_last,
+    check_image_size,
+    check_intrinsic_matrix,
+    in_image,
+    pixel_rays,
+    project_directions,
+)
+
+_EPS = np.finfo(np.float64).eps
+_MAX_NEWTON_ITERATIONS = 100  # never reached in practice: monotone, quadratic once close
+
+
+def _positive(value, field: str, meaning: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = float("nan")
+    if not (np.isfinite(x) and x > 0.0):
+        raise ValueError(f"FlatPort.{field}: expected a finite number > 0 ({meaning}), got {value!r}")
+    return x
+
+
+@dataclass(frozen=True)
+class FlatPort:
+    """Flat glass port of one camera, in that camera's frame.
+
+    Parameters
+    ----------
+    normal : array_like, shape (3,)
+        Port normal pointing into the water; normalised here (stored as a
+        tuple of floats, see :attr:`normal_vector`).
+    distance_m : float
+        ``d``: distance from the optical centre to the inner glass face along
+        the normal, metres, > 0.
+    thickness_m : float
+        ``h``: glass thickness, metres, > 0.
+    n_air, n_glass, n_water : float
+        Refractive indices at the laser wavelength (defaults: 450 nm).
+
+    Raises
+    ------
+    ValueError
+        Naming the field and what is expected.
+    """
+
+    normal: tuple[float, float, float]
+    distance_m: float
+    thickness_m: float
+    n_air: float = 1.0
+    n_glass: float = 1.52
+    n_water: float = 1.337
+
+    def __post_init__(self):
+        try:
+            nrm = np.asarray(self.normal, dtype=np.float64)
+        except (TypeError, ValueError):
+            nrm = np.full(1, np.nan)
+        if nrm.shape != (3,) or not np.all(np.isfinite(nrm)) or not np.linalg.norm(nrm) > 0.0:
+            raise ValueError(
+                f"FlatPort.normal: expected a finite, non-zero 3-vector pointing into the water, got {self.normal!r}"
+            )
+        nrm = nrm / np.linalg.norm(nrm)
+        object.__setattr__(self, "normal", tuple(float(x) for x in nrm))
+        for field, meaning in (
+            ("distance_m", "optical centre to inner glass face along the normal, m"),
+            ("thickness_m", "glass thickness, m"),
+            ("n_air", "refractive index of air"),
+            ("n_glass", "refractive index of glass"),
+            ("n_water", "refractive index of water"),
+        ):
+            object.__setattr__(self, field, _positive(getattr(self, field), field, meaning))
+
+    @property
+    def normal_vector(self) -> np.ndarray:
+        """Unit normal ``n`` as a float64 array, shape (3,)."""
+        return np.array(self.normal)
+
+    @property
+    def outer_distance_m(self) -> float:
+        """Distance from the optical centre to the outer (water-side) face, ``d + h``, metres."""
+        return self.distance_m + self.thickness_m
+
+    @property
+    def indices(self) -> tuple[float, float, float]:
+        """Refractive indices ``mu = (air, glass, water)``."""
+        return (self.n_air, self.n_glass, self.n_water)
+
+    def with_indices(self, n_air=None, n_glass=None, n_water=None) -> "FlatPort":
+        """Copy with some refractive indices replaced (``None`` keeps the current value)."""
+        given = {"n_air": n_air, "n_glass": n_glass, "n_water": n_water}
+        return dataclasses.replace(self, **{k: v for k, v in given.items() if v is not None})
+
+
+def refract(d, n, mu1: float, mu2: float) -> np.ndarray:
+    """Vector Snell law (paper Eq. 7): ``r = alpha d + beta n``.
+
+    ``alpha = mu1 / mu2`` and
+    ``beta = sqrt(1 - alpha^2 (1 - (d.n)^2)) - alpha (d.n)``.
+
+    Parameters
+    ----------
+    d : array_like, shape (N, 3) or (3,)
+        Unit directions of the incident rays.
+    n : array_like, shape (3,) or (N, 3)
+        Unit interface normal oriented along the propagation (``d.n >= 0``).
+    mu1, mu2 : float
+        Refractive indices before and after the interface.
+
+    Returns
+    -------
+    numpy.ndarray, same shape as ``d``
+        Unit refracted directions; NaN rows on total internal reflection or
+        where ``d.n < 0`` (normal against the propagation).
+    """
+    d = np.asarray(d, dtype=np.float64)
+    n = np.asarray(n, dtype=np.float64)
+    if d.ndim == 0 or d.shape[-1] != 3 or n.ndim == 0 or n.shape[-1] != 3:
+        raise ValueError(f"refract: d and n need a last axis of 3, got shapes {d.shape} and {n.shape}")
+    alpha = mu1 / mu2
+    c = np.sum(d * n, axis=-1)
+    disc = 1.0 - alpha * alpha * (1.0 - c * c)
+    with np.errstate(invalid="ignore"):
+        beta = np.sqrt(disc) - alpha * c
+    r = alpha * d + beta[..., None] * n
+    r[~((disc >= 0.0) & (c >= 0.0))] = np.nan
+    return r
+
+
+@dataclass(frozen=True, eq=False)
+class RefractiveCamera:
+    """Pinhole camera in air behind a flat port, looking into water.
+
+    Same interface as :class:`recon.camera.PinholeCamera`.
+
+    Parameters
+    ----------
+    K : array_like, shape (3, 3)
+        Intrinsic matrix (calibrated in air), pixels.
+    port : FlatPort
+        The camera's port, in the camera frame.
+    width, height : int
+        Image size in pixels (for :meth:`in_image` and callers only).
+    """
+
+    K: np.ndarray
+    port: FlatPort
+    width: int
+    height: int
+
+    def __post_init__(self):
+        object.__setattr__(self, "K", check_intrinsic_matrix(self.K))
+        if not isinstance(self.port, FlatPort):
+            raise ValueError(f"port: expected a FlatPort, got {type(self.port).__name__}")
+        w, h = check_image_size(self.width, self.height)
+        object.__setattr__(self, "width", w)
+        object.__setattr__(self, "height", h)
+
+    @property
+    def pinhole(self) -> PinholeCamera:
+        """The same camera without the port (in air)."""
+        return PinholeCamera(self.K, self.width, self.height)
+
+    def in_image(self, uv) -> np.ndarray:
+        """Boolean mask (N,) of pixels inside the image, see :func:`recon.camera.in_image`."""
+        return in_image(uv, self.width, self.height)
+
+    def backproject(self, uv) -> tuple[np.ndarray, np.ndarray]:
+        """Water rays of pixels (paper Eq. 5, 7, 8).
+
+        Parameters
+        ----------
+        uv : array_like, shape (N, 2)
+            Pixels ``(u, v)``.
+
+        Returns
+        -------
+        origins : numpy.ndarray, shape (N, 3)
+            ``I2``: where the ray leaves the outer glass face, camera frame, m.
+        dirs : numpy.ndarray, shape (N, 3)
+            ``r2``: unit ray directions in water, camera frame.
+            Both are NaN where the air ray does not reach the port (``r0.n <= 0``).
+        """
+        p = self.port
+        n = p.normal_vector
+        r0 = pixel_rays(self.K, uv)
+        c0 = r0 @ n
+        hits = c0 > 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r1 = refract(r0, n, p.n_air, p.n_glass)
+            r2 = refract(r1, n, p.n_glass, p.n_water)
+            I1 = (p.distance_m / c0)[..., None] * r0
+            I2 = I1 + (p.thickness_m / (r1 @ n))[..., None] * r1
+        bad = ~hits | np.isnan(r2).any(axis=-1)
+        I2[bad] = np.nan
+        r2[bad] = np.nan
+        return I2, r2
+
+    def project(self, P_C) -> np.ndarray:
+        """Exact pixels of points in water, through the port.
+
+        Parameters
+        ----------
+        P_C : array_like, shape (N, 3)
+            Points in the camera frame, metres.
+
+        Returns
+        -------
+        numpy.ndarray, shape (N, 2)
+            Pixels ``(u, v)``. NaN where no refracted path exists: the point is
+            not beyond the outer face (``P.n <= d + h``), is non-finite, or the
+            air ray would point behind the camera (``r0_z <= 0``). Pixels
+            outside the image are *not* masked (see :meth:`in_image`).
+        """
+        p = self.port
+        n = p.normal_vector
+        P = as_array_last(P_C, 3, "P_C")
+        with np.errstate(invalid="ignore", over="ignore"):  # non-finite points become NaN below
+            z = P @ n
+            q = P - z[..., None] * n  # offset from the port axis, in the plane of refraction
+            rho = np.linalg.norm(q, axis=-1)
+        ok = np.isfinite(rho) & (z > p.outer_distance_m)
+        rho = np.where(ok, rho, 0.0)
+        tan_air = self._air_tangent(rho, np.where(ok, z - p.outer_distance_m, 1.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            e = np.where((rho > 0.0)[..., None], q / rho[..., None], 0.0)
+        uv = project_directions(self.K, n + tan_air[..., None] * e)
+        uv[~ok] = np.nan
+        return uv
+
+    def _air_tangent(self, rho: np.ndarray, water_m: np.ndarray) -> np.ndarray:
+        """``tan(theta_air)`` of the path with axial lengths ``(d, h, water_m)`` and radial offset ``rho``.
+
+        Solves ``sum_i L_i c_i u / sqrt(1 + a_i u^2) = rho`` for ``u = tan`` of
+        the angle in the lowest-index medium (``c_i = m / mu_i``,
+        ``a_i = 1 - c_i^2``) by Newton from a lower bound, on the points still
+        moving only.
+        """
+        p = self.port
+        mu = np.array(p.indices)
+        c = mu.min() / mu
+        a = 1.0 - c * c
+        a[mu == mu.min()] = 0.0
+        rho, water_m = np.broadcast_arrays(rho, water_m)
+        shape = rho.shape
+        rho, water_m = rho.ravel(), water_m.ravel()
+        lengths = (p.distance_m, p.thickness_m, water_m)
+
+        # Lower bounds of the root (f lies below both of its asymptotic lines).
+        linear = sum(L * ci for L, ci in zip(lengths, c))
+        saturated = sum(L * ci / np.sqrt(ai) for L, ci, ai in zip(lengths, c, a) if ai > 0.0)
+        flat = sum(L for L, ai in zip(lengths, a) if ai == 0.0)
+        u = np.maximum(np.maximum(rho / linear, (rho - saturated) / flat), 0.0)
+
+        todo = np.arange(rho.size)
+        for _ in range(_MAX_NEWTON_ITERATIONS):
+            if todo.size == 0:
+                break
+            ut, Lw = u[todo], water_m[todo]
+            f, df = -rho[todo], 0.0
+            for L, ci, ai in zip((p.distance_m, p.thickness_m, Lw), c, a):
+                if ai == 0.0:  # the lowest-index medium: u is its own tangent
+                    f, df = f + L * ut, df + L
+                else:
+                    s = 1.0 + ai * ut * ut
+                    g = (L * ci) / np.sqrt(s)
+                    f, df = f + g * ut, df + g / s
+            step = -f / df
+            u[todo] = ut + step
+            todo = todo[step > 4.0 * _EPS * (ut + step)]
+
+        tan_air = c[0] * u / np.sqrt(1.0 + a[0] * u * u)
+        return tan_air.reshape(shape)

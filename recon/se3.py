@@ -1,0 +1,205 @@
+"""Rigid transforms in SE(3) as 4x4 float64 matrices (pure numpy).
+
+Convention (see ``DESIGN.md``): ``T_A_B`` maps points in frame ``B`` to frame
+``A``, ``p_A = T_A_B @ p_B``; compose with inner letters cancelling,
+``T_A_C = T_A_B @ T_B_C``. Translations are in metres, angles in radians.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+ORTHONORMAL_TOL = 1e-6
+"""Largest allowed entry of ``|R^T R - I|`` for a matrix to count as a rotation."""
+
+
+def _rotation_problem(R: np.ndarray) -> str | None:
+    """Return what is wrong with a finite (3, 3) matrix as a rotation, or None."""
+    err = np.abs(R.T @ R - np.eye(3)).max()
+    if err > ORTHONORMAL_TOL:
+        return f"rotation part is not orthonormal (max |R^T R - I| = {err:.3g} > {ORTHONORMAL_TOL:g})"
+    det = np.linalg.det(R)
+    if det < 0:
+        return f"rotation part has det {det:+.6f} (a reflection); expected +1"
+    return None
+
+
+def check_transform(T, name: str = "T") -> np.ndarray:
+    """Validate a rigid transform and return it as a float64 copy.
+
+    Parameters
+    ----------
+    T : array_like, shape (4, 4)
+        Homogeneous rigid transform ``[[R, t], [0, 0, 0, 1]]``.
+    name : str
+        Name used in error messages (e.g. ``"T_L_R"``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (4, 4), float64
+        A copy of ``T``; the last row is set to exactly ``[0, 0, 0, 1]``.
+
+    Raises
+    ------
+    ValueError
+        If ``T`` is not (4, 4), has non-finite entries, its last row is not
+        ``[0, 0, 0, 1]`` (within 1e-12), its rotation block is not orthonormal
+        within 1e-6, or its determinant is not +1.
+    """
+    T = np.array(T, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"{name}: expected a (4, 4) transform, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise ValueError(f"{name}: contains non-finite values (NaN or inf)")
+    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-12:
+        raise ValueError(f"{name}: last row must be [0, 0, 0, 1], got {T[3].tolist()}")
+    problem = _rotation_problem(T[:3, :3])
+    if problem:
+        raise ValueError(f"{name}: {problem}")
+    T[3] = [0.0, 0.0, 0.0, 1.0]
+    return T
+
+
+def transform_from(R, t) -> np.ndarray:
+    """Build ``T_A_B`` from ``R_A_B`` (3, 3) and ``t_A_B`` (3,) in metres.
+
+    Returns
+    -------
+    numpy.ndarray, shape (4, 4), float64
+
+    Raises
+    ------
+    ValueError
+        If the shapes are wrong or ``R`` is not a proper rotation.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    if R.shape != (3, 3):
+        raise ValueError(f"R: expected shape (3, 3), got {R.shape}")
+    if t.shape != (3,):
+        raise ValueError(f"t: expected shape (3,), got {t.shape}")
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return check_transform(T, "transform_from(R, t)")
+
+
+def rotation_of(T) -> np.ndarray:
+    """Rotation block ``R_A_B`` (3, 3) of ``T_A_B`` (copy)."""
+    return check_transform(T)[:3, :3].copy()
+
+
+def translation_of(T) -> np.ndarray:
+    """Translation ``t_A_B`` (3,) of ``T_A_B`` in metres: origin of B expressed in A (copy)."""
+    return check_transform(T)[:3, 3].copy()
+
+
+def invert_transform(T_A_B) -> np.ndarray:
+    """Closed-form inverse: ``T_B_A = [[R^T, -R^T t], [0, 1]]``.
+
+    Parameters
+    ----------
+    T_A_B : array_like, shape (4, 4)
+
+    Returns
+    -------
+    T_B_A : numpy.ndarray, shape (4, 4), float64
+    """
+    T_A_B = check_transform(T_A_B, "T_A_B")
+    R_t = T_A_B[:3, :3].T
+    T_B_A = np.eye(4)
+    T_B_A[:3, :3] = R_t
+    T_B_A[:3, 3] = -R_t @ T_A_B[:3, 3]
+    return T_B_A
+
+
+def _last_axis_3(x, name: str) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 0 or x.shape[-1] != 3:
+        raise ValueError(f"{name}: expected shape (N, 3) or (3,), got {x.shape}")
+    return x
+
+
+def transform_points(T_A_B, P_B) -> np.ndarray:
+    """Map points from frame B to frame A: ``P_A = R_A_B P_B + t_A_B``.
+
+    Parameters
+    ----------
+    T_A_B : array_like, shape (4, 4)
+    P_B : array_like, shape (N, 3) or (3,)
+        Points in frame B, metres.
+
+    Returns
+    -------
+    P_A : numpy.ndarray, same shape as ``P_B``
+    """
+    T_A_B = check_transform(T_A_B, "T_A_B")
+    P_B = _last_axis_3(P_B, "P_B")
+    return P_B @ T_A_B[:3, :3].T + T_A_B[:3, 3]
+
+
+def transform_directions(T_A_B, d_B) -> np.ndarray:
+    """Rotate direction vectors from frame B to frame A (no translation).
+
+    Parameters
+    ----------
+    T_A_B : array_like, shape (4, 4)
+    d_B : array_like, shape (N, 3) or (3,)
+
+    Returns
+    -------
+    d_A : numpy.ndarray, same shape as ``d_B``
+    """
+    T_A_B = check_transform(T_A_B, "T_A_B")
+    return _last_axis_3(d_B, "d_B") @ T_A_B[:3, :3].T
+
+
+def orthonormalize_rotation(R) -> np.ndarray:
+    """Nearest rotation (Frobenius norm) to a 3x3 matrix, via SVD.
+
+    Used to repair rotations printed with few digits (e.g. the paper's
+    Table II). With ``R = U S V^T``, returns ``U diag(1, 1, det(U V^T)) V^T``,
+    which has det +1.
+
+    Parameters
+    ----------
+    R : array_like, shape (3, 3)
+        Finite, approximately orthonormal matrix.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3), float64
+    """
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise ValueError(f"R: expected a finite (3, 3) matrix, got shape {R.shape}")
+    U, _, Vt = np.linalg.svd(R)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
+def rotation_about_axis(axis, angle_rad: float) -> np.ndarray:
+    """Right-handed rotation by ``angle_rad`` about ``axis`` (Rodrigues formula).
+
+    Parameters
+    ----------
+    axis : array_like, shape (3,)
+        Rotation axis; normalised here, must be finite and non-zero.
+    angle_rad : float
+        Angle in radians; positive is counter-clockwise looking down the axis.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3), float64
+    """
+    a = np.asarray(axis, dtype=np.float64)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"axis: expected a finite (3,) vector, got {a!r}")
+    norm = np.linalg.norm(a)
+    if norm == 0.0:
+        raise ValueError("axis: must be non-zero")
+    if not np.isfinite(angle_rad):
+        raise ValueError(f"angle_rad: must be finite, got {angle_rad}")
+    x, y, z = a / norm
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + np.sin(angle_rad) * K + (1.0 - np.cos(angle_rad)) * (K @ K)
