@@ -32,6 +32,9 @@ def materialise(d, mi):
         for k, v in d.items():
             if k == "to_world":
                 out[k] = mi.ScalarTransform4f(np.asarray(v, float).tolist())
+            elif k == "type" and v == "hdrfilm":
+                out[k] = v
+                out["pixel_format"] = "luminance" if mi.variant().endswith("mono") else "rgb"
             elif k == "data" and d.get("type") == "bitmap":
                 out["bitmap"] = mi.Bitmap(np.ascontiguousarray(v, np.float32)[..., None])
             else:

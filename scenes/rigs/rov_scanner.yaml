@@ -21,7 +21,7 @@ left: &camera
     n_glass: 1.52              # BK7-like glass at 450 nm
     n_water: 1.337             # fresh water at 450 nm, 20 C
   sensor:                      # not in the paper: a typical 1.3 MP global-shutter CMOS
-    exposure_s: 1.0e-4         # short, so the scanning sheet does not smear
+    exposure_s: 2.0e-4         # short, so the scanning sheet does not smear
     f_number: 8.0
     pixel_pitch_um: 4.8
     quantum_efficiency: 0.6    # at 450 nm
@@ -29,6 +29,7 @@ left: &camera
     dark_current_e_per_s: 5.0
     full_well_e: 10500.0
     bit_depth: 12
+    black_level_dn: 32         # offset so read noise is not clipped at 0
 right: *camera
 T_L_R:                         # Table II as printed; re-orthonormalised on loading
   matrix:
