@@ -1,0 +1,38 @@
+"""Small scenes for render tests, built from the bundled plane scene."""
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import yaml
+
+from scenes.loader import scene_from_dict
+
+ROOT = Path(__file__).resolve().parents[2]
+PLANE = ROOT / "scenes" / "plane_1m.yaml"
+
+
+def plane_scene(z_m: float = 1.0, water="clear", scale: float = 0.5, spp: int = 16, angles=(0.0,),
+                indices: tuple | None = None, principal_point=None, power_mw: float | None = None,
+                ambient: float = 0.0, albedo: float = 0.5, seed: int = 0, noise: bool = True):
+    """The bundled plane scene with the plane at ``z_m`` and the given changes.
+
+    indices: (n_glass, n_water) for both ports; principal_point: (cx, cy) at full resolution."""
+    raw = yaml.safe_load(PLANE.read_text())
+    raw["rig"] = yaml.safe_load((ROOT / "scenes" / "rigs" / "rov_scanner.yaml").read_text())
+    rig = raw["rig"]
+    rig["right"] = copy.deepcopy(rig["left"])
+    for cam in ("left", "right"):
+        if indices is not None:
+            rig[cam]["port"]["n_glass"], rig[cam]["port"]["n_water"] = indices
+        if principal_point is not None:
+            rig[cam]["cx_px"], rig[cam]["cy_px"] = principal_point
+    if power_mw is not None:
+        rig["laser"]["power_mw"] = power_mw
+    raw["water"] = water
+    raw["seed"] = seed
+    raw["targets"][0]["pose"]["position_m"][2] = z_m
+    raw["targets"][0]["albedo"] = albedo
+    raw["sequence"] = {"galvo_angles_deg": list(angles)}
+    raw["render"] = {"spp": spp, "resolution_scale": scale, "ambient_radiance": ambient, "noise": noise}
+    return scene_from_dict(raw, PLANE)
