@@ -41,21 +41,29 @@ def _add_render_flags(p):
     p.add_argument("--no-noise", action="store_true", help="sensor without shot/read noise (mean signal)")
 
 
-def cmd_render(args) -> int:
+def _render(scene, scene_path, out, progress):
+    """``render_dataset``; geometry errors (which know nothing of files) get the scene file's name."""
+    from recon.rig import RigGeometryError
+    from renderer.groundtruth import HousingError
     from renderer.render_dataset import render_dataset
 
+    try:
+        return render_dataset(scene, out, progress=progress)
+    except (RigGeometryError, HousingError) as e:
+        raise type(e)(f"{scene_path}: {e}") from None
+
+
+def cmd_render(args) -> int:
     scene = _scene_with_overrides(args.scene, args)
-    stats = render_dataset(scene, args.out, progress=not args.quiet)
+    stats = _render(scene, args.scene, args.out, progress=not args.quiet)
     print(f"{stats.out}: {stats.frames_rendered} frames rendered, {stats.frames_skipped} already done "
           f"({stats.variant}, {stats.t_render:.1f} s rendering, {stats.t_other:.1f} s sensor/ground truth/io)")
     return 0
 
 
 def cmd_demo(args) -> int:
-    from renderer.render_dataset import render_dataset
-
     scene = _scene_with_overrides(args.scene, args)
-    stats = render_dataset(scene, args.out, progress=True)
+    stats = _render(scene, args.scene, args.out, progress=True)
     print(f"demo dataset: {Path(stats.out).resolve()} ({stats.frames_rendered} frames rendered, "
           f"{stats.frames_skipped} already there; {stats.variant})")
     return 0

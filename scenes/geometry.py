@@ -26,12 +26,14 @@ def _plane(sx: float, sy: float) -> trimesh.Trimesh:
 
 def _tank(size, open_top: bool) -> trimesh.Trimesh:
     box = trimesh.creation.box(extents=size)
-    box.invert()  # normals point inward
+    # reversed winding: normals point inward. (Not box.invert(): trimesh 5.2 keeps the
+    # outward face_normals cached after it, so selecting walls by normal picks the wrong one.)
+    faces = box.faces[:, ::-1]
     if open_top:
-        # the open side is local -y ("up", camera-style y down)
-        keep = box.face_normals[:, 1] < 0.5  # inward normal of the top wall is +y
-        box = trimesh.Trimesh(box.vertices, box.faces[keep], process=False)
-    return box
+        # the open side is local -y ("up", camera-style y down): drop the wall at y = -size_y / 2
+        top = np.isclose(box.triangles_center[:, 1], -size[1] / 2)
+        faces = faces[~top]
+    return trimesh.Trimesh(box.vertices.copy(), faces, process=False)
 
 
 def target_mesh_local(target) -> trimesh.Trimesh:

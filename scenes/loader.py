@@ -42,10 +42,31 @@ def _read_yaml(path: Path) -> Any:
     return data
 
 
-def _one_line(path: Path, err: ValidationError, prefix: str = "") -> str:
+def _key_path(loc: tuple, data: Any) -> str:
+    """``loc`` as the key path a user sees in the file: validator names and the
+    tags pydantic adds for a tagged union (``targets.0.plane.size_m``: the
+    target's ``type``) are dropped."""
+    out, cur, tag_skipped = [], data, False
+    for p in loc:
+        if str(p).startswith("function-"):
+            continue
+        if not tag_skipped and isinstance(cur, dict) and isinstance(p, str) and cur.get("type") == p:
+            tag_skipped = True
+            continue
+        out.append(str(p))
+        tag_skipped = False
+        if isinstance(cur, dict):
+            cur = cur.get(p)
+        elif isinstance(cur, (list, tuple)) and isinstance(p, int) and 0 <= p < len(cur):
+            cur = cur[p]
+        else:
+            cur = None
+    return ".".join(out)
+
+
+def _one_line(path: Path, err: ValidationError, data: Any = None, prefix: str = "") -> str:
     first = err.errors()[0]
-    loc = ".".join(str(p) for p in first["loc"] if not str(p).startswith("function-"))
-    loc = prefix + loc
+    loc = prefix + _key_path(first["loc"], data)
     msg = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
         msg = "unknown key"
@@ -56,14 +77,15 @@ def _one_line(path: Path, err: ValidationError, prefix: str = "") -> str:
     return f"{path}: {loc or '<top>'}: {msg}{tail}"
 
 
-def _resolve_rig(value: Any, base: Path) -> tuple[dict, Path | None]:
+def _resolve_rig(value: Any, base: Path, path: Path) -> tuple[dict, Path | None]:
     if isinstance(value, str):
         p = Path(value)
         candidates = [p] if p.is_absolute() else [base / p, RIGS_DIR / p, RIGS_DIR / f"{value}.yaml"]
         for c in candidates:
             if c.is_file():
                 return _read_yaml(c), c
-        raise SceneError(f"rig file {value!r} not found (looked in {base} and {RIGS_DIR})")
+        where = str(p) if p.is_absolute() else f"{base} and {RIGS_DIR}"
+        raise SceneError(f"{path}: rig: rig file {value!r} not found (looked in {where})")
     return value, None
 
 
@@ -74,7 +96,7 @@ def load_rig(path: str | Path) -> RigSpec:
     try:
         return RigSpec.model_validate(data)
     except ValidationError as e:
-        raise SceneError(_one_line(path, e)) from None
+        raise SceneError(_one_line(path, e, data)) from None
 
 
 def scene_from_dict(data: dict, path: str | Path = "<scene>", base_dir: str | Path | None = None) -> SceneSpec:
@@ -84,12 +106,12 @@ def scene_from_dict(data: dict, path: str | Path = "<scene>", base_dir: str | Pa
     base = Path(base_dir) if base_dir is not None else path.parent
     data = dict(data)
     if "rig" in data:
-        rig, rig_path = _resolve_rig(data["rig"], base)
+        rig, rig_path = _resolve_rig(data["rig"], base, path)
         if rig_path is not None:
             try:
                 RigSpec.model_validate(rig)
             except ValidationError as e:
-                raise SceneError(_one_line(rig_path, e)) from None
+                raise SceneError(_one_line(rig_path, e, rig)) from None
         data["rig"] = rig
     targets = data.get("targets")
     if isinstance(targets, list):
@@ -101,7 +123,7 @@ def scene_from_dict(data: dict, path: str | Path = "<scene>", base_dir: str | Pa
     try:
         return SceneSpec.model_validate(data)
     except ValidationError as e:
-        raise SceneError(_one_line(path, e)) from None
+        raise SceneError(_one_line(path, e, data)) from None
 
 
 def load_scene(path: str | Path) -> SceneSpec:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from scenes.water import WATER_PRESETS
 
@@ -347,10 +347,16 @@ class SceneSpec(Strict):
     sequence: SequenceSpec
     render: RenderSpec = RenderSpec()
 
-    @model_validator(mode="after")
-    def _galvo_range(self) -> "SceneSpec":
-        rng = self.rig.laser.galvo.mechanical_range_deg
-        a = np.rad2deg(np.abs(self.sequence.mirror_angles_rad())).max()
+    @field_validator("sequence")
+    @classmethod
+    def _galvo_range(cls, seq: SequenceSpec, info: ValidationInfo) -> SequenceSpec:
+        # a field validator (not a model validator) so the error names the key 'sequence'
+        rig = info.data.get("rig")
+        if rig is None:  # the rig itself is invalid; that error is reported
+            return seq
+        rng = rig.laser.galvo.mechanical_range_deg
+        a = np.rad2deg(np.abs(seq.mirror_angles_rad())).max()
         if a > rng + 1e-9:
-            raise ValueError(f"sequence drives the mirror to {a:.2f} deg, beyond the galvo's +-{rng} deg range")
-        return self
+            raise ValueError(f"sequence drives the mirror to {a:.2f} deg, beyond the galvo's +-{rng} deg range "
+                             f"(rig.laser.galvo.mechanical_range_deg)")
+        return seq
