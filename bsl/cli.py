@@ -6,12 +6,13 @@ and exit code 1.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
 from bsl.errors import BslError
 
-DEFAULT_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "plane_1m.yaml"
+DEFAULT_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "tank_planes.yaml"
 
 
 def _scene_with_overrides(path, args):
@@ -41,31 +42,77 @@ def _add_render_flags(p):
     p.add_argument("--no-noise", action="store_true", help="sensor without shot/read noise (mean signal)")
 
 
-def _render(scene, scene_path, out, progress):
-    """``render_dataset``; geometry errors (which know nothing of files) get the scene file's name."""
+@contextlib.contextmanager
+def _named_after(scene_path):
+    """Geometry errors (which know nothing of files) get the scene file's name."""
     from recon.rig import RigGeometryError
     from renderer.groundtruth import HousingError
-    from renderer.render_dataset import render_dataset
 
     try:
-        return render_dataset(scene, out, progress=progress)
+        yield
     except (RigGeometryError, HousingError) as e:
         raise type(e)(f"{scene_path}: {e}") from None
 
 
 def cmd_render(args) -> int:
+    from renderer.render_dataset import render_dataset
+
     scene = _scene_with_overrides(args.scene, args)
-    stats = _render(scene, args.scene, args.out, progress=not args.quiet)
+    with _named_after(args.scene):
+        stats = render_dataset(scene, args.out, progress=not args.quiet)
     print(f"{stats.out}: {stats.frames_rendered} frames rendered, {stats.frames_skipped} already done "
           f"({stats.variant}, {stats.t_render:.1f} s rendering, {stats.t_other:.1f} s sensor/ground truth/io)")
     return 0
 
 
+def _print_eval(ev) -> None:
+    e = ev.errors
+    rms = ", ".join(f"{k} {v:.3f}" for k, v in ev.plane_rms_mm().items())
+    ang = ", ".join(f"{k} {v:+.3f}" for k, v in ev.angle_errors_deg.items())
+    head = f"bias {e.bias_m * 1e3:+.3f} mm, RMS {e.rms_m * 1e3:.3f} mm" if e else "-"
+    print(f"  {ev.model:>13}: {ev.n_points} points; vs truth {head}; plane RMS [mm] {rms or '-'}; "
+          f"angle errors [deg] {ang or '-'}")
+
+
 def cmd_demo(args) -> int:
+    from bsl.demo import run_demo
+
     scene = _scene_with_overrides(args.scene, args)
-    stats = _render(scene, args.scene, args.out, progress=True)
-    print(f"demo dataset: {Path(stats.out).resolve()} ({stats.frames_rendered} frames rendered, "
-          f"{stats.frames_skipped} already there; {stats.variant})")
+    with _named_after(args.scene):
+        report, evals, settings = run_demo(scene, args.out)
+    print("demo: " + ", ".join(f"{k} {v}" for k, v in settings.items()))
+    for ev in evals.values():
+        _print_eval(ev)
+    print(f"report: {report.resolve()}")
+    return 0
+
+
+def cmd_reconstruct(args) -> int:
+    from bsl.datasets import open_dataset
+    from bsl.pipeline import reconstruct_dataset, save_reconstruction
+    from recon.reconstruct import ReconstructionParams
+    from scenes.loader import load_rig
+
+    ds = open_dataset(args.dataset, rig=load_rig(args.rig) if args.rig else None)
+    scans = reconstruct_dataset(ds, ReconstructionParams(model=args.model, method=args.method), progress=not args.quiet)
+    merged = save_reconstruction(scans, args.out)
+    n = sum(len(s.points_L) for s in scans)
+    empty = sum(1 for s in scans if len(s.points_L) == 0)
+    print(f"{merged}: {n} points from {len(scans)} frames ({empty} frames without stripe points)")
+    return 0
+
+
+def cmd_eval_planes(args) -> int:
+    from bsl.datasets import open_dataset
+    from bsl.demo import reconstruct_and_report
+
+    ds = open_dataset(args.dataset)
+    cam = ds.rig.left
+    settings = {"resolution": f"{cam.width}x{cam.height}", "spp": ds.scene.render.spp, "frames": ds.n_frames}
+    report, evals = reconstruct_and_report(ds, args.out, settings, method=args.method, progress=not args.quiet)
+    for ev in evals.values():
+        _print_eval(ev)
+    print(f"report: {report.resolve()}")
     return 0
 
 
@@ -78,11 +125,27 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     _add_render_flags(r)
     r.set_defaults(func=cmd_render)
-    d = sub.add_parser("demo", help="render the bundled default scene")
+    d = sub.add_parser("demo", help="render the tank-planes scene, reconstruct, evaluate, write a report")
     d.add_argument("--scene", default=str(DEFAULT_SCENE))
     d.add_argument("--out", default="out/demo")
     _add_render_flags(d)
     d.set_defaults(func=cmd_demo)
+    rc = sub.add_parser("reconstruct", help="triangulate every frame of a dataset into PLY point clouds")
+    rc.add_argument("dataset")
+    rc.add_argument("--out", required=True, help="folder for scans/*.ply and merged.ply")
+    rc.add_argument("--model", choices=["refractive", "pinhole_water", "pinhole_air"], default="refractive")
+    rc.add_argument("--method", choices=["gray_centroid", "steger"], default="gray_centroid")
+    rc.add_argument("--rig", help="rig YAML to use instead of the one the dataset was rendered with")
+    rc.add_argument("-q", "--quiet", action="store_true")
+    rc.set_defaults(func=cmd_reconstruct)
+    ev = sub.add_parser("eval", help="evaluate a dataset against its ground truth")
+    evsub = ev.add_subparsers(dest="what", required=True)
+    ep = evsub.add_parser("planes", help="plane fitting and angles (Tables III/IV), all camera models, report")
+    ep.add_argument("dataset")
+    ep.add_argument("--out", required=True, help="folder for recon/ and report/")
+    ep.add_argument("--method", choices=["gray_centroid", "steger"], default="gray_centroid")
+    ep.add_argument("-q", "--quiet", action="store_true")
+    ep.set_defaults(func=cmd_eval_planes)
     return p
 
 

@@ -2,7 +2,6 @@
 point clouds (matplotlib with the Agg backend; pyvista off-screen)."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -62,10 +61,32 @@ def plot_error_histograms(errors_mm: dict, path, title: str = "point error again
 
 
 def render_cloud(points: np.ndarray, errors_mm: np.ndarray, path, clim_mm: float | None = None,
-                 title: str = "error [mm]") -> Path:
-    """Off-screen pyvista view of a point cloud coloured by signed error (mm),
-    seen from behind the rig (camera frame: y down, z forward)."""
-    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkOSOpenGLRenderWindow")
+                 timeout_s: float = 120.0) -> Path:
+    """Off-screen pyvista view of a point cloud coloured by signed error (mm).
+
+    VTK's off-screen OpenGL can crash the whole process on machines without a
+    usable GL (no X, no EGL, no OSMesa), so the view is drawn in a child
+    process; raises RuntimeError (with VTK's last message) if it fails."""
+    import subprocess
+    import sys
+    import tempfile
+
+    path = Path(path)
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "cloud.npz"
+        np.savez(data, points=np.asarray(points, float), errors=np.asarray(errors_mm, float),
+                 clim=np.array(np.nan if clim_mm is None else clim_mm))
+        r = subprocess.run([sys.executable, "-m", "eval.report_plots", str(data), str(path)],
+                           capture_output=True, text=True, timeout=timeout_s,
+                           cwd=str(Path(__file__).resolve().parent.parent))
+    if r.returncode != 0 or not path.is_file():
+        msg = (r.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"off-screen cloud view failed (exit {r.returncode}): {msg}")
+    return path
+
+
+def _render_cloud_here(points: np.ndarray, errors_mm: np.ndarray, path, clim_mm: float | None = None,
+                       title: str = "error [mm]") -> Path:
     import pyvista as pv
 
     pv.OFF_SCREEN = True
@@ -83,3 +104,11 @@ def render_cloud(points: np.ndarray, errors_mm: np.ndarray, path, clim_mm: float
     p.screenshot(str(path))
     p.close()
     return path
+
+
+if __name__ == "__main__":
+    import sys
+
+    z = np.load(sys.argv[1])
+    clim = float(z["clim"])
+    _render_cloud_here(z["points"], z["errors"], sys.argv[2], None if np.isnan(clim) else clim)

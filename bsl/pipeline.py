@@ -1,0 +1,146 @@
+"""Stages chained for the commands: reconstruct a dataset, evaluate planes,
+write the report. Library functions return result objects; the CLI prints."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bsl.datasets import Dataset
+from eval.planes import Plane, fit_plane, match_planes, pairwise_angles_deg, plane_label, segment_planes
+from eval.surface import ErrorStats, distance_to_mesh
+from eval.tables import plane_angle_table, plane_fit_table
+from recon.reconstruct import ReconstructionParams, reconstruct_frame
+from recon.scan import Scan, merge_scans, write_ply
+from recon.se3 import invert_transform, transform_points
+from scenes.geometry import target_mesh_world
+from scenes.schema import PlaneTarget
+
+MODELS = ("refractive", "pinhole_water", "pinhole_air")
+
+
+def reconstruct_dataset(ds: Dataset, params: ReconstructionParams = ReconstructionParams(),
+                        progress: bool = True) -> list[Scan]:
+    """One Scan per frame (points in L)."""
+    from tqdm import tqdm
+
+    scans = []
+    for i in tqdm(ds.frames, desc=f"reconstruct ({params.model})", unit="frame", disable=not progress, file=sys.stderr):
+        scans.append(reconstruct_frame(ds.image("left", i), ds.image("right", i), ds.rig, params, frame=i,
+                                       timestamp_s=ds.time_s(i)))
+    return scans
+
+
+def save_reconstruction(scans: list[Scan], out) -> Path:
+    """scans/000000.ply per frame and merged.ply (static rig) under ``out``."""
+    out = Path(out)
+    (out / "scans").mkdir(parents=True, exist_ok=True)
+    for s in scans:
+        write_ply(out / "scans" / f"{s.frame:06d}.ply", s.points_L, scalars={"gap_m": s.gap_m})
+    pts = merge_scans(scans) if scans else np.zeros((0, 3))
+    frame = np.concatenate([np.full(len(s.points_L), s.frame, float) for s in scans]) if scans else np.zeros(0)
+    write_ply(out / "merged.ply", pts, scalars={"frame": frame})
+    return out / "merged.ply"
+
+
+# ---------------------------------------------------------------- planes
+def true_planes_L(ds: Dataset, names=None) -> dict[str, Plane]:
+    """Plane targets of the scene as planes in L (normal towards the rig)."""
+    T_L_W = invert_transform(ds.scene.rig_pose.as_matrix())
+    out = {}
+    for i, t in enumerate(ds.scene.targets):
+        if not isinstance(t, PlaneTarget):
+            continue
+        name = t.name or f"targets.{i}"
+        if names is not None and name not in names:
+            continue
+        T = T_L_W @ t.pose.as_matrix()
+        p = Plane.from_point_normal(T[:3, 3], T[:3, 2])
+        out[name] = p if p.offset_m <= 0 else p.flipped()
+    return out
+
+
+def surface_errors(ds: Dataset, points_L: np.ndarray) -> np.ndarray:
+    """Per point, the error against the true surface (m): signed distance to
+    the nearest plane target (positive towards the rig) when every target is a
+    plane, else the unsigned distance to the nearest target mesh."""
+    if len(points_L) == 0:
+        return np.zeros(0)
+    targets = ds.scene.targets
+    if all(isinstance(t, PlaneTarget) for t in targets):
+        planes = list(true_planes_L(ds).values())
+        d = np.stack([p.signed_distance(points_L) for p in planes], axis=1)
+        return d[np.arange(len(d)), np.argmin(np.abs(d), axis=1)]
+    T_W_L = ds.scene.rig_pose.as_matrix()
+    P_W = transform_points(T_W_L, points_L)
+    return np.min(np.stack([distance_to_mesh(P_W, target_mesh_world(t)) for t in targets], axis=1), axis=1)
+
+
+@dataclass
+class PlaneEvaluation:
+    """Planes fitted to a cloud and compared with the scene's true planes."""
+
+    model: str
+    n_points: int
+    truth: dict
+    fitted: tuple          # fitted planes in truth order (RANSAC + refit), None where unmatched
+    matching: object
+    errors: ErrorStats | None
+    errors_m: np.ndarray = field(repr=False, default=None)
+    angle_errors_deg: dict = field(default_factory=dict)
+
+    def max_angle_error_deg(self) -> float:
+        return max((abs(v) for v in self.angle_errors_deg.values()), default=float("nan"))
+
+    def plane_rms_mm(self) -> dict:
+        return {k: (p.rms_m * 1e3 if p is not None else float("nan")) for k, p in zip(self.truth, self.fitted)}
+
+
+def evaluate_planes(ds: Dataset, points_L: np.ndarray, model: str = "refractive", names=("alpha", "beta", "gamma"),
+                    threshold_m: float = 0.003, seed: int = 0) -> PlaneEvaluation:
+    """RANSAC + least-squares planes, matched to the true planes ``names``."""
+    truth = true_planes_L(ds, names)
+    if not truth:
+        truth = true_planes_L(ds)
+    errors_m = surface_errors(ds, points_L)
+    stats = ErrorStats.from_errors(errors_m) if len(errors_m) else None
+    seg = segment_planes(points_L, max_planes=len(truth), threshold_m=threshold_m, seed=seed) if len(points_L) else None
+    fitted = tuple([None] * len(truth))
+    matching = None
+    if seg:
+        matching = match_planes(seg.planes, list(truth.values()))
+        by_truth = {m.truth_index: matching.fitted[m.fitted_index] for m in matching.matches}
+        fitted = tuple(by_truth.get(k) for k in range(len(truth)))
+    angle_err = {}
+    t_list = list(truth.values())
+    names_l = list(truth)
+    for (i, j), a_true in pairwise_angles_deg(t_list).items():
+        if i < len(fitted) and j < len(fitted) and fitted[i] is not None and fitted[j] is not None:
+            a_fit = pairwise_angles_deg([fitted[i], fitted[j]])[(0, 1)]
+            angle_err[f"{names_l[i]}-{names_l[j]}"] = a_fit - a_true
+    return PlaneEvaluation(model=model, n_points=len(points_L), truth=truth, fitted=fitted, matching=matching,
+                           errors=stats, errors_m=errors_m, angle_errors_deg=angle_err)
+
+
+def gt_labelled_plane_fits(ds: Dataset, points_L: np.ndarray, names=("alpha", "beta", "gamma"),
+                           max_dist_m: float = 0.05) -> dict:
+    """Least-squares planes of the points nearest to each true plane (truth
+    labels, no RANSAC): used to compare camera models on equal terms."""
+    truth = true_planes_L(ds, names) or true_planes_L(ds)
+    allp = true_planes_L(ds)
+    if len(points_L) == 0:
+        return {}
+    keys = list(allp)
+    d = np.stack([np.abs(allp[k].signed_distance(points_L)) for k in keys], axis=1)
+    lab = np.argmin(d, axis=1)
+    near = d[np.arange(len(d)), lab] < max_dist_m
+    out = {}
+    for k in truth:
+        sel = near & (lab == keys.index(k))
+        if sel.sum() >= 10:
+            out[k] = fit_plane(points_L[sel])
+    return out

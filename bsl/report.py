@@ -1,0 +1,92 @@
+"""The plane-accuracy report: tables (text + markdown), figures, summary.json."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from bsl.datasets import Dataset
+from bsl.pipeline import PlaneEvaluation, gt_labelled_plane_fits
+from eval.planes import pairwise_angles_deg
+from eval.report_plots import plot_error_histograms, plot_stripe_pair, render_cloud
+from eval.tables import plane_angle_table, plane_fit_table
+from renderer.dataset import atomic_write_bytes
+
+
+def model_comparison(ds: Dataset, clouds: dict, evals: dict) -> tuple[str, dict]:
+    """Markdown table: per camera model, points, error vs truth, per-plane RMS
+    and worst angle error (planes fitted to truth-labelled points)."""
+    rows, summary = [], {}
+    for model, P in clouds.items():
+        ev = evals[model]
+        fits = gt_labelled_plane_fits(ds, P)
+        names = list(ev.truth)
+        rms = {k: fits[k].rms_m * 1e3 for k in names if k in fits}
+        ang = {}
+        t = list(ev.truth.values())
+        for (i, j), a_true in pairwise_angles_deg(t).items():
+            if names[i] in fits and names[j] in fits:
+                a = pairwise_angles_deg([fits[names[i]], fits[names[j]]])[(0, 1)]
+                ang[f"{names[i]}-{names[j]}"] = a - a_true
+        e = ev.errors
+        summary[model] = {"points": ev.n_points, "bias_mm": e.bias_m * 1e3 if e else None,
+                          "rms_mm": e.rms_m * 1e3 if e else None, "plane_rms_mm": rms, "angle_error_deg": ang}
+        rms_s = ", ".join(f"{k} {v:.3f}" for k, v in rms.items()) or "-"
+        ang_s = f"{max(abs(v) for v in ang.values()):.3f}" if ang else "-"
+        rows.append(f"| {model} | {ev.n_points} | {e.bias_m * 1e3:+.3f} | {e.rms_m * 1e3:.3f} | {e.max_m * 1e3:.2f} | "
+                    f"{rms_s} | {ang_s} |" if e else f"| {model} | 0 | - | - | - | - | - |")
+    head = ("| camera model | points | bias [mm] | RMS vs truth [mm] | max [mm] | plane RMS [mm] | worst angle error [deg] |\n"
+            "|---|---:|---:|---:|---:|---|---:|")
+    return head + "\n" + "\n".join(rows), summary
+
+
+def write_report(ds: Dataset, out, clouds: dict, evals: dict, scans_by_model: dict, settings: dict) -> Path:
+    """Write report.md, tables.txt, figures and summary.json into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    main = evals["refractive"]
+    missing = [k for k, p in zip(main.truth, main.fitted) if p is None]
+    if missing:
+        t3_txt = t4_txt = t3_md = t4_md = (f"RANSAC found no plane for {', '.join(missing)} "
+                                           f"({main.n_points} points): no table")
+    else:
+        fitted = list(main.fitted)
+        truth_angles = list(pairwise_angles_deg(list(main.truth.values())).values())
+        t3_txt = plane_fit_table(fitted)
+        t4_txt = plane_angle_table(fitted, truth_angles_deg=truth_angles)
+        t3_md = plane_fit_table(fitted, markdown=True)
+        t4_md = plane_angle_table(fitted, truth_angles_deg=truth_angles, markdown=True)
+    cmp_md, cmp = model_comparison(ds, clouds, evals)
+    # figures
+    scans = scans_by_model["refractive"]
+    k = max(range(len(scans)), key=lambda i: len(scans[i].points_L))
+    f = scans[k].frame
+    bl = ds.black_level("left")
+    plot_stripe_pair(ds.image("left", f).astype(float) - bl, ds.image("right", f).astype(float) - bl,
+                     scans[k].uv_L, scans[k].uv_R, out / "stripe_pair.png",
+                     title=f"frame {f}: matched stripe points (refractive model)")
+    plot_error_histograms({m: evals[m].errors_m * 1e3 for m in clouds}, out / "error_hist.png")
+    cloud_png = None
+    try:
+        cloud_png = render_cloud(clouds["refractive"], main.errors_m * 1e3, out / "cloud_error.png")
+    except Exception as e:  # off-screen OpenGL missing: the report still stands
+        (out / "cloud_error.txt").write_text(f"pyvista could not render off-screen: {e}\n")
+    e = main.errors
+    summary = {"settings": settings, "models": cmp,
+               "refractive": {"plane_rms_mm": main.plane_rms_mm(), "angle_error_deg": main.angle_errors_deg,
+                              "rms_vs_truth_mm": e.rms_m * 1e3 if e else None}}
+    md = [f"# Plane accuracy: {ds.scene.name}", "",
+          "Settings: " + ", ".join(f"{k} {v}" for k, v in settings.items()), "",
+          "## Table III: plane fitting (RANSAC + least squares, refractive model)", "", t3_md, "",
+          "## Table IV: angles between planes", "", t4_md, "",
+          "## Camera models against the true surfaces", "",
+          "Planes fitted to the points nearest each true plane. The pinhole models ignore the port "
+          "(in air) or scale the focal length by the water index (the common approximation).", "", cmp_md, "",
+          "![stripe](stripe_pair.png)", "", "![errors](error_hist.png)", ""]
+    if cloud_png:
+        md += ["![cloud](cloud_error.png)", ""]
+    atomic_write_bytes(out / "report.md", "\n".join(md).encode())
+    atomic_write_bytes(out / "tables.txt", (t3_txt + "\n\n" + t4_txt + "\n\n" + cmp_md + "\n").encode())
+    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=1, default=float).encode())
+    return out / "report.md"
