@@ -1,0 +1,223 @@
+"""Stereo triangulation of refracted rays: the paper's Eq. 9 (midpoint of the common perpendicular).
+
+Each pixel is turned into its ray in water by its camera (``backproject``:
+:class:`recon.refraction.RefractiveCamera` gives the ray leaving the outer
+glass face, paper Eq. 5-8; :class:`recon.camera.PinholeCamera` the ray from the
+optical centre). The right ray is moved into the left camera frame L with
+``T_L_R``. Because of noise and calibration error the two rays are in general
+skew; the point returned is the midpoint of their common perpendicular
+(the paper's "common vertical line" ``P_l P_r``), and the length of that
+perpendicular, the *gap*, is returned as a quality measure.
+
+For accuracy studies the same :func:`triangulate` runs with simplified camera
+models, chosen with :func:`camera_model`:
+
+* ``"refractive"``: the camera as given (exact flat-port model);
+* ``"pinhole_air"`` (:func:`pinhole_in_air`): the port is ignored, the air
+  calibration ``K`` is used as if the camera looked straight into water;
+* ``"pinhole_water"`` (:func:`pinhole_water_scaled`): the common
+  approximation of a flat port by a pinhole with focal lengths scaled by the
+  refractive index of water, see its docstring for what it neglects.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from recon.camera import PinholeCamera, as_array_last
+from recon.se3 import check_transform
+
+CameraModel = Literal["refractive", "pinhole_air", "pinhole_water"]
+CAMERA_MODELS: tuple[str, ...] = ("refractive", "pinhole_air", "pinhole_water")
+
+DEFAULT_MIN_ANGLE_RAD = 1e-6
+"""Rays closer to parallel than this give NaN (at 0.3 m baseline the point would be ~300 km away)."""
+
+
+def _pixels(uv, name: str) -> np.ndarray:
+    uv = as_array_last(uv, 2, name)
+    if uv.ndim != 2:
+        raise ValueError(f"{name}: expected shape (N, 2), got {uv.shape}")
+    return uv
+
+
+def _rays(o, d, name: str) -> tuple[np.ndarray, np.ndarray]:
+    o = as_array_last(o, 3, f"{name} origins")
+    d = as_array_last(d, 3, f"{name} dirs")
+    if o.ndim != 2 or o.shape != d.shape:
+        raise ValueError(f"{name}: origins and dirs must both be (N, 3), got {o.shape} and {d.shape}")
+    return o, d
+
+
+def triangulate_rays(o_L, d_L, o_R, d_R, min_angle_rad: float = DEFAULT_MIN_ANGLE_RAD):
+    """Midpoints of the common perpendiculars of ray pairs given in one frame (paper Eq. 9).
+
+    Rays are ``o_L + s d_L`` and ``o_R + t d_R`` with ``s, t >= 0``. With
+    ``w = o_L - o_R`` (the paper's ``i_2``), ``a = d_L.d_L``, ``b = d_L.d_R``,
+    ``c = d_R.d_R``, ``d = d_L.w``, ``e = d_R.w``, the feet of the common
+    perpendicular are at ``s = (b e - c d) / D`` and ``t = (a e - b d) / D``
+    with ``D = a c - b^2``, computed as ``|d_L x d_R|^2`` (no cancellation).
+
+    Parameters
+    ----------
+    o_L, d_L : array_like, shape (N, 3)
+        First rays: origins and directions (need not be unit).
+    o_R, d_R : array_like, shape (N, 3)
+        Second rays, in the same frame as the first.
+    min_angle_rad : float
+        Ray pairs whose angle is below this are treated as parallel.
+
+    Returns
+    -------
+    P : numpy.ndarray, shape (N, 3)
+        Midpoints ``(P_l + P_r) / 2``.
+    gap : numpy.ndarray, shape (N,)
+        ``|P_l - P_r|``, the closest-approach distance of the two rays.
+        Both are NaN for non-finite input, (near-)parallel rays, and where the
+        closest approach lies behind the origin of either ray (``s < 0`` or
+        ``t < 0``: the rays converge on the camera side of the port, so
+        there is no point in the water).
+    """
+    o_L, d_L = _rays(o_L, d_L, "first rays")
+    o_R, d_R = _rays(o_R, d_R, "second rays")
+    if o_L.shape != o_R.shape:
+        raise ValueError(f"first and second rays differ in number: {o_L.shape[0]} vs {o_R.shape[0]}")
+    # Component arrays: contiguous 1-D arithmetic is several times faster than axis sums.
+    lx, ly, lz = d_L.T
+    rx, ry, rz = d_R.T
+    wx, wy, wz = (o_L - o_R).T
+    a = lx * lx + ly * ly + lz * lz
+    c = rx * rx + ry * ry + rz * rz
+    b = lx * rx + ly * ry + lz * rz
+    d = lx * wx + ly * wy + lz * wz
+    e = rx * wx + ry * wy + rz * wz
+    cx = ly * rz - lz * ry
+    cy = lz * rx - lx * rz
+    cz = lx * ry - ly * rx
+    D = cx * cx + cy * cy + cz * cz
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (b * e - c * d) / D
+        t = (a * e - b * d) / D
+        ok = (D > (np.sin(min_angle_rad) ** 2) * (a * c)) & (s >= 0.0) & (t >= 0.0)
+    P_l = o_L + s[:, None] * d_L
+    P_r = o_R + t[:, None] * d_R
+    P = 0.5 * (P_l + P_r)
+    diff = P_l - P_r
+    gap = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    P[~ok] = np.nan
+    gap[~ok] = np.nan
+    return P, gap
+
+
+def triangulate(cam_L, cam_R, T_L_R, uv_L, uv_R, min_angle_rad: float = DEFAULT_MIN_ANGLE_RAD):
+    """3-D points in the left camera frame from corresponding pixels (paper Eq. 9).
+
+    Parameters
+    ----------
+    cam_L, cam_R : camera
+        Anything with ``backproject(uv) -> (origins (N, 3), dirs (N, 3))`` in its
+        own frame: :class:`~recon.refraction.RefractiveCamera`,
+        :class:`~recon.camera.PinholeCamera`, or a model from :func:`camera_model`.
+    T_L_R : array_like, shape (4, 4)
+        Right camera frame -> left camera frame.
+    uv_L, uv_R : array_like, shape (N, 2)
+        Corresponding pixels ``(u, v)`` in the left and right image.
+    min_angle_rad : float
+        Rays closer to parallel than this give NaN.
+
+    Returns
+    -------
+    P_L : numpy.ndarray, shape (N, 3)
+        Midpoints of the common perpendicular of the two water rays, in L, m.
+    gap : numpy.ndarray, shape (N,)
+        Closest-approach distance of the two rays, m (0 for consistent pixels).
+        Rows are NaN for NaN pixels, pixels without a ray (see the camera's
+        ``backproject``), (near-)parallel rays and rays whose closest approach
+        lies behind either ray origin (see :func:`triangulate_rays`).
+
+    Raises
+    ------
+    ValueError
+        If the pixel arrays are not (N, 2) of equal length or ``T_L_R`` is not a rigid transform.
+    """
+    uv_L = _pixels(uv_L, "uv_L")
+    uv_R = _pixels(uv_R, "uv_R")
+    if uv_L.shape != uv_R.shape:
+        raise ValueError(f"uv_L and uv_R must have the same shape (N, 2), got {uv_L.shape} and {uv_R.shape}")
+    T_L_R = check_transform(T_L_R, "T_L_R")
+    o_L, d_L = cam_L.backproject(uv_L)
+    o_R, d_R = cam_R.backproject(uv_R)
+    R = T_L_R[:3, :3]
+    return triangulate_rays(o_L, d_L, _rotate(R, o_R) + T_L_R[:3, 3], _rotate(R, d_R), min_angle_rad)
+
+
+def _rotate(R: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``x @ R.T`` for (N, 3) ``x`` without BLAS: multi-threaded OpenBLAS gemm on (N, 3) x (3, 3)
+    can be 50x slower than this on a busy machine (thread contention), single-threaded it is no faster."""
+    return np.einsum("ij,kj->ik", x, R)
+
+
+# ------------------------------------------------------------------ baselines
+def pinhole_in_air(cam) -> PinholeCamera:
+    """The camera with its port ignored: a pinhole with the same ``K`` (and image size).
+
+    This is what a triangulator that does not know about the water does:
+    rays leave the optical centre straight along ``K^-1 [u, v, 1]``.
+    Points come out roughly ``n_water`` times too close.
+    """
+    return PinholeCamera(cam.K, cam.width, cam.height)
+
+
+def pinhole_water_scaled(cam) -> PinholeCamera:
+    """The usual pinhole approximation of a flat port: ``K' = K diag(n, n, 1)``, centre at the optical centre.
+
+    ``n = n_water / n_air`` of the camera's port: focal lengths (and skew) are
+    multiplied by ``n``, the principal point is kept. It is the paraxial limit
+    of Snell's law, ``tan(theta_air) ~ n tan(theta_water)``, for a port
+    perpendicular to the optical axis. It neglects
+
+    * the non-paraxial part of refraction (errors grow towards the image corners),
+    * the shift of the virtual centre of projection along the axis, by
+      ``d (1 - n_w/n_a) + h (1 - n_w/n_g)`` (a few mm behind the real centre
+      for typical ports; the rays do not meet in one point at all off-axis),
+    * any tilt of the port (``port.normal`` is ignored).
+
+    Raises
+    ------
+    ValueError
+        If ``cam`` has no flat port (e.g. a :class:`~recon.camera.PinholeCamera`).
+    """
+    port = getattr(cam, "port", None)
+    if port is None:
+        raise ValueError(
+            f"pinhole_water_scaled: expected a camera with a flat port (RefractiveCamera), got {type(cam).__name__}"
+        )
+    n = port.n_water / port.n_air
+    return PinholeCamera(np.asarray(cam.K) @ np.diag([n, n, 1.0]), cam.width, cam.height)
+
+
+def camera_model(cam, model: CameraModel):
+    """The camera to pass to :func:`triangulate` for one of the models compared in accuracy studies.
+
+    Parameters
+    ----------
+    cam : RefractiveCamera
+        The (calibrated) camera.
+    model : {"refractive", "pinhole_air", "pinhole_water"}
+        ``"refractive"`` returns ``cam`` itself; ``"pinhole_air"`` is
+        :func:`pinhole_in_air`; ``"pinhole_water"`` is :func:`pinhole_water_scaled`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown model name.
+    """
+    if model == "refractive":
+        return cam
+    if model == "pinhole_air":
+        return pinhole_in_air(cam)
+    if model == "pinhole_water":
+        return pinhole_water_scaled(cam)
+    raise ValueError(f"camera model: expected one of {', '.join(CAMERA_MODELS)}, got {model!r}")
