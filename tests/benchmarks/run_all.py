@@ -8,7 +8,8 @@ import time
 
 import tests.benchmarks as pkg
 
-ORDER = ["bench_refraction", "bench_render", "bench_turbid"]
+ORDER = ["bench_refraction", "bench_triangulate", "bench_centreline", "bench_render", "bench_turbid",
+         "bench_centreline_accuracy"]
 
 
 def main(argv=None) -> int:
