@@ -14,13 +14,13 @@ old file or none, never half of one.
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from bsl.atomic import atomic_write_bytes
 
 from recon.camera import as_array_last
 
@@ -203,19 +203,7 @@ def write_ply(path, points, colors=None, scalars: dict | None = None) -> Path:
 
     if not path.parent.is_dir():
         raise ValueError(f"write_ply: folder {str(path.parent)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    atomic_write_bytes(path, data)
     return path
 
 

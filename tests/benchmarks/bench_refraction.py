@@ -11,15 +11,7 @@ import numpy as np
 
 from recon.camera import intrinsic_matrix
 from recon.refraction import FlatPort, RefractiveCamera
-
-
-def _best_time(fn, repeats: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+from tests.benchmarks.timing import best_time as _best_time
 
 
 def run(n_points: int = 100_000, repeats: int = 5, seed: int = 0) -> dict:

@@ -25,15 +25,7 @@ from recon.se3 import transform_points  # noqa: E402
 from recon.stereo_match import match_stripe  # noqa: E402
 from recon.triangulate import _rotate, triangulate, triangulate_rays  # noqa: E402
 from scenes.loader import RIGS_DIR, load_rig  # noqa: E402
-
-
-def _best_time(fn, repeats: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+from tests.benchmarks.timing import best_time as _best_time  # noqa: E402
 
 
 def _stripe(rig, n_rows: int):
