@@ -110,6 +110,7 @@ def cmd_eval_planes(args) -> int:
     cam = ds.rig.left
     settings = {"resolution": f"{cam.width}x{cam.height}", "spp": ds.scene.render.spp, "frames": ds.n_frames}
     report, evals = reconstruct_and_report(ds, args.out, settings, method=args.method, progress=not args.quiet)
+    print((report.parent / "tables.txt").read_text())
     for ev in evals.values():
         _print_eval(ev)
     print(f"report: {report.resolve()}")

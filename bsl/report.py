@@ -41,6 +41,42 @@ def model_comparison(ds: Dataset, clouds: dict, evals: dict) -> tuple[str, dict]
     return head + "\n" + "\n".join(rows), summary
 
 
+def error_by_position(ds: Dataset, scans_by_model: dict, evals: dict, n_bins: int = 5) -> str:
+    """Markdown tables: RMS error vs truth (mm) of every camera model by range
+    (z in L) and by image position (distance of the left pixel from the
+    principal point)."""
+    cam = ds.rig.left
+    out = []
+    data = {}
+    for model, scans in scans_by_model.items():
+        uv = np.concatenate([s.uv_L for s in scans]) if scans else np.zeros((0, 2))
+        data[model] = (uv, evals[model].errors_m)
+    P = np.concatenate([s.points_L for s in scans_by_model["refractive"]])
+    z_edges = np.linspace(P[:, 2].min(), P[:, 2].max() + 1e-9, n_bins + 1) if len(P) else np.zeros(n_bins + 1)
+    r_max = float(np.hypot(cam.width / 2, cam.height / 2))
+    r_edges = np.linspace(0, r_max, n_bins + 1)
+    for title, edges, key in (("range z [m] (true range of the refractive points)", z_edges, "z"),
+                              ("image position: distance from the principal point [px]", r_edges, "r")):
+        head = "| model | " + " | ".join(f"{a:.2f}-{b:.2f}" if key == "z" else f"{a:.0f}-{b:.0f}"
+                                         for a, b in zip(edges[:-1], edges[1:])) + " |"
+        rows = [f"RMS error vs truth [mm] by {title}", "", head, "|---|" + "---:|" * n_bins]
+        for model, (uv, e) in data.items():
+            if key == "z":
+                # bin every model by the refractive point of the same left pixel (true range)
+                ref_uv = data["refractive"][0]
+                lut = {(round(u, 1), round(v, 1)): z for (u, v), z in zip(ref_uv, P[:, 2])}
+                x = np.array([lut.get((round(u, 1), round(v, 1)), np.nan) for u, v in uv])
+            else:
+                x = np.hypot(uv[:, 0] - cam.K[0, 2], uv[:, 1] - cam.K[1, 2]) if len(uv) else np.zeros(0)
+            cells = []
+            for a, b in zip(edges[:-1], edges[1:]):
+                sel = (x >= a) & (x < b)
+                cells.append(f"{np.sqrt(np.mean(e[sel] ** 2)) * 1e3:.2f}" if sel.sum() >= 5 else "-")
+            rows.append(f"| {model} | " + " | ".join(cells) + " |")
+        out.append("\n".join(rows))
+    return "\n\n".join(out)
+
+
 def write_report(ds: Dataset, out, clouds: dict, evals: dict, scans_by_model: dict, settings: dict) -> Path:
     """Write report.md, tables.txt, figures and summary.json into ``out``."""
     out = Path(out)
@@ -58,6 +94,7 @@ def write_report(ds: Dataset, out, clouds: dict, evals: dict, scans_by_model: di
         t3_md = plane_fit_table(fitted, markdown=True)
         t4_md = plane_angle_table(fitted, truth_angles_deg=truth_angles, markdown=True)
     cmp_md, cmp = model_comparison(ds, clouds, evals)
+    pos_md = error_by_position(ds, scans_by_model, evals)
     # figures
     scans = scans_by_model["refractive"]
     k = max(range(len(scans)), key=lambda i: len(scans[i].points_L))
@@ -83,10 +120,11 @@ def write_report(ds: Dataset, out, clouds: dict, evals: dict, scans_by_model: di
           "## Camera models against the true surfaces", "",
           "Planes fitted to the points nearest each true plane. The pinhole models ignore the port "
           "(in air) or scale the focal length by the water index (the common approximation).", "", cmp_md, "",
+          pos_md, "",
           "![stripe](stripe_pair.png)", "", "![errors](error_hist.png)", ""]
     if cloud_png:
         md += ["![cloud](cloud_error.png)", ""]
     atomic_write_bytes(out / "report.md", "\n".join(md).encode())
-    atomic_write_bytes(out / "tables.txt", (t3_txt + "\n\n" + t4_txt + "\n\n" + cmp_md + "\n").encode())
+    atomic_write_bytes(out / "tables.txt", (t3_txt + "\n\n" + t4_txt + "\n\n" + cmp_md + "\n\n" + pos_md + "\n").encode())
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=1, default=float).encode())
     return out / "report.md"
