@@ -5,104 +5,118 @@ stripe (the rig's vertical laser sheet) the scan lines are image rows and each
 point is ``(u, v)`` with ``v`` the integer row; for a near-horizontal stripe
 they are columns and ``u`` is the integer column. Pixel coordinates follow
 the project convention: ``(u, v)`` = (column, row), the centre of the top-left
-pixel is (0, 0).
+pixel is (0, 0). Below, "line" is a scan line, "column" the position along it.
 
-Pipeline (everything is vectorised over all scan lines; nothing is computed
-on the full image except one pixel-wise minimum and an ``argmax``):
+Pipeline (vectorised over all lines; the only full-image pass is one
+``argmax`` per line, everything else reads a small window per line):
 
-1. **Coarse location.** ``m = min(I[v], I[v + 1])`` (the two-line minimum
-   along the stripe) is computed once; per line ``v`` the coarse column is
-   the ``argmax`` of ``m[v - 1]`` or ``m[v]``, whichever is brighter. An
-   isolated bright pixel ("firefly", a one-line-tall outlier) never survives
-   the minimum, so it cannot capture the line. With several peaks on a line
-   the **brightest** (in raw intensity, after that minimum) is kept; the
-   others are not reported.
-2. **Local window.** Only a small window around the coarse column is read,
-   from the ``median_lines`` neighbouring lines, and a median across those
-   lines (along the stripe) removes fireflies near the stripe. For a straight
-   stripe of any tilt the median keeps the profile symmetric, so it adds no
-   bias.
+1. **Coarse location.** Per line, the brightest pixel, if a neighbouring line
+   supports it (the brighter vertical neighbour rises above the local level,
+   the darker of the pixels 10 px left and right, by at least half as much).
+   Lines whose brightest pixel is unsupported (an isolated bright pixel, a
+   Monte-Carlo "firefly") fall back to the brightest two-line minimum
+   ``min(I[v], max(I[v-1], I[v+1]))``, which a firefly cannot win. With
+   several peaks on a line the **brightest** is kept (in raw intensity, like
+   subtracting a per-line median would); the others are not reported.
+2. **Local window.** A median across ``median_lines`` neighbouring lines
+   (along the stripe) removes fireflies inside the window. For a straight
+   stripe of any tilt the median keeps the profile symmetric: no bias.
 3. **Local background.** A straight line through the medians of two flanks
-   (``background_px`` pixels each, just outside the window) is subtracted.
-   It absorbs the black level and a smooth back-scatter glow, including its
-   slope. If the flanks differ by more than ``max(threshold, fraction *
-   peak)`` one of them is taken to be contaminated (a second stripe) and the
-   smaller one is used as a constant.
-4. **Noise.** ``sigma`` is the MAD of differences between neighbouring raw
-   flank pixels of all lines, ``1.4826 * median(|d|) / sqrt(2)`` (floored at
-   0.5 DN for integer images: quantisation), unless ``noise_sigma`` is given.
-5. **Sub-pixel position**, per method (below), then the rejection rules and
-   a continuity check along the stripe.
+   (``background_px`` pixels each, outside the window) is subtracted. It
+   absorbs the black level and a smooth back-scatter glow, including its
+   slope, so neither needs subtracting beforehand. If a flank pixel lies
+   more than ``threshold`` off that line, or the medians differ by more than
+   ``max(threshold, fraction * peak)``, a flank is taken to be contaminated
+   (the tail of a second stripe) and the lower median is used as a constant.
+4. **Noise.** ``sigma`` per block of 32 lines (shot noise varies, e.g. under
+   a glow): ``1.4826 * median(|d|) / sqrt(2)`` of the differences ``d``
+   between neighbouring raw pixels within a flank, the smaller of the left
+   and right flanks' values (a second stripe inflates one), floored at 0.5
+   DN for integer images (quantisation); or the given ``noise_sigma``.
+5. **Sub-pixel position** per method (below), then the rejection rules.
 
 Grey-level centroid (``method="gray_centroid"``)
     Peak height ``h`` (background-subtracted, at the brightest pixel within
     +-2 px of the coarse column) must exceed ``threshold = max(threshold_sigma
     * sigma, min_height)``. The stripe extent is where the signal stays above
-    ``fraction * h`` on both sides (the crossings are interpolated linearly);
-    if it does not fall below that level within ``half_window_px`` the line is
-    rejected (stripe too wide / glow peak). The centroid is then taken over a
-    window *symmetric about the current estimate*, of half-width ``(left +
-    right crossing distance) / 2 + window_margin_px``, with fractional weights
-    for the pixels cut by the window edges, iterated ``iterations`` times from
-    the mid-point of the crossings. A window cut at the ``fraction`` level
-    itself (the textbook variant) is asymmetric whenever the centre is not on
-    a pixel and biases the result by up to 0.1 px for a 1 px Gaussian; the
-    symmetric window brings that below 0.01 px. ``quality`` is ``h``.
+    ``fraction * h`` on each side (crossings interpolated linearly); if it
+    does not drop below that level within ``half_window_px`` the line is
+    rejected (too wide, or a glow peak). The centroid is then taken over a
+    window *symmetric about the estimate*, starting from the mid-point of the
+    crossings, of half-width ``(left + right crossing distance) / 2 +
+    window_margin_px``, with the two pixels cut by the window edges weighted
+    by their covered fraction, iterated ``iterations`` times. The textbook
+    variant, a window cut at the ``fraction`` level itself, is asymmetric
+    whenever the centre is off a pixel centre and is biased by up to 0.1 px
+    for a 1 px Gaussian (0.05 px RMS over sub-pixel phases); the symmetric
+    window brings this below 0.003 px. ``quality`` is ``h``.
 
 Steger (``method="steger"``)
-    The image is smoothed with Gaussian derivative kernels of scale
-    ``sigma_px`` (sampled continuous kernels, radius ``ceil(4 sigma)``) in a
-    band of ``+-(radius + 2)`` columns around the coarse column, i.e. exactly
-    what ``scipy.ndimage.gaussian_filter(I, sigma, order=...)`` gives at those
-    pixels, on the median-filtered, background-subtracted band. For each of
-    the 5 pixels within +-2 of the coarse column: Hessian ``H`` and gradient
-    ``g``, normal ``n`` = eigenvector of the eigenvalue ``lambda`` of largest
-    magnitude, ``t = -(n . g) / (n^T H n)``. A pixel is a line pixel if
-    ``|t n_x| <= 0.5`` and ``|t n_y| <= 0.5`` (the centre lies in the pixel),
-    ``lambda < -threshold_sigma * sigma * ||k_nn||`` (bright line; ``k_nn``
-    is the second-derivative kernel, so this is a threshold in noise sigmas
-    of the filter response) and the other eigenvalue is at most
-    ``max_eigen_ratio * |lambda|`` (a line, not a blob). Per line the
-    accepted pixel with the largest ``|lambda|`` is kept and its line point
-    ``p + t n`` is moved along the local line direction onto the scan line
-    (``u = c + t / n_x``), so the output has the same form as the centroid.
-    ``steger_iterations`` Newton steps then re-evaluate ``g`` and ``H`` at
-    that sub-pixel position with shifted kernels: one Steger step on a
-    Gaussian profile is off by up to ~0.03 px depending on the sub-pixel
-    phase (the profile is not quadratic), the re-evaluation removes that.
-    ``quality`` is ``|lambda|``. Rule of thumb for the scale: ``sigma_px >=
-    w / sqrt(3)`` for a line of half-width ``w``; any scale works for a
-    Gaussian profile, larger ones average more noise.
+    Gaussian derivatives of scale ``sigma_px`` (sampled continuous kernels,
+    radius ``ceil(4 sigma)``, rows outside the image replicated: what
+    ``scipy.ndimage.gaussian_filter(I, sigma, order=..., mode="nearest")``
+    gives) are computed only in a band of ``+-(radius + 3)`` columns around
+    the coarse column, on the line-median-filtered image, with the flank
+    background removed from the responses. For each pixel ``c`` within +-2
+    of the coarse column: Hessian ``H`` and gradient ``g``, normal ``n`` =
+    eigenvector of the eigenvalue ``lambda`` of largest magnitude, ``t =
+    -(n . g) / (n^T H n)``. ``c`` is a line pixel if ``lambda <
+    -threshold_sigma * sigma * ||k_xx||`` (a bright line, ``||k_xx||`` the
+    norm of the second-derivative kernel, so this is a threshold in noise
+    sigmas of the response), the other eigenvalue is at most
+    ``max_eigen_ratio * |lambda|`` (a line, not a blob), ``n`` is within 45
+    degrees of the scan line, the gradient along the line is small,
+    ``|g . d| <= max_along_gradient * sqrt(|lambda| r0)`` (``d`` the line
+    direction, ``r0`` the smoothed intensity; the ratio is ~0 on a line and
+    ~1 at its end, where positions are off by up to 1 px), and ``|t n_x|,
+    |t n_y| <= 1``. (Steger's
+    ``<= 0.5``, "the centre lies in this pixel", loses ~5 % of lines: one
+    Newton step on a Gaussian profile overshoots, so near a pixel boundary
+    neither pixel qualifies. One point per line is kept anyway.) Per line the
+    line pixel with the largest ``|lambda|`` wins; its line point ``p + t n``
+    is moved along the local line direction onto the scan line, ``u = c + t
+    / n_x``, so the output has the same form as the centroid's. That single
+    step is off by up to ~0.04 px depending on the sub-pixel phase (the
+    profile is not quadratic); with ``steger_refine`` the zero of ``f(u) = n
+    . grad r`` along the line is then found on the cubic Hermite interpolant
+    of ``f`` and ``f' = n_x r_xx + n_y r_xy`` between the two pixels
+    bracketing it (< 0.001 px for the default scale). ``quality`` is
+    ``|lambda|``. Scale: ``sigma_px >= w / sqrt(3)`` for a line of half-width
+    ``w`` (Steger's condition for a bar profile); for a Gaussian profile any
+    scale works, a larger one averages more noise. Points within ~2 sigma_px
+    of the top/bottom image edge or of a stripe end are biased by up to about
+    ``0.6 |slope| sigma_px`` (the smoothing averages along the line; 0.04 px
+    for a slope of 0.07 px/row); the centroid has no such effect.
 
-Rejection rules (both methods; rejected lines produce no point)
-    * peak height (centroid) or ``|lambda|`` (Steger) at or below its threshold;
-    * ``width_px`` outside ``[min_width_px, max_width_px]``; ``width_px`` is the
-      *equivalent width* (area / peak height, ``sqrt(2 pi) sigma`` for a
-      Gaussian profile; for Steger estimated from the smoothed value and
-      ``lambda``). A single hot pixel has width ~1;
-    * the window or band leaves the image;
-    * the point differs by more than ``max_jump_px`` from the median of its
-      4 nearest accepted neighbours along the stripe (``None`` disables);
+Rejection rules (both methods; a rejected line gives no point)
+    * peak height (centroid) or ``-lambda`` (Steger) at or below its threshold;
+    * ``width_px`` outside ``[min_width_px, max_width_px]``. ``width_px`` is the
+      *equivalent width*, area / peak height (``sqrt(2 pi) sigma`` for a
+      Gaussian profile; for Steger from the smoothed value and ``lambda``).
+      A single hot pixel has width ~1;
+    * the window (centroid: ``half_window_px + ceil(window_margin_px) + 3 +
+      background_px`` px; Steger: ``ceil(4 sigma_px) + 3``) would leave the
+      image sideways;
+    * continuity: the point is more than ``max_jump_px`` from the median of
+      itself and its 4 nearest accepted neighbours along the stripe (an
+      isolated wrong pick; ``None`` disables);
     * saturation: a point whose brightest raw pixel is at or above
-      ``saturation_level`` is *flagged* (``Centreline.saturated``), and only
-      dropped with ``reject_saturated=True``. ``saturation_level=None`` means
-      the dtype maximum for integer images and no check for float images
-      (pass ``2**bit_depth - 1`` for a 12-bit sensor stored in 16 bits).
+      ``saturation_level`` is *flagged* (``Centreline.saturated``) and only
+      dropped with ``reject_saturated=True``; a clipped symmetric profile
+      still has the right centre. ``saturation_level=None`` means the dtype
+      maximum for integer images and no check for float images (pass
+      ``2**bit_depth - 1`` for a 12-bit sensor stored in 16 bits).
 
 Scan direction (``axis``)
     ``"rows"``: one point per row (near-vertical stripe); ``"columns"``: one
-    per column. ``None`` compares the gradient energies ``E_u = sum (dI/du)^2``
-    and ``E_v = sum (dI/dv)^2`` of the whole image (forward differences):
-    a stripe is bright across and uniform along itself, so ``E_u >= E_v``
-    means near-vertical -> rows, otherwise columns. Noise, fireflies and a
-    smooth glow contribute equally to both (in expectation), so only the
-    stripe decides. Pass the axis when the rig is known: it is faster and
-    cannot flip at 45 degrees.
+    per column. ``None``: :func:`detect_axis`, which compares the gradient
+    energies across rows and columns (a stripe varies across itself, not
+    along). Pass the axis when the rig is known: it is faster and cannot flip
+    for a stripe near 45 degrees.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from numbers import Integral, Real
@@ -159,6 +173,9 @@ class CentrelineParams:
         Steger scale (px), >= 0.5.
     max_eigen_ratio : float
         Steger: largest accepted ``|lambda_along| / |lambda_across|`` in [0, 1].
+    max_along_gradient : float
+        Steger: largest accepted ``|gradient along the line| / sqrt(|lambda| r0)``
+        (``r0`` the smoothed intensity): ~0 on a line, ~1 at its end.
     steger_refine : bool
         Steger: refine the one-step position (cubic Hermite interpolation of
         ``n . grad r`` between the two pixels bracketing the line).
@@ -172,7 +189,7 @@ class CentrelineParams:
     background_px: int = 3
     fraction: float = 0.2
     window_margin_px: float = 2.0
-    iterations: int = 2
+    iterations: int = 1
     min_width_px: float = 1.2
     max_width_px: float = 12.0
     saturation_level: float | None = None
@@ -180,6 +197,7 @@ class CentrelineParams:
     max_jump_px: float | None = 2.0
     sigma_px: float = 1.5
     max_eigen_ratio: float = 0.5
+    max_along_gradient: float = 0.3
     steger_refine: bool = True
 
     def __post_init__(self) -> None:
@@ -226,6 +244,7 @@ class CentrelineParams:
         real("max_jump_px", 0.0, lo_open=True, optional=True)
         real("sigma_px", 0.5, 20.0)
         real("max_eigen_ratio", 0.0, 1.0)
+        real("max_along_gradient", 0.0, lo_open=True)
         if not isinstance(self.steger_refine, bool):
             raise ValueError(f"CentrelineParams.steger_refine: expected a bool, got {self.steger_refine!r}")
 
@@ -271,6 +290,8 @@ class Centreline:
             object.__setattr__(self, name, arr)
         if self.axis not in _AXES:
             raise ValueError(f"Centreline.axis: expected one of {_AXES}, got {self.axis!r}")
+        if self.method not in _METHODS:
+            raise ValueError(f"Centreline.method: expected one of {_METHODS}, got {self.method!r}")
 
     def __len__(self) -> int:
         return len(self.line_index)
@@ -339,11 +360,12 @@ def _coarse_columns(img: np.ndarray, probe_px: int = 10) -> np.ndarray:
 
     "Supported": the brighter of the two vertical neighbours rises above the
     local level (the darker of the pixels ``probe_px`` to the left and right)
-    by at least half as much as the pixel itself. That holds on a stripe of
-    any slope below 1 px/row and width >= 1 px, and fails for a single-row
-    firefly. Rows whose brightest pixel is not supported fall back to the
-    column of the brightest two-row minimum ``min(I[v], max(I[v-1], I[v+1]))``
-    (computed for those rows only), which a firefly cannot win.
+    by at least half as much as the pixel itself. That holds on a stripe
+    (profile sigma >= ~0.8 px at slopes up to 1 px/row) and fails for a
+    single-row firefly. Rows whose brightest pixel is not supported fall back
+    to the column of the brightest two-row minimum ``min(I[v], max(I[v-1],
+    I[v+1]))`` (computed for those rows only, so narrow or steep stripes are
+    found too, just slower), which a firefly cannot win.
     """
     H, W = img.shape
     a = np.argmax(img, axis=1)
@@ -363,27 +385,35 @@ def _coarse_columns(img: np.ndarray, probe_px: int = 10) -> np.ndarray:
     return a
 
 
-def _band(img: np.ndarray, c0: np.ndarray, half: int, half_rows: int):
-    """Windows ``img[v + j, c0[v] + i]``, ``|j| <= half_rows`` (rows clipped), ``|i| <= half``.
+def _windows(img: np.ndarray, c0: np.ndarray, half: int):
+    """A (H, W - K + 1, K) view of all K-pixel row windows, the clipped start columns, and ``fits``.
 
-    Requires ``W >= 2 half + 1``. A window that would leave the image is
-    shifted inside; ``fits`` is False for those lines.
-
-    Returns
-    -------
-    win : (H, 2 half_rows + 1, 2 half + 1) array in the image dtype
-    fits : (H,) bool
+    Window ``v`` starts at ``c0[v] - half``; one that would leave the image is
+    shifted inside and has ``fits`` False. Requires ``W >= K = 2 half + 1``.
     """
-    from numpy.lib.stride_tricks import sliding_window_view
-
     H, W = img.shape
     K = 2 * half + 1
     start = c0 - half
     fits = (start >= 0) & (start <= W - K)
     start = np.clip(start, 0, W - K)
+    view = np.lib.stride_tricks.as_strided(img, shape=(H, W - K + 1, K),
+                                           strides=(img.strides[0], img.strides[1], img.strides[1]),
+                                           writeable=False)
+    return view, start, fits
+
+
+def _band(img: np.ndarray, c0: np.ndarray, half: int, half_rows: int):
+    """Windows ``img[v + j, c0[v] + i]``, ``|j| <= half_rows`` (rows clipped), ``|i| <= half``.
+
+    Returns
+    -------
+    win : (H, 2 half_rows + 1, 2 half + 1) array in the image dtype
+    fits : (H,) bool, see :func:`_windows`
+    """
+    H = img.shape[0]
+    view, start, fits = _windows(img, c0, half)
     rows = np.clip(np.arange(H)[:, None] + np.arange(-half_rows, half_rows + 1)[None, :], 0, H - 1)
-    win = sliding_window_view(img, K, axis=1)[rows, start[:, None]]
-    return win, fits
+    return view[rows, start[:, None]], fits
 
 
 def _median_lines(win: np.ndarray, n: int) -> np.ndarray:
@@ -415,47 +445,54 @@ def _noise_sigma(raw: np.ndarray, nb: int, is_int: bool, params: CentrelineParam
     """Background noise sigma per line, shape (H,), from the raw flank pixels of (H, K) lines.
 
     ``1.4826 * median(|d|) / sqrt(2)`` over the differences ``d`` between
-    neighbouring pixels inside the flanks, per block of ``_NOISE_BLOCK``
-    lines (shot noise makes it vary across the image, e.g. under a glow),
-    floored at 0.5 for integer images (quantisation).
+    neighbouring pixels inside a flank, per block of ``_NOISE_BLOCK`` lines
+    (shot noise makes it vary across the image, e.g. under a glow); the
+    smaller of the left and the right flank's value (another stripe in one
+    flank inflates it), floored at 0.5 for integer images (quantisation).
     """
     H, K = raw.shape
     if params.noise_sigma is not None:
         return np.full(H, float(params.noise_sigma))
     floor = 0.5 if is_int else 0.0
     n = max(nb, 2)
-    f = raw[:, np.r_[0:n, K - n:K]].astype(np.float64)
-    d = np.abs(np.diff(f, axis=1))
-    d = np.concatenate([d[:, :n - 1], d[:, n:]], axis=1)     # drop the jump from the left to the right flank
     nblk = max(H // _NOISE_BLOCK, 1)
     size = H // nblk                                        # >= _NOISE_BLOCK lines per block (one block if fewer)
-    blocks = d[:nblk * size].reshape(nblk, -1)
-    kth = blocks.shape[1] // 2
-    med = np.partition(blocks, kth, axis=1)[:, kth]
-    sigma = np.maximum(_MAD_TO_SIGMA / math.sqrt(2.0) * med, floor)
+    sigma = np.inf
+    for cols in (slice(0, n), slice(K - n, K)):
+        d = np.abs(np.diff(raw[:nblk * size, cols].astype(np.float64), axis=1)).reshape(nblk, -1)
+        kth = d.shape[1] // 2
+        sigma = np.minimum(sigma, np.partition(d, kth, axis=1)[:, kth])
+    sigma = np.maximum(_MAD_TO_SIGMA / math.sqrt(2.0) * sigma, floor)
     return sigma[np.minimum(np.arange(H) // size, nblk - 1)]
 
 
-def _flank_background(left, right, half: int, nb: int, peak, threshold: float, fraction: float):
-    """Straight-line background ``base + slope * i`` (i: offset from the window centre).
+def _flank_background(left_px, right_px, half: int, peak, threshold, fraction: float):
+    """Straight-line background ``base + slope * i``, ``i`` the offset from the window centre.
 
-    ``left`` / ``right`` are the flank levels, centred at ``-(half - (nb - 1) / 2)``
-    and ``+(half - (nb - 1) / 2)``. Where they differ by more than
-    ``max(threshold, fraction * (peak - min flank))`` the smaller one is used as
-    a constant (one flank is taken to be contaminated by another stripe).
+    ``left_px`` / ``right_px`` (..., nb) are the flank pixels at offsets
+    ``-half .. -half + nb - 1`` and ``half - nb + 1 .. half``. The line goes
+    through the two flank medians. A flank is taken to be contaminated (by
+    another stripe) where a flank pixel is more than ``threshold`` off that
+    line, or the medians differ by more than ``max(threshold, fraction *
+    (peak - lower median))``; the lower median is then used as a constant.
 
     Returns
     -------
-    base, slope : arrays shaped like ``left``
+    base, slope : arrays shaped like ``left_px[..., 0]``
+    contaminated : bool array, same shape
     """
+    nb = left_px.shape[-1]
+    ml, mr = _median_last(left_px), _median_last(right_px)
     span = 2.0 * half - (nb - 1)
-    diff = right - left
-    lo = np.minimum(left, right)
-    limit = np.maximum(threshold, fraction * (peak - lo))
-    contaminated = np.abs(diff) > limit
-    slope = np.where(contaminated, 0.0, diff / span)
-    base = np.where(contaminated, lo, 0.5 * (left + right))
-    return base, slope
+    slope = (mr - ml) / span
+    base = 0.5 * (ml + mr)
+    lo = np.minimum(ml, mr)
+    contaminated = np.abs(mr - ml) > np.maximum(threshold, fraction * (peak - lo))
+    if nb > 1:
+        for k in range(nb):
+            for px, off in ((left_px[..., k], k - half), (right_px[..., k], half - nb + 1 + k)):
+                contaminated |= np.abs(px - (base + slope * off)) > threshold
+    return np.where(contaminated, lo, base), np.where(contaminated, 0.0, slope), contaminated
 
 
 def _continuity(u: np.ndarray, max_jump: float | None) -> np.ndarray:
@@ -463,7 +500,7 @@ def _continuity(u: np.ndarray, max_jump: float | None) -> np.ndarray:
     n = len(u)
     if max_jump is None or n < 3:
         return np.ones(n, bool)
-    q = np.pad(u, 2, mode="reflect")
+    q = np.concatenate([u[2:0:-1], u, u[-2:-4:-1]])          # reflect 2 at each end
     a, b, c, d, e = q[:-4], q[1:-3], q[3:-1], q[4:], q[2:-2]
     # median of 5 = median3(e, max(min(a, b), min(c, d)), min(max(a, b), max(c, d)))
     f = np.maximum(np.minimum(a, b), np.minimum(c, d))
@@ -477,14 +514,6 @@ def _max_columns(a: np.ndarray, start: int, stop: int) -> np.ndarray:
     out = a[:, start].copy()
     for k in range(start + 1, stop):
         np.maximum(out, a[:, k], out=out)
-    return out
-
-
-@functools.lru_cache(maxsize=8)
-def _lower_ones(n: int) -> np.ndarray:
-    """(n + 1, n) matrix with ones strictly below the diagonal: row i sums the first i entries."""
-    out = np.tril(np.ones((n + 1, n)), -1)
-    out.flags.writeable = False
     return out
 
 
@@ -508,11 +537,19 @@ def _gray_centroid(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     if W < K:
         return None
     hm = p.median_lines // 2
-    win, ok = _band(img, c0, half, hm)                     # (H, 2hm+1, K)
-    c_ref = np.clip(c0, half, W - 1 - half)
-    raw = win[:, hm]                                       # the line's own raw pixels (H, K)
-    y = np.ascontiguousarray(_median_lines(win, p.median_lines)[:, 0].T, dtype=np.float64)   # (K, H)
+    view, start, ok = _windows(img, c0, half)
     lines = np.arange(H)
+    raw = view[lines, start]                               # the line's own raw pixels (H, K)
+    if hm == 0:
+        y = raw
+    elif hm == 1:
+        a, b = view[np.maximum(lines - 1, 0), start], view[np.minimum(lines + 1, H - 1), start]
+        y = np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), raw))
+    else:
+        y = _median_lines(view[np.clip(lines[:, None] + np.arange(-hm, hm + 1), 0, H - 1), start[:, None]],
+                          p.median_lines)[:, 0]
+    y = np.ascontiguousarray(y.T, dtype=np.float64)       # (K, H)
+    c_ref = np.clip(c0, half, W - 1 - half)
     sigma = _noise_sigma(raw, nb, np.issubdtype(img.dtype, np.integer), p)
     threshold = np.maximum(p.threshold_sigma * sigma, p.min_height)                # (H,)
 
@@ -521,8 +558,7 @@ def _gray_centroid(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     x = np.arange(-Rw, Rw + 1, dtype=np.float64)           # offsets from the peak pixel
     seg = y.ravel().take((k1 - Rw)[None, :] * H + (np.arange(L) * H)[:, None] + lines[None, :])   # (L, H)
     # local background: straight line through the flank medians, evaluated on the segment
-    base, slope = _flank_background(_median_last(y[:nb].T), _median_last(y[K - nb:].T), half, nb,
-                                    seg[Rw], threshold, p.fraction)
+    base, slope, _ = _flank_background(y[:nb].T, y[K - nb:].T, half, seg[Rw], threshold, p.fraction)
     seg -= base + slope * (k1 - half)
     seg -= x[:, None] * slope
     h = seg[Rw].copy()
@@ -544,30 +580,21 @@ def _gray_centroid(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     ok &= found[:H] & found[H:]
 
     # centroid over a window symmetric about the estimate, pixels cut by its edges weighted by the
-    # covered fraction; iterated. Cumulative sums give area and moment of any window in O(1).
-    # (np.cumsum along a short axis is slow; a strictly lower-triangular matmul is not)
-    cum = _lower_ones(L) @ np.concatenate([seg, seg * x[:, None]], axis=1)      # (L + 1, 2H)
-    c_area, c_mom, seg_flat = cum[:, :H].ravel(), cum[:, H:].ravel(), seg.ravel()
-
-    def cumulative(pos):
-        """Area and moment of the segment left of ``pos`` (offset from the peak pixel)."""
-        i = np.clip(np.floor(pos + 0.5).astype(np.int64) + Rw, 0, L - 1)
-        f = np.clip(pos + 0.5 - (i - Rw), 0.0, 1.0)
-        flat = i * H + lines
-        yi = seg_flat[flat] * f
-        return c_area[flat] + yi, c_mom[flat] + yi * (i - Rw)
-
-    m = 0.5 * (dr - dl)
+    # covered fraction, iterated
+    m = m0 = 0.5 * (dr - dl)
     hw = 0.5 * (dl + dr) + p.window_margin_px
+    xc = x[:, None]
     area = np.zeros(H)
     for _ in range(p.iterations):
-        a_lo, m_lo = cumulative(m - hw)
-        a_hi, m_hi = cumulative(m + hw)
-        area = a_hi - a_lo
+        w = np.minimum(xc + 0.5, m + hw)
+        w -= np.maximum(xc - 0.5, m - hw)
+        np.clip(w, 0.0, 1.0, out=w)
+        w *= seg
+        area = w.sum(axis=0)
         good = area > 0
-        m = np.where(good, (m_hi - m_lo) / np.where(good, area, 1.0), m)
+        m = np.where(good, (x @ w) / np.where(good, area, 1.0), m)
         ok &= good
-    ok &= (m - hw >= -Rw - 0.5) & (m + hw <= Rw + 0.5) & (np.abs(m) <= 1.0)
+    ok &= (m - hw >= -Rw - 0.5) & (m + hw <= Rw + 0.5) & (np.abs(m - m0) <= 1.0)
     width = np.divide(area, h, out=np.zeros_like(area), where=h > 0)
     peak_pix = _max_columns(raw, half - S, half + S + 1)
     return c_ref + (k1 - half) + m, h, width, peak_pix, ok
@@ -602,6 +629,26 @@ def _hessian_eig(rx, ry, rxx, rxy, ryy):
     return nx * sign, ny * sign, big, other
 
 
+def _odd_extension(P: np.ndarray, r: int) -> None:
+    """Replace rows beyond the top/bottom image edge in (H, 2r+1, K) patches, in place.
+
+    Row ``v + j`` outside the image becomes ``2 I[edge] - I[mirror]`` (odd
+    reflection about the edge row) instead of a copy of the edge row: a
+    straight line of any slope then continues straight to first order, and
+    at the edge row itself the smoothed gradient across the line is exactly
+    that of the unbroken line.
+    """
+    H = P.shape[0]
+    if H <= 2 * r + 1 or r == 0:
+        return
+    v, j = np.meshgrid(np.arange(r), np.arange(-r, 0), indexing="ij")
+    top = j < -v                                            # row v + j < 0
+    v, j = v[top], j[top]
+    P[v, j + r] = 2.0 * P[v, r - v] - P[v, r - 2 * v - j]
+    vb = H - 1 - v                                          # mirrored: row vb - j > H - 1
+    P[vb, r - j] = 2.0 * P[vb, r + v] - P[vb, r + 2 * v + j]
+
+
 def _steger(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     H, W = img.shape
     sigma_f = float(p.sigma_px)
@@ -617,6 +664,7 @@ def _steger(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     c_ref = np.clip(c0, half, W - 1 - half)
     raw = win[:, r + hm]
     P = _median_lines(win, p.median_lines).astype(np.float32)          # (H, 2r+1, K)
+    _odd_extension(P, r)
     idx = np.arange(K, dtype=np.float64) - half
     rows = np.arange(H)
     sigma_n = _noise_sigma(raw, nb, np.issubdtype(img.dtype, np.integer), p)
@@ -633,22 +681,21 @@ def _steger(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
 
     # local straight-line background per smoothed line from the band flanks; being linear, it is
     # removed from the filter responses: (base + slope * i) filtered = base * sum(k) + slope * (k . i)
-    left0, right0 = _median_last(S0[:, :nb]), _median_last(S0[:, K - nb:])
     peak0 = _max_columns(S0, half - S, half + S + 1)
-    contaminated = np.abs(right0 - left0) > np.maximum(threshold_h, p.fraction * (peak0 - np.minimum(left0, right0)))
-    use_right = right0 < left0
+    b0, s0, contaminated = _flank_background(S0[:, :nb], S0[:, K - nb:], half, peak0, threshold_h, p.fraction)
+    use_right = _median_last(S0[:, K - nb:]) < _median_last(S0[:, :nb])      # the lower flank of S0
     span = 2.0 * half - (nb - 1)
 
-    def response(Sd, kd, left=None, right=None):
+    def response(Sd, kd, base=None, slope=None):
         """Sd filtered with kd at the offsets, minus the filtered background, (H, 2E+1)."""
-        if left is None:
+        if base is None:                                    # S1, S2: same flanks, same decision as S0
             left, right = _median_last(Sd[:, :nb]), _median_last(Sd[:, K - nb:])
-        slope = np.where(contaminated, 0.0, (right - left) / span)
-        base = np.where(contaminated, np.where(use_right, right, left), 0.5 * (left + right))
+            slope = np.where(contaminated, 0.0, (right - left) / span)
+            base = np.where(contaminated, np.where(use_right, right, left), 0.5 * (left + right))
         return Sd @ kd.T - np.stack([base, slope], axis=1) @ np.stack([kd.sum(axis=1), kd @ idx])
 
-    r0_all = response(S0, gx[0], left0, right0)
-    rx, rxx = response(S0, gx[1], left0, right0), response(S0, gx[2], left0, right0)
+    r0_all = response(S0, gx[0], b0, s0)
+    rx, rxx = response(S0, gx[1], b0, s0), response(S0, gx[2], b0, s0)
     ry, rxy = response(S1, gx[0]), response(S1, gx[1])
     ryy = response(S2, gx[0])
     threshold = threshold_h * float(np.sqrt(np.sum(gx[2][E] ** 2) * np.sum(Gy[0] ** 2)))  # x ||k_xx (x) k_0||
@@ -662,9 +709,14 @@ def _steger(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     best = np.argmax(np.where(line_px, -lam, -np.inf), axis=1)
     ok &= line_px[rows, best]
     nxb, nyb, lam_b = nx[rows, best], ny[rows, best], lam[rows, best]
+    kb = best + (E - S)                                      # column of the best pixel in the response arrays
+    # stripe end: the gradient along the line, relative to sqrt(|lambda| r0) (~ r0 / s for a line of
+    # smoothed width s), is ~0 on a line and ~1 at its end
+    along = np.abs(nxb * ry[rows, kb] - nyb * rx[rows, kb])
+    curv = -lam_b * r0_all[rows, kb]
+    ok &= (curv > 0) & (along <= p.max_along_gradient * np.sqrt(np.maximum(curv, 0.0)))
     # the line point p + t n, moved along the line onto the scan line: u = c + t / n_x
     step = np.where(ok, t[rows, best] / nxb, 0.0)
-    kb = best + (E - S)                                      # column of the best pixel in the response arrays
     u_rel = e_off[kb] + step
     # sub-pixel refinement: f(u) = n . grad r along the scan line, cubic Hermite between the two
     # pixels bracketing the line (values f and f' = n_x r_xx + n_y r_xy at both), Newton on it

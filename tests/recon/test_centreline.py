@@ -1,0 +1,444 @@
+"""Laser centreline extraction against analytic stripes.
+
+The synthetic stripes are rendered per scan line by integrating a Gaussian
+profile over each pixel (erf differences), so the true centre of every line
+is exactly ``u(v) = u0 + a (v - v_mid) + b (v - v_mid)^2``. "Moderate noise"
+below: amplitude 1000 DN (continuous peak), black level 32 DN, Poisson
+electrons at 1 DN/e- plus 5 DN read noise, quantised to uint16: a peak SNR
+of about 1000 / sqrt(1000 + 25) = 31.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+from scipy.special import erf
+
+from recon.centreline import Centreline, CentrelineParams, detect_axis, extract_centreline
+
+METHODS = ("gray_centroid", "steger")
+H, W = 400, 512
+BLACK = 32
+
+
+def stripe(n_lines, n_across, u0, a=0.0, b=0.0, sigma=1.2, amp=1000.0):
+    """Pixel-integrated Gaussian stripe, one profile per line: (signal (n_lines, n_across), true centres)."""
+    v = np.arange(n_lines, dtype=np.float64)
+    vm = 0.5 * (n_lines - 1)
+    u = u0 + a * (v - vm) + b * (v - vm) ** 2
+    k = np.arange(n_across, dtype=np.float64)
+    s = np.sqrt(2.0) * sigma
+    img = amp * sigma * np.sqrt(np.pi / 2) * (erf((k[None] + 0.5 - u[:, None]) / s)
+                                              - erf((k[None] - 0.5 - u[:, None]) / s))
+    return img, u
+
+
+def expose(signal, rng, black=BLACK, gain=1.0, read=5.0, max_dn=65535):
+    """Poisson + read noise, black level, rounding and clipping to uint16 DN."""
+    e = rng.poisson(np.clip(signal, 0.0, None) / gain)
+    dn = black + gain * e + rng.normal(0.0, read, signal.shape)
+    return np.clip(np.rint(dn), 0, max_dn).astype(np.uint16)
+
+
+def glow(shape, centre_uv, sigma_px, amp):
+    vv, uu = np.mgrid[0:shape[0], 0:shape[1]]
+    return amp * np.exp(-((uu - centre_uv[0]) ** 2 + (vv - centre_uv[1]) ** 2) / (2.0 * sigma_px ** 2))
+
+
+def errors(cl, u_true):
+    """Point minus truth along the scan line, for a row-scanned centreline."""
+    return cl.uv[:, 0] - u_true[cl.line_index]
+
+
+def rms(e):
+    return float(np.sqrt(np.mean(np.square(e))))
+
+
+@pytest.fixture
+def tilted():
+    """Slightly tilted and curved stripe, noise-free signal and truth."""
+    return stripe(H, W, u0=250.3, a=0.07, b=4e-5, sigma=1.2)
+
+
+# ----------------------------------------------------------------------------- smoke
+
+class TestSmoke:
+    @pytest.mark.parametrize("method", METHODS)
+    def test_finds_a_stripe(self, method, tilted):
+        img = expose(tilted[0], np.random.default_rng(0))
+        cl = extract_centreline(img, method=method, axis="rows")
+        assert isinstance(cl, Centreline)
+        assert cl.method == method and cl.axis == "rows"
+        assert len(cl) == H
+
+    def test_defaults(self, tilted):
+        img = expose(tilted[0], np.random.default_rng(0))
+        cl = extract_centreline(img)
+        assert cl.method == "gray_centroid" and cl.axis == "rows"
+        assert len(cl) == H
+
+    def test_params_frozen(self):
+        p = CentrelineParams()
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            p.fraction = 0.5
+        assert dataclasses.replace(p, fraction=0.3).fraction == 0.3
+
+
+# ----------------------------------------------------------------------------- shapes
+
+class TestShapes:
+    @pytest.mark.parametrize("method", METHODS)
+    def test_fields(self, method, tilted):
+        img = expose(tilted[0], np.random.default_rng(1))
+        cl = extract_centreline(img, method=method, axis="rows")
+        n = len(cl)
+        assert cl.uv.shape == (n, 2) and cl.uv.dtype == np.float64
+        for name in ("quality", "width_px"):
+            arr = getattr(cl, name)
+            assert arr.shape == (n,) and arr.dtype == np.float64
+            assert np.all(arr > 0)
+        assert cl.line_index.shape == (n,) and cl.line_index.dtype == np.int64
+        assert cl.saturated.shape == (n,) and cl.saturated.dtype == bool
+        # one point per scan line, in line order, on the line itself
+        assert np.all(np.diff(cl.line_index) > 0)
+        np.testing.assert_array_equal(cl.uv[:, 1], cl.line_index)
+
+    def test_read_only(self, tilted):
+        cl = extract_centreline(expose(tilted[0], np.random.default_rng(1)), axis="rows")
+        with pytest.raises(ValueError):
+            cl.uv[0, 0] = 1.0
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            cl.uv = np.zeros((0, 2))
+
+    def test_empty(self):
+        cl = Centreline.empty()
+        assert len(cl) == 0 and cl.uv.shape == (0, 2) and cl.line_index.dtype == np.int64
+
+    @pytest.mark.parametrize("method", METHODS)
+    @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int32, np.int64, np.float32, np.float64])
+    def test_dtypes(self, method, dtype):
+        signal, u = stripe(120, 200, u0=100.4, a=0.05, sigma=1.3, amp=150.0)
+        img = (signal + 20.0).round().astype(dtype)
+        cl = extract_centreline(img, method=method, axis="rows")
+        assert len(cl) == 120
+        assert rms(errors(cl, u)) < 0.03          # rounding to integers is the only noise
+
+    @pytest.mark.parametrize("method", METHODS)
+    @pytest.mark.parametrize("shape", [(0, 0), (0, 10), (1, 1), (1, 60), (60, 1), (5, 5), (3, 40), (60, 12)])
+    def test_tiny_images(self, method, shape):
+        rng = np.random.default_rng(2)
+        img = rng.integers(0, 1000, shape).astype(np.uint16)
+        cl = extract_centreline(img, method=method)
+        assert cl.uv.shape == (len(cl), 2)
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_non_contiguous_input(self, method, tilted):
+        img = expose(tilted[0], np.random.default_rng(3))
+        big = np.zeros((H, 2 * W), np.uint16)
+        big[:, ::2] = img
+        a = extract_centreline(img, method=method, axis="rows")
+        b = extract_centreline(big[:, ::2], method=method, axis="rows")
+        np.testing.assert_array_equal(a.uv, b.uv)
+
+
+# ----------------------------------------------------------------------------- exceptions
+
+class TestExceptions:
+    def test_nan(self, tilted):
+        img = tilted[0].copy()
+        img[10, 20] = np.nan
+        with pytest.raises(ValueError, match="NaN"):
+            extract_centreline(img)
+
+    def test_inf(self, tilted):
+        img = tilted[0].astype(np.float32)
+        img[10, 20] = np.inf
+        with pytest.raises(ValueError, match="inf"):
+            extract_centreline(img, method="steger")
+
+    @pytest.mark.parametrize("shape", [(10,), (4, 10, 10), ()])
+    def test_ndim(self, shape):
+        with pytest.raises(ValueError, match="2-D"):
+            extract_centreline(np.zeros(shape))
+
+    @pytest.mark.parametrize("img", [np.zeros((10, 10), bool), np.zeros((10, 10), complex),
+                                     np.array([["a"] * 3] * 3)])
+    def test_dtype(self, img):
+        with pytest.raises(ValueError, match="dtype"):
+            extract_centreline(img)
+
+    def test_method_axis_params(self):
+        img = np.zeros((20, 20))
+        with pytest.raises(ValueError, match="method"):
+            extract_centreline(img, method="centroid")
+        with pytest.raises(ValueError, match="axis"):
+            extract_centreline(img, axis=0)
+        with pytest.raises(ValueError, match="params"):
+            extract_centreline(img, params={"fraction": 0.2})
+
+    @pytest.mark.parametrize("kwargs, match", [
+        ({"fraction": 1.0}, "fraction"),
+        ({"fraction": 0.0}, "fraction"),
+        ({"median_lines": 2}, "median_lines"),
+        ({"median_lines": 0}, "median_lines"),
+        ({"half_window_px": 1}, "half_window_px"),
+        ({"half_window_px": 4.5}, "half_window_px"),
+        ({"sigma_px": 0.1}, "sigma_px"),
+        ({"threshold_sigma": -1.0}, "threshold_sigma"),
+        ({"noise_sigma": float("nan")}, "noise_sigma"),
+        ({"min_width_px": 5.0, "max_width_px": 2.0}, "max_width_px"),
+        ({"max_jump_px": 0.0}, "max_jump_px"),
+        ({"max_eigen_ratio": 1.5}, "max_eigen_ratio"),
+        ({"reject_saturated": 1}, "reject_saturated"),
+        ({"iterations": True}, "iterations"),
+    ])
+    def test_bad_params(self, kwargs, match):
+        with pytest.raises(ValueError, match=match):
+            CentrelineParams(**kwargs)
+
+
+# ----------------------------------------------------------------------------- no stripe
+
+class TestNoStripe:
+    @pytest.mark.parametrize("method", METHODS)
+    def test_noise_and_glow_only(self, method):
+        rng = np.random.default_rng(4)
+        img = expose(glow((H, W), (260, 180), 120.0, 300.0), rng)
+        assert len(extract_centreline(img, method=method, axis="rows")) == 0
+        assert len(extract_centreline(img, method=method)) == 0
+
+    @pytest.mark.parametrize("method", METHODS)
+    @pytest.mark.parametrize("dtype", [np.uint16, np.float64])
+    def test_all_zero_and_constant(self, method, dtype):
+        for value in (0, 500):
+            cl = extract_centreline(np.full((64, 80), value, dtype), method=method)
+            assert len(cl) == 0
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_fireflies_only(self, method):
+        rng = np.random.default_rng(5)
+        signal = np.zeros((H, W))
+        signal[rng.integers(0, H, 300), rng.integers(0, W, 300)] = 5000.0
+        cl = extract_centreline(expose(signal, rng), method=method, axis="rows")
+        assert len(cl) == 0
+
+
+# ----------------------------------------------------------------------------- accuracy
+
+class TestAccuracy:
+    @pytest.mark.parametrize("method", METHODS)
+    @pytest.mark.parametrize("sigma", [1.0, 1.2, 1.5])
+    def test_noise_free_bias(self, method, sigma):
+        signal, u = stripe(H, W, u0=250.3, a=0.07, b=4e-5, sigma=sigma)
+        cl = extract_centreline(signal + BLACK, method=method, axis="rows")
+        assert len(cl) == H
+        e = errors(cl, u)
+        assert abs(e.mean()) < 0.001
+        # centroid: symmetric window, phase error < 0.003 px; Steger (refined): < 0.001 px in the
+        # interior, the top/bottom rows (odd reflection beyond the edge) ~0.001 px at this slope
+        assert np.abs(e).max() < 0.005
+
+    @pytest.mark.parametrize("method", METHODS)
+    @pytest.mark.parametrize("sigma", [1.0, 1.5])
+    def test_moderate_noise(self, method, sigma):
+        signal, u = stripe(H, W, u0=250.3, a=0.07, b=4e-5, sigma=sigma)
+        cl = extract_centreline(expose(signal, np.random.default_rng(6)), method=method, axis="rows")
+        assert len(cl) == H
+        e = errors(cl, u)
+        assert rms(e) <= 0.05
+        assert abs(e.mean()) < 0.01
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_steep_stripe(self, method):
+        # 30 degrees from vertical: still scanned by rows
+        signal, u = stripe(H, W, u0=256.0, a=np.tan(np.radians(30.0)), sigma=1.2)
+        cl = extract_centreline(expose(signal, np.random.default_rng(7)), method=method)
+        assert cl.axis == "rows"
+        assert len(cl) >= H - 2
+        assert rms(errors(cl, u)) <= 0.05
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_horizontal_auto_axis(self, method):
+        signal, v = stripe(W, H, u0=200.7, a=-0.06, b=3e-5, sigma=1.3)   # one profile per column
+        img = expose(signal.T, np.random.default_rng(8))                  # (H, W), near-horizontal
+        assert detect_axis(img) == "columns"
+        cl = extract_centreline(img, method=method)
+        assert cl.axis == "columns"
+        assert len(cl) == W
+        np.testing.assert_array_equal(cl.uv[:, 0], cl.line_index)
+        e = cl.uv[:, 1] - v[cl.line_index]
+        assert rms(e) <= 0.05
+
+    def test_detect_axis(self, tilted):
+        assert detect_axis(expose(tilted[0], np.random.default_rng(9))) == "rows"
+        assert detect_axis(expose(tilted[0].T, np.random.default_rng(9))) == "columns"
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_glow_fireflies_second_stripe(self, method):
+        rng = np.random.default_rng(10)
+        main, u = stripe(H, W, u0=250.3, a=0.07, b=4e-5, sigma=1.2, amp=1000.0)
+        weak, _ = stripe(H, W, u0=275.0, a=0.07, b=4e-5, sigma=1.5, amp=400.0)
+        background = glow((H, W), (262, 150), 100.0, 300.0)           # 30 % of the stripe, slope ~2 DN/px
+        img = expose(main + weak + background, rng).astype(np.int64)
+        # isolated fireflies (no two on neighbouring rows): half anywhere, half within 4 px of the stripe
+        rows = rng.choice(np.arange(0, H, 3), 120, replace=False)
+        cols = np.where(np.arange(120) < 60, rng.integers(0, W, 120),
+                        np.round(u[rows]).astype(int) + rng.integers(-4, 5, 120))
+        img[rows, cols] += 5000
+        img = np.clip(img, 0, 65535).astype(np.uint16)
+        cl = extract_centreline(img, method=method, axis="rows")
+        assert len(cl) >= H - 2
+        e = errors(cl, u)
+        assert np.abs(e).max() < 0.2                                  # never the weak stripe or a firefly
+        assert rms(e) <= 0.05
+        assert abs(e.mean()) < 0.01
+
+    @pytest.mark.parametrize("method", METHODS)
+    @pytest.mark.parametrize("offset", [10.0, 17.0, 25.0])
+    def test_second_stripe_in_the_flank(self, method, offset):
+        # a weaker parallel stripe where the local background is sampled (centroid flanks at
+        # +-14..16 px, Steger at +-7..9 px): detected as contamination, not taken for a slope
+        main, u = stripe(H, W, u0=250.3, a=0.07, b=4e-5, sigma=1.2, amp=1000.0)
+        weak, _ = stripe(H, W, u0=250.3 + offset, a=0.07, b=4e-5, sigma=1.5, amp=400.0)
+        cl = extract_centreline(expose(main + weak, np.random.default_rng(16)), method=method, axis="rows")
+        assert len(cl) == H
+        e = errors(cl, u)
+        assert rms(e) <= 0.05 and np.abs(e).max() < 0.15
+
+    @pytest.mark.parametrize("method", METHODS)
+    @pytest.mark.parametrize("median_lines", [1, 5])
+    def test_median_lines(self, method, median_lines, tilted):
+        img = expose(tilted[0], np.random.default_rng(17))
+        cl = extract_centreline(img, method=method, params=CentrelineParams(median_lines=median_lines),
+                                axis="rows")
+        assert len(cl) == H
+        assert rms(errors(cl, tilted[1])) <= 0.05
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_glow_slope_is_removed(self, method):
+        # a steep glow flank through the stripe: a straight-line local background removes it
+        main, u = stripe(H, W, u0=250.3, a=0.07, sigma=1.2, amp=1000.0)
+        background = glow((H, W), (330, 200), 60.0, 300.0)            # up to ~3 DN/px at the stripe
+        cl = extract_centreline(main + background + BLACK, method=method, axis="rows")
+        assert len(cl) == H
+        assert np.abs(errors(cl, u)).max() < 0.005
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_partial_stripe(self, method):
+        signal, u = stripe(H, W, u0=250.3, a=0.07, sigma=1.2)
+        signal[:100] = 0.0
+        signal[300:] = 0.0
+        cl = extract_centreline(expose(signal, np.random.default_rng(11)), method=method, axis="rows")
+        assert cl.line_index.min() >= 100 and cl.line_index.max() <= 299
+        # Steger drops the last ~2 rows at each end (gradient along the line)
+        assert len(cl) >= (198 if method == "gray_centroid" else 194)
+        assert rms(errors(cl, u)) <= 0.05
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_fading_stripe_weak_rows_rejected(self, method):
+        rng = np.random.default_rng(12)
+        signal, u = stripe(H, W, u0=250.3, a=0.07, sigma=1.2)
+        amp = np.linspace(300.0, 0.0, H)                             # peak SNR 60 down to 0 (read noise 5 DN)
+        img = expose(signal * (amp / 1000.0)[:, None], rng)
+        cl = extract_centreline(img, method=method, axis="rows")
+        # rows with the stripe peak below ~2 noise sigma never give a point, strong rows always do
+        assert not np.any(amp[cl.line_index] < 10.0)
+        strong = np.isin(cl.line_index, np.flatnonzero(amp > 80.0))
+        assert strong.sum() == np.count_nonzero(amp > 80.0)
+        # (position noise grows as 1 / amplitude: ~0.02 px at 1000 DN, ~0.1 px at 150 DN)
+        assert np.abs(errors(cl, u)[strong]).max() < 0.5
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_continuity_drops_a_jump(self, method):
+        # two rows without the main stripe but with a second stripe 30 px away
+        main, u = stripe(H, W, u0=250.3, a=0.07, sigma=1.2)
+        other, u_other = stripe(H, W, u0=280.3, a=0.07, sigma=1.2, amp=500.0)
+        jump = np.isin(np.arange(H), [200, 201])
+        main[jump] = 0.0
+        other[~jump] = 0.0
+        img = main + other + BLACK
+        cl = extract_centreline(img, method=method, axis="rows")
+        assert not np.any(np.isin([200, 201], cl.line_index))
+        assert len(cl) == H - 2 if method == "gray_centroid" else len(cl) >= H - 8   # Steger: stripe ends
+        cl = extract_centreline(img, method=method, params=CentrelineParams(max_jump_px=None), axis="rows")
+        at = np.isin(cl.line_index, [200, 201])
+        if method == "steger":
+            assert at.sum() == 0          # a 2-row segment is a blob at scale 1.5 px, not a line
+        else:
+            assert at.sum() == 2
+            np.testing.assert_allclose(cl.uv[at, 0], u_other[[200, 201]], atol=0.05)
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_saturation_flagged(self, method):
+        signal, u = stripe(H, W, u0=250.3, a=0.07, sigma=1.5, amp=8000.0)
+        img = expose(signal, np.random.default_rng(13), max_dn=4095)          # 12-bit sensor, clipped
+        p = CentrelineParams(saturation_level=4095)
+        cl = extract_centreline(img, method=method, params=p, axis="rows")
+        assert len(cl) == H and cl.saturated.all()
+        assert rms(errors(cl, u)) <= 0.05                                      # a symmetric plateau
+        cl = extract_centreline(img, method=method, params=dataclasses.replace(p, reject_saturated=True),
+                                axis="rows")
+        assert len(cl) == 0
+        # the dtype maximum is the default level: nothing is flagged below it
+        assert not extract_centreline(img, method=method, axis="rows").saturated.any()
+
+    def test_wide_stripe_steger_scale(self):
+        # half-width ~ 3 px: sigma >= w / sqrt(3) ~ 1.7 px
+        signal, u = stripe(H, W, u0=250.3, a=0.07, sigma=2.5)
+        img = expose(signal, np.random.default_rng(14))
+        cl = extract_centreline(img, method="steger", params=CentrelineParams(sigma_px=2.0), axis="rows")
+        assert len(cl) == H
+        assert rms(errors(cl, u)) <= 0.05
+        cl = extract_centreline(img, method="gray_centroid", axis="rows")
+        assert len(cl) == H
+        assert rms(errors(cl, u)) <= 0.05
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_width(self, method):
+        for sigma in (1.0, 2.0):
+            signal, _ = stripe(H, W, u0=250.3, a=0.07, sigma=sigma)
+            cl = extract_centreline(signal + BLACK, method=method, axis="rows")
+            # equivalent width of a Gaussian: sqrt(2 pi) sigma (pixel integration adds ~1/12 px^2)
+            expected = np.sqrt(2 * np.pi * (sigma ** 2 + 1 / 12))
+            assert np.median(cl.width_px) == pytest.approx(expected, rel=0.05)
+
+    def test_steger_matches_full_image_scipy(self):
+        """The band Hessian equals scipy's full-image Gaussian derivatives (plain Steger, no refinement).
+
+        Away from the top/bottom edge: beyond it the extractor continues rows by odd reflection."""
+        sigma = 1.5
+        signal, u = stripe(H, W, u0=250.3, a=0.2, b=1e-4, sigma=1.2)
+        p = CentrelineParams(sigma_px=sigma, median_lines=1, steger_refine=False)
+        cl = extract_centreline(signal, method="steger", params=p, axis="rows")
+        d = {o: gaussian_filter(signal, sigma, order=o, mode="nearest", truncate=4.0)
+             for o in [(0, 1), (1, 0), (0, 2), (1, 1), (2, 0)]}            # (row, column) orders
+        v = np.arange(H)
+        c = np.round(u).astype(int)                                         # the pixel holding the centre
+        rx, ry = d[(0, 1)][v, c], d[(1, 0)][v, c]
+        rxx, rxy, ryy = d[(0, 2)][v, c], d[(1, 1)][v, c], d[(2, 0)][v, c]
+        lam, vec = np.linalg.eigh(np.stack([np.stack([rxx, rxy], -1), np.stack([rxy, ryy], -1)], -2))
+        n = vec[:, :, 0]                                                    # most negative eigenvalue
+        n *= np.sign(n[:, :1])
+        t = -(n[:, 0] * rx + n[:, 1] * ry) / lam[:, 0]
+        u_ref = c + t / n[:, 0]
+        assert len(cl) == H
+        inner = (cl.line_index >= 6) & (cl.line_index < H - 6)          # kernel radius ceil(4 sigma)
+        np.testing.assert_allclose(cl.uv[inner, 0], u_ref[cl.line_index[inner]], atol=1e-4)
+        # at the edge rows the odd reflection beats replicating the edge row
+        edge = ~inner
+        assert np.abs(errors(cl, u)[edge]).max() < 0.5 * np.abs(u_ref - u)[cl.line_index[edge]].max()
+        # one unrefined Steger step is off by up to ~0.03 px; the refinement removes that
+        assert np.abs(u_ref - u).max() > 0.01
+        refined = extract_centreline(signal, method="steger", params=CentrelineParams(sigma_px=sigma), axis="rows")
+        inner = (refined.line_index >= 8) & (refined.line_index < H - 8)
+        assert np.abs(errors(refined, u)[inner]).max() < 0.003
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_given_noise_sigma_and_min_height(self, method, tilted):
+        img = expose(tilted[0], np.random.default_rng(15))
+        cl = extract_centreline(img, method=method, params=CentrelineParams(noise_sigma=5.0), axis="rows")
+        assert len(cl) == H
+        # an absolute floor above the stripe rejects everything
+        cl = extract_centreline(img, method=method, params=CentrelineParams(min_height=5000.0), axis="rows")
+        assert len(cl) == 0
