@@ -20,7 +20,10 @@ Pipeline (vectorised over all lines; the only full-image pass is one
    subtracting a per-line median would); the others are not reported.
 2. **Local window.** A median across ``median_lines`` neighbouring lines
    (along the stripe) removes fireflies inside the window. For a straight
-   stripe of any tilt the median keeps the profile symmetric: no bias.
+   stripe of any tilt the median keeps the profile symmetric: no bias. The
+   first and last image row are only repaired where a pixel is an outlier
+   against the next two rows (see ``_edge_median``): a median there would see
+   the edge row twice and keep a firefly.
 3. **Local background.** A straight line through the medians of two flanks
    (``background_px`` pixels each, outside the window) is subtracted. It
    absorbs the black level and a smooth back-scatter glow, including its
@@ -53,53 +56,60 @@ Grey-level centroid (``method="gray_centroid"``)
 
 Steger (``method="steger"``)
     Gaussian derivatives of scale ``sigma_px`` (sampled continuous kernels,
-    radius ``ceil(4 sigma)``, rows outside the image replicated: what
-    ``scipy.ndimage.gaussian_filter(I, sigma, order=..., mode="nearest")``
-    gives) are computed only in a band of ``+-(radius + 3)`` columns around
-    the coarse column, on the line-median-filtered image, with the flank
-    background removed from the responses. For each pixel ``c`` within +-2
-    of the coarse column: Hessian ``H`` and gradient ``g``, normal ``n`` =
-    eigenvector of the eigenvalue ``lambda`` of largest magnitude, ``t =
-    -(n . g) / (n^T H n)``. ``c`` is a line pixel if ``lambda <
-    -threshold_sigma * sigma * ||k_xx||`` (a bright line, ``||k_xx||`` the
-    norm of the second-derivative kernel, so this is a threshold in noise
-    sigmas of the response), the other eigenvalue is at most
-    ``max_eigen_ratio * |lambda|`` (a line, not a blob), ``n`` is within 45
-    degrees of the scan line, the gradient along the line is small,
-    ``|g . d| <= max_along_gradient * sqrt(|lambda| r0)`` (``d`` the line
-    direction, ``r0`` the smoothed intensity; the ratio is ~0 on a line and
-    ~1 at its end, where positions are off by up to 1 px), and ``|t n_x|,
-    |t n_y| <= 1``. (Steger's
-    ``<= 0.5``, "the centre lies in this pixel", loses ~5 % of lines: one
-    Newton step on a Gaussian profile overshoots, so near a pixel boundary
-    neither pixel qualifies. One point per line is kept anyway.) Per line the
-    line pixel with the largest ``|lambda|`` wins; its line point ``p + t n``
-    is moved along the local line direction onto the scan line, ``u = c + t
-    / n_x``, so the output has the same form as the centroid's. That single
-    step is off by up to ~0.04 px depending on the sub-pixel phase (the
-    profile is not quadratic); with ``steger_refine`` the zero of ``f(u) = n
-    . grad r`` along the line is then found on the cubic Hermite interpolant
-    of ``f`` and ``f' = n_x r_xx + n_y r_xy`` between the two pixels
-    bracketing it (< 0.001 px for the default scale). ``quality`` is
-    ``|lambda|``. Scale: ``sigma_px >= w / sqrt(3)`` for a line of half-width
-    ``w`` (Steger's condition for a bar profile); for a Gaussian profile any
-    scale works, a larger one averages more noise. Points within ~2 sigma_px
-    of the top/bottom image edge or of a stripe end are biased by up to about
-    ``0.6 |slope| sigma_px`` (the smoothing averages along the line; 0.04 px
-    for a slope of 0.07 px/row); the centroid has no such effect.
+    radius ``ceil(4 sigma)``: what ``scipy.ndimage.gaussian_filter(I, sigma,
+    order=...)`` gives) are computed only in a band of ``+-(radius + 3)``
+    columns around the coarse column, on the line-median-filtered image, with
+    the flank background removed from the responses. Rows beyond the
+    top/bottom image edge are continued by odd reflection, ``2 I[edge] -
+    I[mirror]``, which continues a tilted line straight; replicating the edge
+    row (scipy's ``mode="nearest"``) would bend it and bias the last ~2
+    ``sigma_px`` rows by up to ``0.6 |slope| sigma_px``. What remains there
+    is < 0.01 px for slopes up to 0.2 px/row and ~0.07 px at 0.5 px/row
+    (``sigma_px`` 1.5).
+
+    For each pixel ``c`` within +-2 of the coarse column: Hessian ``H`` and
+    gradient ``g``, normal ``n`` = eigenvector of the eigenvalue ``lambda``
+    of largest magnitude, ``t = -(n . g) / (n^T H n)``. ``c`` is a line pixel
+    if ``lambda < -threshold_sigma * sigma * ||k_xx||`` (a bright line;
+    ``||k_xx||`` is the norm of the second-derivative kernel, so this is a
+    threshold in noise sigmas of the response), the other eigenvalue is at
+    most ``max_eigen_ratio * |lambda|`` (a line, not a blob), ``n`` is within
+    45 degrees of the scan line, the gradient along the line is small, ``|g .
+    d| <= max_along_gradient * sqrt(|lambda| r0)`` (``d`` the line direction,
+    ``r0`` the smoothed intensity: the ratio is ~0 on a line and ~1 at its
+    end, where positions are off by up to 1 px), and ``|t n_x|, |t n_y| <=
+    1``. (Steger's ``<= 0.5``, "the centre lies in this pixel", loses ~5 % of
+    the lines: one Newton step on a Gaussian profile overshoots, so near a
+    pixel boundary neither pixel qualifies. One point per line is kept
+    anyway.) Per line the line pixel with the largest ``|lambda|`` wins; its
+    line point ``p + t n`` is moved along the local line direction onto the
+    scan line, ``u = c + t / n_x``, so the output has the same form as the
+    centroid's. That single step is off by up to ~0.04 px depending on the
+    sub-pixel phase (0.055 px at ``sigma_px`` 1; the profile is not quadratic); with ``steger_refine``
+    the zero of ``f(u) = n . grad r`` along the line is then found on the
+    cubic Hermite interpolant of ``f`` and ``f' = n_x r_xx + n_y r_xy``
+    between the two pixels bracketing it (< 0.001 px for the default scale).
+    ``quality`` is ``|lambda|``. Scale: ``sigma_px >= w / sqrt(3)`` for a
+    line of half-width ``w`` (Steger's condition for a bar profile); for a
+    Gaussian profile any scale works, a larger one averages more noise (and
+    more along the line: Steger drops ~2 lines at each stripe end).
 
 Rejection rules (both methods; a rejected line gives no point)
     * peak height (centroid) or ``-lambda`` (Steger) at or below its threshold;
     * ``width_px`` outside ``[min_width_px, max_width_px]``. ``width_px`` is the
       *equivalent width*, area / peak height (``sqrt(2 pi) sigma`` for a
       Gaussian profile; for Steger from the smoothed value and ``lambda``).
-      A single hot pixel has width ~1;
+      A single hot pixel has width 1 (by default the centroid's lower limit
+      is 1.05, Steger's 0.5);
     * the window (centroid: ``half_window_px + ceil(window_margin_px) + 3 +
       background_px`` px; Steger: ``ceil(4 sigma_px) + 3``) would leave the
       image sideways;
     * continuity: the point is more than ``max_jump_px`` from the median of
       itself and its 4 nearest accepted neighbours along the stripe (an
       isolated wrong pick; ``None`` disables);
+    * isolation: fewer than ``min_neighbours`` (2) other accepted points
+      within 2 lines and ``|du| <= |dline| + max_jump_px`` (noise or a
+      firefly pair that passed the threshold; a stripe is a run);
     * saturation: a point whose brightest raw pixel is at or above
       ``saturation_level`` is *flagged* (``Centreline.saturated``) and only
       dropped with ``reject_saturated=True``; a clipped symmetric profile
@@ -131,6 +141,8 @@ _SEARCH = 2          # the peak pixel / Steger candidates lie within +-2 px of t
 _T_MAX = 1.0         # Steger: pixel-level |t n| limit (px), see the module docstring
 _MAD_TO_SIGMA = 1.482602218505602
 _NOISE_BLOCK = 32      # lines per block of the noise estimate
+_MIN_WIDTH_CENTROID = 1.05   # default min_width_px of the centroid (a hot pixel: 1)
+_MIN_WIDTH_STEGER = 0.5      # default min_width_px of Steger (a noise peak: ~0)
 
 
 @dataclass(frozen=True)
@@ -160,8 +172,15 @@ class CentrelineParams:
         Added to the half-width at ``fraction`` to get the centroid window.
     iterations : int
         Symmetric-window centroid iterations (>= 1).
-    min_width_px, max_width_px : float
-        Accepted equivalent width range (px).
+    min_width_px : float or None
+        Smallest accepted equivalent width (px). None: 1.05 for the centroid
+        (a single hot pixel has exactly 1, the narrowest pixel-integrated
+        Gaussian profile more), 0.5 for Steger, whose width estimate of
+        sub-pixel lines is low (0.55-1.2 for sigma 0.3 px) and which rejects
+        a hot pixel by ``max_eigen_ratio`` (a blob) instead; a noise peak
+        that passes its threshold has a width near 0.
+    max_width_px : float
+        Largest accepted equivalent width (px).
     saturation_level : float or None
         Raw value at or above which a pixel is saturated (None: dtype maximum
         for integer images, no check for float images).
@@ -169,6 +188,10 @@ class CentrelineParams:
         Drop saturated points instead of only flagging them.
     max_jump_px : float or None
         Continuity check along the stripe (px); None disables.
+    min_neighbours : int
+        A point needs this many other accepted points within 2 lines and
+        ``|du| <= |dline| + max_jump_px`` (2 px if that is None); 0
+        disables. Isolated detections are noise, a stripe is a run.
     sigma_px : float
         Steger scale (px), >= 0.5.
     max_eigen_ratio : float
@@ -190,11 +213,12 @@ class CentrelineParams:
     fraction: float = 0.2
     window_margin_px: float = 2.0
     iterations: int = 1
-    min_width_px: float = 1.2
+    min_width_px: float | None = None
     max_width_px: float = 12.0
     saturation_level: float | None = None
     reject_saturated: bool = False
     max_jump_px: float | None = 2.0
+    min_neighbours: int = 2
     sigma_px: float = 1.5
     max_eigen_ratio: float = 0.5
     max_along_gradient: float = 0.3
@@ -233,15 +257,16 @@ class CentrelineParams:
             raise ValueError(f"CentrelineParams.fraction: expected a number in (0, 1), got {self.fraction!r}")
         real("window_margin_px", 0.0)
         integer("iterations", 1)
-        real("min_width_px", 0.0)
+        real("min_width_px", 0.0, optional=True)
         real("max_width_px", 0.0, lo_open=True)
-        if self.max_width_px < self.min_width_px:
+        if self.max_width_px < (self.min_width_px or 0.0):
             raise ValueError(f"CentrelineParams: max_width_px ({self.max_width_px}) < min_width_px "
                              f"({self.min_width_px})")
         real("saturation_level", optional=True)
         if not isinstance(self.reject_saturated, bool):
             raise ValueError(f"CentrelineParams.reject_saturated: expected a bool, got {self.reject_saturated!r}")
         real("max_jump_px", 0.0, lo_open=True, optional=True)
+        integer("min_neighbours", 0)
         real("sigma_px", 0.5, 20.0)
         real("max_eigen_ratio", 0.0, 1.0)
         real("max_along_gradient", 0.0, lo_open=True)
@@ -428,6 +453,29 @@ def _median_lines(win: np.ndarray, n: int) -> np.ndarray:
     return np.median(sliding_window_view(win, n, axis=1), axis=-1)
 
 
+def _edge_median(view: np.ndarray, start: np.ndarray, top: bool) -> np.ndarray:
+    """The first (``top``) or last image row at windows ``start`` (n,), fireflies removed -> (n, K).
+
+    A line median there would see the edge row twice and keep a firefly. The
+    edge row ``x0`` is kept except where it is an outlier against the next
+    two rows inwards, ``x0 - m > 2 (ref - m)`` with ``ref = max(x1, 2 x1 - x2)``
+    (the larger of the neighbour and the linear extrapolation) and ``m`` the
+    window minimum of ``x1``; there it is replaced by ``ref``. A stripe of any
+    slope passes unchanged, a firefly (several times the stripe) does not.
+    """
+    H = view.shape[0]
+    rows = np.array([0, 1, 2] if top else [H - 1, H - 2, H - 3])
+    x0, x1, x2 = view[rows[:, None], start[None, :]].astype(np.float64)
+    ref = np.maximum(x1, 2.0 * x1 - x2)
+    m = x1.min(axis=-1, keepdims=True)
+    return np.where(x0 - m > 2.0 * (ref - m), ref, x0)
+
+
+def _median_first(a: np.ndarray) -> np.ndarray:
+    """Median over the first axis."""
+    return _median_last(np.moveaxis(a, 0, -1))
+
+
 def _median_last(a: np.ndarray) -> np.ndarray:
     """Median over the last axis."""
     k = a.shape[-1]
@@ -457,11 +505,13 @@ def _noise_sigma(raw: np.ndarray, nb: int, is_int: bool, params: CentrelineParam
     n = max(nb, 2)
     nblk = max(H // _NOISE_BLOCK, 1)
     size = H // nblk                                        # >= _NOISE_BLOCK lines per block (one block if fewer)
+    f = np.ascontiguousarray(raw[:nblk * size, np.r_[0:n, K - n:K]].T, dtype=np.float64)   # (2n, lines)
+    d = np.abs(f[1:] - f[:-1])                               # row n-1: the jump between the flanks
     sigma = np.inf
-    for cols in (slice(0, n), slice(K - n, K)):
-        d = np.abs(np.diff(raw[:nblk * size, cols].astype(np.float64), axis=1)).reshape(nblk, -1)
-        kth = d.shape[1] // 2
-        sigma = np.minimum(sigma, np.partition(d, kth, axis=1)[:, kth])
+    for side in (d[:n - 1], d[n:]):
+        side = side.reshape(n - 1, nblk, size).transpose(1, 0, 2).reshape(nblk, -1)
+        kth = side.shape[1] // 2
+        sigma = np.minimum(sigma, np.partition(side, kth, axis=1)[:, kth])
     sigma = np.maximum(_MAD_TO_SIGMA / math.sqrt(2.0) * sigma, floor)
     return sigma[np.minimum(np.arange(H) // size, nblk - 1)]
 
@@ -469,7 +519,7 @@ def _noise_sigma(raw: np.ndarray, nb: int, is_int: bool, params: CentrelineParam
 def _flank_background(left_px, right_px, half: int, peak, threshold, fraction: float):
     """Straight-line background ``base + slope * i``, ``i`` the offset from the window centre.
 
-    ``left_px`` / ``right_px`` (..., nb) are the flank pixels at offsets
+    ``left_px`` / ``right_px`` (nb, ...) are the flank pixels at offsets
     ``-half .. -half + nb - 1`` and ``half - nb + 1 .. half``. The line goes
     through the two flank medians. A flank is taken to be contaminated (by
     another stripe) where a flank pixel is more than ``threshold`` off that
@@ -478,20 +528,21 @@ def _flank_background(left_px, right_px, half: int, peak, threshold, fraction: f
 
     Returns
     -------
-    base, slope : arrays shaped like ``left_px[..., 0]``
+    base, slope : arrays shaped like ``left_px[0]``
     contaminated : bool array, same shape
     """
-    nb = left_px.shape[-1]
-    ml, mr = _median_last(left_px), _median_last(right_px)
+    nb = left_px.shape[0]
+    ml, mr = _median_first(left_px), _median_first(right_px)
     span = 2.0 * half - (nb - 1)
     slope = (mr - ml) / span
     base = 0.5 * (ml + mr)
     lo = np.minimum(ml, mr)
     contaminated = np.abs(mr - ml) > np.maximum(threshold, fraction * (peak - lo))
     if nb > 1:
-        for k in range(nb):
-            for px, off in ((left_px[..., k], k - half), (right_px[..., k], half - nb + 1 + k)):
-                contaminated |= np.abs(px - (base + slope * off)) > threshold
+        off = np.arange(nb, dtype=np.float64).reshape((nb,) + (1,) * (left_px.ndim - 1))
+        res_l = np.abs(left_px - (base + slope * (off - half))).max(axis=0)
+        res_r = np.abs(right_px - (base + slope * (off + (half - nb + 1)))).max(axis=0)
+        contaminated |= np.maximum(res_l, res_r) > threshold
     return np.where(contaminated, lo, base), np.where(contaminated, 0.0, slope), contaminated
 
 
@@ -507,6 +558,25 @@ def _continuity(u: np.ndarray, max_jump: float | None) -> np.ndarray:
     g = np.minimum(np.maximum(a, b), np.maximum(c, d))
     med = np.maximum(np.minimum(e, f), np.minimum(np.maximum(e, f), g))
     return np.abs(u - med) <= max_jump
+
+
+def _has_neighbours(lines: np.ndarray, u: np.ndarray, minimum: int, slack: float, reach: int = 2) -> np.ndarray:
+    """Keep-mask: at least ``minimum`` other points within ``reach`` lines and ``|du| <= |dline| + slack``.
+
+    ``lines`` sorted and unique, so such neighbours are at most ``reach``
+    positions away in the arrays. (The scan direction keeps the stripe within
+    45 degrees of the line normal: at most 1 px per line.)
+    """
+    n = len(lines)
+    if minimum == 0 or n == 0:
+        return np.ones(n, bool)
+    count = np.zeros(n, np.int64)
+    for k in range(1, reach + 1):
+        dl = lines[k:] - lines[:-k]
+        near = (dl <= reach) & (np.abs(u[k:] - u[:-k]) <= dl + slack)
+        count[k:] += near
+        count[:-k] += near
+    return count >= minimum
 
 
 def _max_columns(a: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -549,6 +619,9 @@ def _gray_centroid(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
         y = _median_lines(view[np.clip(lines[:, None] + np.arange(-hm, hm + 1), 0, H - 1), start[:, None]],
                           p.median_lines)[:, 0]
     y = np.ascontiguousarray(y.T, dtype=np.float64)       # (K, H)
+    if hm and H >= 3:
+        y[:, 0] = _edge_median(view, start[:1], True)[0]
+        y[:, H - 1] = _edge_median(view, start[H - 1:], False)[0]
     c_ref = np.clip(c0, half, W - 1 - half)
     sigma = _noise_sigma(raw, nb, np.issubdtype(img.dtype, np.integer), p)
     threshold = np.maximum(p.threshold_sigma * sigma, p.min_height)                # (H,)
@@ -556,9 +629,9 @@ def _gray_centroid(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     # peak pixel within +-S of the coarse column; the segment of +-Rw pixels around it
     k1 = np.argmax(y[half - S:half + S + 1], axis=0) + (half - S)
     x = np.arange(-Rw, Rw + 1, dtype=np.float64)           # offsets from the peak pixel
-    seg = y.ravel().take((k1 - Rw)[None, :] * H + (np.arange(L) * H)[:, None] + lines[None, :])   # (L, H)
+    seg = y.ravel().take(((k1 - Rw) * H + lines)[None, :] + (np.arange(L) * H)[:, None])     # (L, H)
     # local background: straight line through the flank medians, evaluated on the segment
-    base, slope, _ = _flank_background(y[:nb].T, y[K - nb:].T, half, seg[Rw], threshold, p.fraction)
+    base, slope, _ = _flank_background(y[:nb], y[K - nb:], half, seg[Rw], threshold, p.fraction)
     seg -= base + slope * (k1 - half)
     seg -= x[:, None] * slope
     h = seg[Rw].copy()
@@ -592,7 +665,7 @@ def _gray_centroid(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
         w *= seg
         area = w.sum(axis=0)
         good = area > 0
-        m = np.where(good, (x @ w) / np.where(good, area, 1.0), m)
+        m = np.where(good, np.einsum("l,lh->h", x, w) / np.where(good, area, 1.0), m)   # (no BLAS)
         ok &= good
     ok &= (m - hw >= -Rw - 0.5) & (m + hw <= Rw + 0.5) & (np.abs(m - m0) <= 1.0)
     width = np.divide(area, h, out=np.zeros_like(area), where=h > 0)
@@ -661,9 +734,16 @@ def _steger(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
         return None
     hm = p.median_lines // 2
     win, ok = _band(img, c0, half, r + hm)                  # rows v-r-hm .. v+r+hm
+    view, start, _ = _windows(img, c0, half)
     c_ref = np.clip(c0, half, W - 1 - half)
     raw = win[:, r + hm]
     P = _median_lines(win, p.median_lines).astype(np.float32)          # (H, 2r+1, K)
+    if hm and H >= 3:
+        # the first/last image row inside the patches of the lines within r of the edge
+        v = np.arange(min(r + 1, H))
+        P[v, r - v] = _edge_median(view, start[v], True)
+        vb = H - 1 - v
+        P[vb, r + v] = _edge_median(view, start[vb], False)
     _odd_extension(P, r)
     idx = np.arange(K, dtype=np.float64) - half
     rows = np.arange(H)
@@ -682,7 +762,8 @@ def _steger(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     # local straight-line background per smoothed line from the band flanks; being linear, it is
     # removed from the filter responses: (base + slope * i) filtered = base * sum(k) + slope * (k . i)
     peak0 = _max_columns(S0, half - S, half + S + 1)
-    b0, s0, contaminated = _flank_background(S0[:, :nb], S0[:, K - nb:], half, peak0, threshold_h, p.fraction)
+    b0, s0, contaminated = _flank_background(S0[:, :nb].T, S0[:, K - nb:].T, half, peak0, threshold_h,
+                                             p.fraction)
     use_right = _median_last(S0[:, K - nb:]) < _median_last(S0[:, :nb])      # the lower flank of S0
     span = 2.0 * half - (nb - 1)
 
@@ -736,9 +817,12 @@ def _steger(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
             tt = np.clip(tt - val / np.where(der < 0, der, -np.inf), 0.0, 1.0)
         u_rel = np.where(bracket & ok, e_off[ka] + tt, u_rel)
     ok &= np.abs(u_rel - e_off[kb]) <= 1.0
-    # width: for a Gaussian line r0 / |r_nn| = s^2 = sigma_line^2 + sigma_f^2 (r0 interpolated linearly)
+    # width: for a Gaussian line r0 / |r_nn| = s^2 = sigma_line^2 + sigma_f^2, r0 at the point from
+    # the cubic Hermite interpolant of r0 (slopes r_x) between the bracketing pixels
     wa = np.clip(u_rel - e_off[ka], 0.0, 1.0)
-    r0 = (1.0 - wa) * r0_all[rows, ka] + wa * r0_all[rows, ka + 1]
+    w2, w3 = wa * wa, wa * wa * wa
+    r0 = ((2 * w3 - 3 * w2 + 1) * r0_all[rows, ka] + (w3 - 2 * w2 + wa) * rx[rows, ka]
+          + (3 * w2 - 2 * w3) * r0_all[rows, ka + 1] + (w3 - w2) * rx[rows, ka + 1])
     s2 = np.divide(r0, -lam_b, out=np.zeros_like(r0), where=lam_b < 0)
     width = math.sqrt(2.0 * math.pi) * np.sqrt(np.clip(s2 - sigma_f ** 2, 0.0, None))
     peak_pix = _max_columns(raw, half - S, half + S + 1)
@@ -795,13 +879,17 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
     if out is None:                                         # image narrower than one window
         return Centreline.empty(axis, method)
     u, quality, width, peak_pix, ok = out
-    ok &= np.isfinite(u) & (width >= params.min_width_px) & (width <= params.max_width_px)
+    min_width = params.min_width_px
+    if min_width is None:
+        min_width = _MIN_WIDTH_CENTROID if method == "gray_centroid" else _MIN_WIDTH_STEGER
+    ok &= np.isfinite(u) & (width >= min_width) & (width <= params.max_width_px)
     saturated = peak_pix >= sat_level if sat_level is not None else np.zeros(len(u), bool)
     if params.reject_saturated:
         ok &= ~saturated
     sel = np.flatnonzero(ok)
-    keep = _continuity(u[sel], params.max_jump_px)
-    sel = sel[keep]
+    sel = sel[_continuity(u[sel], params.max_jump_px)]
+    slack = params.max_jump_px if params.max_jump_px is not None else 2.0
+    sel = sel[_has_neighbours(sel, u[sel], params.min_neighbours, slack)]
     line = sel.astype(np.int64)
     uu = u[sel].astype(np.float64)
     uv = np.stack([uu, line.astype(np.float64)], axis=1) if axis == "rows" else \

@@ -188,10 +188,12 @@ class TestExceptions:
         ({"threshold_sigma": -1.0}, "threshold_sigma"),
         ({"noise_sigma": float("nan")}, "noise_sigma"),
         ({"min_width_px": 5.0, "max_width_px": 2.0}, "max_width_px"),
+        ({"min_width_px": -1.0}, "min_width_px"),
         ({"max_jump_px": 0.0}, "max_jump_px"),
         ({"max_eigen_ratio": 1.5}, "max_eigen_ratio"),
         ({"reject_saturated": 1}, "reject_saturated"),
         ({"iterations": True}, "iterations"),
+        ({"min_neighbours": -1}, "min_neighbours"),
     ])
     def test_bad_params(self, kwargs, match):
         with pytest.raises(ValueError, match=match):
@@ -214,6 +216,16 @@ class TestNoStripe:
         for value in (0, 500):
             cl = extract_centreline(np.full((64, 80), value, dtype), method=method)
             assert len(cl) == 0
+
+    def test_short_runs_are_dropped(self):
+        # two vertically adjacent dim pixels (a Monte-Carlo firefly pair survives the line median)
+        # and, far from them, two more in the next rows: no run of 3 near each other
+        img = np.full((H, W), BLACK, np.uint16)
+        img[150:152, 233] = 80
+        img[152:154, 400] = 80
+        assert len(extract_centreline(img, params=CentrelineParams(min_width_px=0.5), axis="rows")) == 0
+        cl = extract_centreline(img, params=CentrelineParams(min_width_px=0.5, min_neighbours=0), axis="rows")
+        assert len(cl) > 0
 
     @pytest.mark.parametrize("method", METHODS)
     def test_fireflies_only(self, method):
@@ -342,8 +354,9 @@ class TestAccuracy:
         amp = np.linspace(300.0, 0.0, H)                             # peak SNR 60 down to 0 (read noise 5 DN)
         img = expose(signal * (amp / 1000.0)[:, None], rng)
         cl = extract_centreline(img, method=method, axis="rows")
-        # rows with the stripe peak below ~2 noise sigma never give a point, strong rows always do
-        assert not np.any(amp[cl.line_index] < 10.0)
+        # rows with the stripe peak below 2 noise sigma (Steger, whose response averages along the
+        # line: 1 sigma) never give a point, strong rows always do
+        assert not np.any(amp[cl.line_index] < (10.0 if method == "gray_centroid" else 5.0))
         strong = np.isin(cl.line_index, np.flatnonzero(amp > 80.0))
         assert strong.sum() == np.count_nonzero(amp > 80.0)
         # (position noise grows as 1 / amplitude: ~0.02 px at 1000 DN, ~0.1 px at 150 DN)
@@ -361,7 +374,9 @@ class TestAccuracy:
         cl = extract_centreline(img, method=method, axis="rows")
         assert not np.any(np.isin([200, 201], cl.line_index))
         assert len(cl) == H - 2 if method == "gray_centroid" else len(cl) >= H - 8   # Steger: stripe ends
-        cl = extract_centreline(img, method=method, params=CentrelineParams(max_jump_px=None), axis="rows")
+        # without the continuity check (and allowing runs of 2) the other stripe is reported there
+        p = CentrelineParams(max_jump_px=None, min_neighbours=1)
+        cl = extract_centreline(img, method=method, params=p, axis="rows")
         at = np.isin(cl.line_index, [200, 201])
         if method == "steger":
             assert at.sum() == 0          # a 2-row segment is a blob at scale 1.5 px, not a line
@@ -392,6 +407,15 @@ class TestAccuracy:
         assert rms(errors(cl, u)) <= 0.05
         cl = extract_centreline(img, method="gray_centroid", axis="rows")
         assert len(cl) == H
+        assert rms(errors(cl, u)) <= 0.05
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_narrow_stripe(self, method):
+        # sigma 0.4 px, about 2 pixels lit (as in small rendered frames); 4000 DN peak, 12-bit
+        signal, u = stripe(H, W, u0=250.3, a=0.07, b=4e-5, sigma=0.4, amp=4000.0)
+        img = expose(signal, np.random.default_rng(18), max_dn=4095)
+        cl = extract_centreline(img, method=method, params=CentrelineParams(saturation_level=4095), axis="rows")
+        assert len(cl) >= H - 2
         assert rms(errors(cl, u)) <= 0.05
 
     @pytest.mark.parametrize("method", METHODS)
