@@ -8,9 +8,9 @@ import time
 import numpy as np
 
 
-def _bench(scale: float, water: str, spp: int = 16, frames: int = 2) -> dict:
+def _bench(scale: float, water: str, spp: int = 16, frames: int = 3) -> dict:
     from renderer.dataset import DatasetWriter
-    from renderer.mitsuba_scene import MitsubaStereo, materialise
+    from renderer.mitsuba_scene import MitsubaStereo
     from renderer.render_dataset import prepare, render_frame
     from tests.renderer.scenes_for_tests import plane_scene
 
@@ -18,26 +18,20 @@ def _bench(scale: float, water: str, spp: int = 16, frames: int = 2) -> dict:
     prep = prepare(scene)
     stereo = MitsubaStereo(prep.scene_dict)
     mi = stereo.mi
+    sensors = {s.id(): s for s in stereo.scene.sensors()}
+    t_ours, t_bare = [], []
     with tempfile.TemporaryDirectory() as tmp:
         writer = DatasetWriter(f"{tmp}/ds", {"bench": True})
         render_frame(stereo, prep, 0)  # warm-up: kernel compilation
-        t_ours = []
-        for i in range(1, frames + 1):
+        for i in range(1, frames + 1):  # interleaved, same loaded scene: machine load hits both alike
+            t0 = time.perf_counter()
+            for j, name in enumerate(("left", "right")):
+                np.array(mi.render(stereo.scene, sensor=sensors[name], spp=spp, seed=10 * i + j))
+            t_bare.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             files, _, _ = render_frame(stereo, prep, i)
             writer.write_frame(i, files)
             t_ours.append(time.perf_counter() - t0)
-    bare_scene = mi.load_dict(materialise(prep.scene_dict, mi))
-    sensors = {s.id(): s for s in bare_scene.sensors()}
-    for name in ("left", "right"):
-        mi.render(bare_scene, sensor=sensors[name], spp=spp, seed=0)  # warm-up
-    t_bare = []
-    for i in range(frames):
-        t0 = time.perf_counter()
-        for j, name in enumerate(("left", "right")):
-            img = mi.render(bare_scene, sensor=sensors[name], spp=spp, seed=10 * i + j)
-            np.array(img)  # force evaluation
-        t_bare.append(time.perf_counter() - t0)
     ours, bare = float(np.median(t_ours)), float(np.median(t_bare))
     cam = prep.rig.left
     return {"resolution": f"{cam.width}x{cam.height}", "water": water, "spp": spp, "variant": stereo.variant,
