@@ -5,6 +5,11 @@ Camera frame follows OpenCV: x right, y down, z forward, metres. Pixels are
 Both :class:`PinholeCamera` and :class:`recon.refraction.RefractiveCamera`
 offer ``project(P_C) -> uv`` and ``backproject(uv) -> (origins, dirs)``, so
 either can be used wherever a camera is needed.
+
+Lens distortion (optional ``dist``, OpenCV's Brown-Conrady coefficients, see
+:mod:`recon.distortion`) sits between the air ray and ``K``:
+pixel -> ``K^-1`` -> undistort -> air ray, and air ray -> ``(X/Z, Y/Z)`` ->
+distort -> ``K``. ``dist=None`` (or all zeros) is the ideal pinhole.
 """
 
 from __future__ import annotations
@@ -12,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from recon.distortion import check_distortion, distort_components, is_identity, undistort
 
 
 def intrinsic_matrix(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
@@ -69,8 +76,11 @@ def as_array_last(x, size: int, name: str) -> np.ndarray:
     return x
 
 
-def pixel_rays(K: np.ndarray, uv) -> np.ndarray:
-    """Unit viewing directions ``r0 = K^-1 [u, v, 1]^T / |.|`` (paper Eq. 5).
+def pixel_rays(K: np.ndarray, uv, dist=None) -> np.ndarray:
+    """Unit viewing directions ``r0 = [x, y, 1]^T / |.|`` of pixels (paper Eq. 5, plus distortion).
+
+    ``(x, y)`` are the undistorted normalized coordinates of ``K^-1 [u, v, 1]^T``:
+    without distortion ``r0 = K^-1 [u, v, 1]^T / |.|``.
 
     Parameters
     ----------
@@ -78,15 +88,21 @@ def pixel_rays(K: np.ndarray, uv) -> np.ndarray:
         Validated intrinsic matrix.
     uv : array_like, shape (N, 2)
         Pixels ``(u, v)``.
+    dist : None or tuple, optional
+        OpenCV distortion coefficients (:mod:`recon.distortion`).
 
     Returns
     -------
     numpy.ndarray, shape (N, 3)
-        Unit directions in the camera frame (z > 0); NaN for non-finite pixels.
+        Unit directions in the camera frame (z > 0); NaN for non-finite pixels
+        and for pixels the distortion model cannot undistort.
     """
     uv = as_array_last(uv, 2, "uv")
     y = (uv[..., 1] - K[1, 2]) / K[1, 1]
     x = (uv[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    if not is_identity(dist):
+        xy = undistort(np.stack([x, y], axis=-1), dist)
+        x, y = xy[..., 0], xy[..., 1]
     rays = np.stack([x, y, np.ones_like(x)], axis=-1)
     with np.errstate(invalid="ignore"):
         rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
@@ -94,24 +110,36 @@ def pixel_rays(K: np.ndarray, uv) -> np.ndarray:
     return rays
 
 
-def project_directions(K: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-    """Pixels of camera-frame directions or points: ``K p / p_z``; NaN where ``p_z <= 0`` or non-finite.
+def project_directions(K: np.ndarray, dirs: np.ndarray, dist=None) -> np.ndarray:
+    """Pixels of camera-frame directions or points: ``K distort(p_x / p_z, p_y / p_z)``.
 
     Parameters
     ----------
     K : numpy.ndarray, shape (3, 3)
     dirs : numpy.ndarray, shape (N, 3)
+    dist : None or tuple, optional
+        OpenCV distortion coefficients (:mod:`recon.distortion`).
 
     Returns
     -------
     numpy.ndarray, shape (N, 2)
+        NaN where ``p_z <= 0``, non-finite, or (with distortion) outside the
+        model's one-to-one domain (:func:`recon.distortion.max_radius_sq`),
+        where the polynomial folds points from outside the field of view back
+        into the image.
     """
     z = dirs[..., 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         x = dirs[..., 0] / z
         y = dirs[..., 1] / z
+        inside = None
+        if not is_identity(dist):
+            x, y, inside = distort_components(x, y, dist)
         uv = np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
-    uv[~((z > 0) & np.isfinite(uv).all(axis=-1))] = np.nan
+    bad = ~((z > 0) & np.isfinite(uv).all(axis=-1))
+    if inside is not None:
+        bad |= ~inside
+    uv[bad] = np.nan
     return uv
 
 
@@ -133,7 +161,7 @@ def in_image(uv, width: int, height: int) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class PinholeCamera:
-    """Ideal pinhole camera in air (no distortion).
+    """Pinhole camera in air, optionally with lens distortion.
 
     Parameters
     ----------
@@ -141,28 +169,38 @@ class PinholeCamera:
         Intrinsic matrix in pixels; stored as a read-only float64 array.
     width, height : int
         Image size in pixels (only used by :meth:`in_image` and callers).
+    dist : None or sequence of 4, 5 or 8 floats, optional
+        OpenCV distortion coefficients ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``
+        on normalized coordinates (:mod:`recon.distortion`); stored as a tuple
+        of floats. ``None`` (default) or all zeros: no distortion.
     """
 
     K: np.ndarray
     width: int
     height: int
+    dist: tuple[float, ...] | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "K", check_intrinsic_matrix(self.K))
+        object.__setattr__(self, "dist", check_distortion(self.dist))
         w, h = check_image_size(self.width, self.height)
         object.__setattr__(self, "width", w)
         object.__setattr__(self, "height", h)
 
     def project(self, P_C) -> np.ndarray:
-        """Project camera-frame points (N, 3) in metres to pixels (N, 2); NaN where z <= 0.
+        """Project camera-frame points (N, 3) in metres to pixels (N, 2).
 
+        NaN where z <= 0 or (with distortion) outside the lens model's domain.
         Points projecting outside the image are not masked (see :meth:`in_image`).
         """
-        return project_directions(self.K, as_array_last(P_C, 3, "P_C"))
+        return project_directions(self.K, as_array_last(P_C, 3, "P_C"), self.dist)
 
     def backproject(self, uv) -> tuple[np.ndarray, np.ndarray]:
-        """Rays of pixels (N, 2): ``origins`` (N, 3) zeros (optical centre) and unit ``dirs`` (N, 3)."""
-        dirs = pixel_rays(self.K, uv)
+        """Rays of pixels (N, 2): ``origins`` (N, 3) zeros (optical centre) and unit ``dirs`` (N, 3).
+
+        NaN rows where the distortion cannot be inverted (see :func:`recon.distortion.undistort`).
+        """
+        dirs = pixel_rays(self.K, uv, self.dist)
         return np.zeros_like(dirs), dirs
 
     def in_image(self, uv) -> np.ndarray:

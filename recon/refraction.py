@@ -38,6 +38,7 @@ from recon.camera import (
     pixel_rays,
     project_directions,
 )
+from recon.distortion import check_distortion
 
 _EPS = np.finfo(np.float64).eps
 _MAX_NEWTON_ITERATIONS = 100  # never reached in practice: monotone, quadratic once close
@@ -173,15 +174,22 @@ class RefractiveCamera:
         The camera's port, in the camera frame.
     width, height : int
         Image size in pixels (for :meth:`in_image` and callers only).
+    dist : None or sequence of 4, 5 or 8 floats, optional
+        OpenCV lens distortion ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``
+        (calibrated in air, on normalized coordinates, :mod:`recon.distortion`):
+        pixels are undistorted before the air ray is formed and distorted after
+        it is projected. ``None`` (default) or all zeros: none.
     """
 
     K: np.ndarray
     port: FlatPort
     width: int
     height: int
+    dist: tuple[float, ...] | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "K", check_intrinsic_matrix(self.K))
+        object.__setattr__(self, "dist", check_distortion(self.dist))
         if not isinstance(self.port, FlatPort):
             raise ValueError(f"port: expected a FlatPort, got {type(self.port).__name__}")
         w, h = check_image_size(self.width, self.height)
@@ -190,15 +198,15 @@ class RefractiveCamera:
 
     @property
     def pinhole(self) -> PinholeCamera:
-        """The same camera without the port (in air)."""
-        return PinholeCamera(self.K, self.width, self.height)
+        """The same camera (lens distortion included) without the port (in air)."""
+        return PinholeCamera(self.K, self.width, self.height, self.dist)
 
     def in_image(self, uv) -> np.ndarray:
         """Boolean mask (N,) of pixels inside the image, see :func:`recon.camera.in_image`."""
         return in_image(uv, self.width, self.height)
 
     def backproject(self, uv) -> tuple[np.ndarray, np.ndarray]:
-        """Water rays of pixels (paper Eq. 5, 7, 8).
+        """Water rays of pixels (paper Eq. 5, 7, 8; the pixel undistorted first).
 
         Parameters
         ----------
@@ -211,11 +219,12 @@ class RefractiveCamera:
             ``I2``: where the ray leaves the outer glass face, camera frame, m.
         dirs : numpy.ndarray, shape (N, 3)
             ``r2``: unit ray directions in water, camera frame.
-            Both are NaN where the air ray does not reach the port (``r0.n <= 0``).
+            Both are NaN where the air ray does not reach the port (``r0.n <= 0``)
+            or the pixel cannot be undistorted.
         """
         p = self.port
         n = p.normal_vector
-        r0 = pixel_rays(self.K, uv)
+        r0 = pixel_rays(self.K, uv, self.dist)
         c0 = r0 @ n
         hits = c0 > 0.0
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -240,8 +249,9 @@ class RefractiveCamera:
         -------
         numpy.ndarray, shape (N, 2)
             Pixels ``(u, v)``. NaN where no refracted path exists: the point is
-            not beyond the outer face (``P.n <= d + h``), is non-finite, or the
-            air ray would point behind the camera (``r0_z <= 0``). Pixels
+            not beyond the outer face (``P.n <= d + h``), is non-finite, the
+            air ray would point behind the camera (``r0_z <= 0``) or lies
+            outside the distortion model's domain. Pixels
             outside the image are *not* masked (see :meth:`in_image`).
         """
         p = self.port
@@ -256,7 +266,7 @@ class RefractiveCamera:
         tan_air = self._air_tangent(rho, np.where(ok, z - p.outer_distance_m, 1.0))
         with np.errstate(divide="ignore", invalid="ignore"):
             e = np.where((rho > 0.0)[..., None], q / rho[..., None], 0.0)
-        uv = project_directions(self.K, n + tan_air[..., None] * e)
+        uv = project_directions(self.K, n + tan_air[..., None] * e, self.dist)
         uv[~ok] = np.nan
         return uv
 

@@ -48,7 +48,10 @@ class StereoRig:
 
 def scaled_intrinsics(cam: CameraSpec, scale: float) -> tuple[np.ndarray, int, int]:
     """K, width, height of ``cam`` rendered at ``scale`` x its resolution
-    (pixel binning: centres move as u' = s (u + 0.5) - 0.5)."""
+    (pixel binning: centres move as u' = s (u + 0.5) - 0.5).
+
+    The lens distortion acts on normalized coordinates (between the ray and
+    ``K``), so ``cam.distortion`` holds unchanged at every scale."""
     w, h = cam.width * scale, cam.height * scale
     if abs(w - round(w)) > 1e-9 or abs(h - round(h)) > 1e-9:
         raise RigGeometryError(f"resolution scale {scale} does not give whole pixels for "
@@ -62,11 +65,12 @@ def scaled_intrinsics(cam: CameraSpec, scale: float) -> tuple[np.ndarray, int, i
 
 
 def camera_from_spec(cam: CameraSpec, scale: float = 1.0) -> RefractiveCamera:
+    """The refractive camera of ``cam`` at ``scale`` x its resolution, with its lens distortion."""
     K, w, h = scaled_intrinsics(cam, scale)
     p = cam.port
     port = FlatPort(normal=p.normal, distance_m=p.distance_m, thickness_m=p.thickness_m,
                     n_air=p.n_air, n_glass=p.n_glass, n_water=p.n_water)
-    return RefractiveCamera(K=K, port=port, width=w, height=h)
+    return RefractiveCamera(K=K, port=port, width=w, height=h, dist=tuple(cam.distortion))
 
 
 def rig_from_spec(spec: RigSpec, resolution_scale: float = 1.0) -> StereoRig:
