@@ -23,7 +23,8 @@ CAMERAS = ("left", "right")
 
 def _camera_from_json(d: dict) -> RefractiveCamera:
     p = d["port"]
-    return RefractiveCamera(K=np.array(d["K"], float), port=FlatPort(**p), width=int(d["width"]), height=int(d["height"]))
+    return RefractiveCamera(K=np.array(d["K"], float), port=FlatPort(**p), width=int(d["width"]), height=int(d["height"]),
+                            dist=tuple(d["dist"]) if d.get("dist") is not None else None)
 
 
 @dataclass(frozen=True)

@@ -167,7 +167,7 @@ def pinhole_in_air(cam) -> PinholeCamera:
     rays leave the optical centre straight along ``K^-1 [u, v, 1]``.
     Points come out roughly ``n_water`` times too close.
     """
-    return PinholeCamera(cam.K, cam.width, cam.height)
+    return PinholeCamera(cam.K, cam.width, cam.height, dist=getattr(cam, "dist", None))
 
 
 def pinhole_water_scaled(cam) -> PinholeCamera:
@@ -195,7 +195,9 @@ def pinhole_water_scaled(cam) -> PinholeCamera:
             f"pinhole_water_scaled: expected a camera with a flat port (RefractiveCamera), got {type(cam).__name__}"
         )
     n = port.n_water / port.n_air
-    return PinholeCamera(np.asarray(cam.K) @ np.diag([n, n, 1.0]), cam.width, cam.height)
+    # the lens distortion is kept as is, applied to the water-side coordinates: one more approximation
+    return PinholeCamera(np.asarray(cam.K) @ np.diag([n, n, 1.0]), cam.width, cam.height,
+                         dist=getattr(cam, "dist", None))
 
 
 def camera_model(cam, model: CameraModel):
