@@ -1,0 +1,259 @@
+"""IMU (gyroscope + accelerometer) synthesis along a trajectory, plus PnP-like camera poses.
+
+Measurement model (Kalibr / Furgale et al. 2013 convention), for an IMU whose
+frame I is rigidly attached to the left camera L by ``T_L_I`` (IMU -> camera):
+
+- angular rate ``omega_I = R_I_L omega_L + b_g + n_g``;
+- specific force ``f_I = R_I_W (a_W(I) - g_W) + b_a + n_a`` where ``a_W(I)`` is
+  the acceleration of the IMU's own origin ``p_W(I) = p_W(L) + R_W_L r`` with
+  lever arm ``r = t_L_I``:
+  ``a_W(I) = a_W(L) + R_W_L (alpha_L x r + omega_L x (omega_L x r))``;
+- white noise: continuous-time density ``sigma_c`` gives per-sample standard
+  deviation ``sigma_d = sigma_c / sqrt(dt) = sigma_c sqrt(rate)``;
+- bias random walk: ``b[k+1] = b[k] + sigma_rw sqrt(dt) N(0, I)``.
+
+World frame: W is z-up, so gravity is ``GRAVITY_W = (0, 0, -9.81) m/s^2`` and a
+level IMU at rest reads ``f = (0, 0, +9.81)`` along its up axis.
+
+Clocks: the IMU stamps samples in its own clock, ``t_imu = t_cam + t_d``
+(``t_d`` = ``time_offset_s``, Kalibr's ``timeshift_cam_imu``); the trajectory is
+parameterised in camera time, so the sample stamped ``t_imu`` measures the
+motion at camera time ``t_imu - t_d``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from numbers import Integral
+
+import numpy as np
+
+from recon.se3 import check_transform
+from recon.trajectory import Trajectory, cayley_to_rotation
+
+__all__ = [
+    "GRAVITY_M_S2",
+    "GRAVITY_W",
+    "ImuData",
+    "ImuNoise",
+    "imu_timestamps",
+    "simulate_camera_poses",
+    "synthesize_imu",
+]
+
+GRAVITY_M_S2 = 9.81
+"""Magnitude of gravity used by the simulator, m/s^2."""
+
+GRAVITY_W = (0.0, 0.0, -GRAVITY_M_S2)
+"""Gravity in the (z-up) world frame W, m/s^2."""
+
+
+def _rng(seed) -> np.random.Generator:
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if isinstance(seed, Integral) and not isinstance(seed, bool):
+        return np.random.default_rng(int(seed))
+    raise TypeError(f"seed: expected an int or a numpy Generator, got {type(seed).__name__}")
+
+
+@dataclass(frozen=True)
+class ImuNoise:
+    """Continuous-time IMU noise densities (Kalibr ``imu.yaml`` parameters).
+
+    Defaults: the ADIS16448 values of the EuRoC MAV dataset's ``imu0/sensor.yaml``
+    (Burri et al., IJRR 2016), the common reference IMU for Kalibr; the white
+    noise matches the ADIS16448 datasheet order of magnitude, the random walks
+    are the dataset's (inflated) values.
+
+    Attributes
+    ----------
+    gyro_noise_density : float
+        Gyroscope white noise, rad/s/sqrt(Hz).
+    accel_noise_density : float
+        Accelerometer white noise, m/s^2/sqrt(Hz).
+    gyro_random_walk : float
+        Gyroscope bias random walk, rad/s^2/sqrt(Hz).
+    accel_random_walk : float
+        Accelerometer bias random walk, m/s^3/sqrt(Hz).
+    """
+
+    gyro_noise_density: float = 1.6968e-4
+    accel_noise_density: float = 2.0e-3
+    gyro_random_walk: float = 1.9393e-5
+    accel_random_walk: float = 3.0e-3
+
+    def __post_init__(self):
+        for name in ("gyro_noise_density", "accel_noise_density", "gyro_random_walk", "accel_random_walk"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"ImuNoise.{name}={v!r}: expected a finite number >= 0")
+
+
+@dataclass(frozen=True, eq=False)
+class ImuData:
+    """A synthesised IMU stream (arrays are read-only).
+
+    Attributes
+    ----------
+    t_s : (N,) sample times in the IMU clock, s.
+    gyro_rad_s : (N, 3) measured angular rate in I, rad/s.
+    accel_m_s2 : (N, 3) measured specific force in I, m/s^2.
+    bias_gyro : (N, 3) true gyroscope bias at each sample, rad/s.
+    bias_accel : (N, 3) true accelerometer bias at each sample, m/s^2.
+    gyro_true_rad_s, accel_true_m_s2 : (N, 3) the noise- and bias-free values.
+    T_L_I : (4, 4) extrinsic used (IMU -> left camera).
+    time_offset_s : ``t_d`` in ``t_imu = t_cam + t_d``.
+    gravity_W : (3,) gravity used, m/s^2.
+    rate_hz : nominal rate (1 / median sample spacing).
+    noise : the ImuNoise used, or None for noise-free data.
+    """
+
+    t_s: np.ndarray
+    gyro_rad_s: np.ndarray
+    accel_m_s2: np.ndarray
+    bias_gyro: np.ndarray
+    bias_accel: np.ndarray
+    gyro_true_rad_s: np.ndarray
+    accel_true_m_s2: np.ndarray
+    T_L_I: np.ndarray
+    time_offset_s: float
+    gravity_W: np.ndarray
+    rate_hz: float
+    noise: ImuNoise | None = field(default=None)
+
+    def __post_init__(self):
+        for name in ("t_s", "gyro_rad_s", "accel_m_s2", "bias_gyro", "bias_accel", "gyro_true_rad_s",
+                     "accel_true_m_s2", "T_L_I", "gravity_W"):
+            getattr(self, name).setflags(write=False)
+
+
+def imu_timestamps(t_start_s: float, t_end_s: float, rate_hz: float = 400.0) -> np.ndarray:
+    """Uniform IMU sample times ``t_start_s + k / rate_hz`` up to ``t_end_s`` (inclusive within 1e-9 s)."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate_hz: expected a finite value > 0, got {rate_hz!r}")
+    if not (math.isfinite(t_start_s) and math.isfinite(t_end_s) and t_end_s > t_start_s):
+        raise ValueError(f"expected finite t_start_s < t_end_s, got {t_start_s!r}, {t_end_s!r}")
+    n = int(math.floor((t_end_s - t_start_s) * rate_hz + 1e-9)) + 1
+    return t_start_s + np.arange(n) / rate_hz
+
+
+def _vec3(x, name: str) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape != (3,) or not np.all(np.isfinite(x)):
+        raise ValueError(f"{name}: expected a finite (3,) vector, got {x!r}")
+    return x
+
+
+def synthesize_imu(
+    traj: Trajectory,
+    T_L_I,
+    t_s,
+    *,
+    noise: ImuNoise | None = None,
+    seed=None,
+    gravity_W=GRAVITY_W,
+    time_offset_s: float = 0.0,
+    initial_bias_gyro=(0.0, 0.0, 0.0),
+    initial_bias_accel=(0.0, 0.0, 0.0),
+) -> ImuData:
+    """Gyroscope and accelerometer samples of an IMU riding on ``traj`` (see the module docstring).
+
+    Parameters
+    ----------
+    traj : recon.trajectory.Trajectory
+        ``T_W_L(t)`` in camera time, defined over ``t_s - time_offset_s``.
+    T_L_I : array_like, shape (4, 4)
+        IMU -> left camera; its translation is the lever arm (IMU origin in L).
+    t_s : array_like, shape (N,)
+        Strictly increasing sample times in the IMU clock (e.g. :func:`imu_timestamps`).
+    noise : ImuNoise or None
+        None: noise- and drift-free (biases stay at their initial values).
+    seed : int or numpy.random.Generator
+        Required when ``noise`` is given; same seed, same bytes.
+    gravity_W : array_like (3,)
+        Gravity in W, m/s^2 (default z-up, -9.81 along z).
+    time_offset_s : float
+        ``t_d`` in ``t_imu = t_cam + t_d``.
+    initial_bias_gyro, initial_bias_accel : array_like (3,)
+        Biases at the first sample (rad/s, m/s^2).
+
+    Returns
+    -------
+    ImuData
+    """
+    T_L_I = check_transform(T_L_I, "T_L_I")
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.ndim != 1 or t.size < 2:
+        raise ValueError(f"t_s: expected shape (N,) with N >= 2, got {t.shape}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("t_s: must be finite and strictly increasing")
+    if not math.isfinite(time_offset_s):
+        raise ValueError(f"time_offset_s: must be finite, got {time_offset_s!r}")
+    g_W = _vec3(gravity_W, "gravity_W")
+    b_g0 = _vec3(initial_bias_gyro, "initial_bias_gyro")
+    b_a0 = _vec3(initial_bias_accel, "initial_bias_accel")
+    if noise is not None:
+        rng = _rng(seed)
+
+    st = traj.state(t - time_offset_s)
+    R_W_L = st.T_W_L[:, :3, :3]
+    R_I_L = T_L_I[:3, :3].T
+    r = T_L_I[:3, 3]
+    w, al = st.angular_velocity_body, st.angular_acceleration_body
+    lever_L = np.cross(al, r) + np.cross(w, np.cross(w, r))  # acceleration of I relative to L, in L
+    f_L = np.einsum("nji,nj->ni", R_W_L, st.acceleration_world - g_W) + lever_L  # R_L_W (a_W(L) - g) + lever
+    gyro_true = w @ R_I_L.T
+    accel_true = f_L @ R_I_L.T
+
+    n = t.size
+    dt = np.diff(t)
+    if noise is None:
+        b_g = np.broadcast_to(b_g0, (n, 3)).copy()
+        b_a = np.broadcast_to(b_a0, (n, 3)).copy()
+        gyro, accel = gyro_true + b_g, accel_true + b_a
+    else:
+        dt_sample = np.r_[np.median(dt), dt]  # the first sample's interval: the nominal period
+        steps = rng.standard_normal((2, n - 1, 3)) * np.sqrt(dt)[None, :, None]
+        b_g = b_g0 + np.vstack([np.zeros(3), np.cumsum(noise.gyro_random_walk * steps[0], axis=0)])
+        b_a = b_a0 + np.vstack([np.zeros(3), np.cumsum(noise.accel_random_walk * steps[1], axis=0)])
+        white = rng.standard_normal((2, n, 3)) / np.sqrt(dt_sample)[None, :, None]
+        gyro = gyro_true + b_g + noise.gyro_noise_density * white[0]
+        accel = accel_true + b_a + noise.accel_noise_density * white[1]
+    return ImuData(
+        t_s=t.copy(), gyro_rad_s=gyro, accel_m_s2=accel, bias_gyro=b_g, bias_accel=b_a,
+        gyro_true_rad_s=gyro_true, accel_true_m_s2=accel_true, T_L_I=T_L_I, time_offset_s=float(time_offset_s),
+        gravity_W=g_W.copy(), rate_hz=float(1.0 / np.median(dt)), noise=noise,
+    )
+
+
+def simulate_camera_poses(
+    traj: Trajectory,
+    t_s,
+    *,
+    sigma_position_m: float = 1e-4,
+    sigma_rotation_rad: float = math.radians(0.01),
+    seed=None,
+) -> np.ndarray:
+    """Camera poses ``T_W_L`` at ``t_s`` as board PnP would give them: truth plus small noise.
+
+    Noise: ``p = p_true + N(0, sigma_position_m^2 I)`` and
+    ``R = R_true cay(tan(n / 2))`` with ``n ~ N(0, sigma_rotation_rad^2 I)`` per
+    axis in the camera frame (a right perturbation; Cayley ``tan(n/2)`` equals
+    ``exp(n)`` to third order). Zero sigmas give the exact poses (no seed needed).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 4, 4)
+    """
+    for name, v in (("sigma_position_m", sigma_position_m), ("sigma_rotation_rad", sigma_rotation_rad)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name}: expected a finite value >= 0, got {v!r}")
+    T = traj.pose(np.atleast_1d(np.asarray(t_s, dtype=np.float64))).copy()
+    if sigma_position_m == 0 and sigma_rotation_rad == 0:
+        return T
+    rng = _rng(seed)
+    n = len(T)
+    T[:, :3, 3] += sigma_position_m * rng.standard_normal((n, 3))
+    T[:, :3, :3] = T[:, :3, :3] @ cayley_to_rotation(np.tan(0.5 * sigma_rotation_rad * rng.standard_normal((n, 3))))
+    return T
