@@ -9,7 +9,7 @@ import numpy as np
 import trimesh
 
 from bsl.errors import BslError
-from scenes.schema import (BoxTarget, CylinderTarget, MeshTarget, PlaneTarget, SceneSpec,
+from scenes.schema import (BoardTarget, BoxTarget, CylinderTarget, MeshTarget, PlaneTarget, SceneSpec,
                            SphereTarget, TankTarget)
 
 
@@ -48,6 +48,9 @@ def target_mesh_local(target) -> trimesh.Trimesh:
         return trimesh.creation.cylinder(radius=target.radius_m, height=target.length_m, sections=target.sections)
     if isinstance(target, TankTarget):
         return _tank(target.size_m, target.open_top)
+    if isinstance(target, BoardTarget):
+        v, f, _ = target.board().mesh_B()  # frame B; face normals -z, towards the printed face's viewer
+        return trimesh.Trimesh(v, f, process=False)
     if isinstance(target, MeshTarget):
         try:
             m = trimesh.load(target.file, force="mesh")
@@ -60,13 +63,27 @@ def target_mesh_local(target) -> trimesh.Trimesh:
     raise TypeError(f"unknown target type {type(target).__name__}")
 
 
-def target_mesh_world(target) -> trimesh.Trimesh:
-    """The target's mesh in W: its local mesh moved by ``pose`` (T_W_target)."""
+def target_mesh_world(target, T_W_target: np.ndarray | None = None) -> trimesh.Trimesh:
+    """The target's mesh in W: its local mesh moved by ``T_W_target``
+    (default: its ``pose``). Vertex order is that of the local mesh."""
     m = target_mesh_local(target).copy()
-    m.apply_transform(target.pose.as_matrix())
+    m.apply_transform(target.pose.as_matrix() if T_W_target is None else T_W_target)
     return m
 
 
-def scene_meshes(scene: SceneSpec) -> list[trimesh.Trimesh]:
-    """One world-frame mesh per target, in scene order."""
-    return [target_mesh_world(t) for t in scene.targets]
+def moving_board_T_W_B(scene: SceneSpec, board_poses_L: np.ndarray | None = None) -> np.ndarray | None:
+    """(F, 4, 4) ``T_W_B = T_W_L T_L_B`` of the board moved by
+    ``sequence.board_poses`` (None without one). ``board_poses_L`` may be
+    passed to avoid regenerating random poses."""
+    T_L_B = scene.board_poses_L() if board_poses_L is None else board_poses_L
+    return None if T_L_B is None else scene.rig_pose.as_matrix() @ T_L_B
+
+
+def scene_meshes(scene: SceneSpec, frame: int = 0, T_W_B: np.ndarray | None = None) -> list[trimesh.Trimesh]:
+    """One world-frame mesh per target, in scene order, at ``frame``: a board
+    moved by ``sequence.board_poses`` sits at its pose of that frame
+    (``T_W_B`` (F, 4, 4), from :func:`moving_board_T_W_B`, may be passed)."""
+    moving = scene.moving_board()
+    if moving is not None and T_W_B is None:
+        T_W_B = moving_board_T_W_B(scene)
+    return [target_mesh_world(t, T_W_B[frame] if i == moving else None) for i, t in enumerate(scene.targets)]

@@ -3,7 +3,9 @@
 Every model forbids unknown keys; ranges are checked where they are declared.
 Units are SI unless the field name carries another (``power_mw``,
 ``fan_angle_deg``). Poses are ``T_A_B`` matrices (DESIGN.md): a target's
-``pose`` is ``T_W_target``, the rig's ``pose`` is ``T_W_L``.
+``pose`` is ``T_W_target``, the rig's ``pose`` is ``T_W_L``; the poses of a
+moving calibration board (``sequence.board_poses``) are ``T_L_B``, the board
+relative to the left camera.
 """
 from __future__ import annotations
 
@@ -267,8 +269,80 @@ class TankTarget(_Target):
     open_top: bool = True
 
 
+BOARD_BLACK_ALBEDO = 0.03
+"""Albedo of a board's black squares and markers (matte black print)."""
+
+MAX_BOARD_TEXTURE_PX = 8192
+"""Largest side of a board's texture (squares * px_per_square)."""
+
+
+class BoardTarget(_Target):
+    """Calibration board (:class:`scenes.boards.Board`): ChArUco or checkerboard.
+
+    Board frame B (scenes/boards.py): origin at the printed board's top-left
+    outer corner, x along the columns, y along the rows, z into the board;
+    the printed face looks along -z. ``pose`` is ``T_W_B`` for a static
+    board; a board moved by ``sequence.board_poses`` takes its poses from
+    there and must not give a ``pose`` (other than the identity). ``albedo`` is that of the white
+    squares; black squares and markers have albedo ``BOARD_BLACK_ALBEDO``
+    (0.03); the back is plain with ``albedo``. ``px_per_square`` sets the
+    texture resolution (bilinear filtered).
+    """
+
+    type: Literal["board"]
+    pattern: Literal["charuco", "checkerboard"]
+    squares: tuple[Annotated[int, Field(ge=3, le=64)], Annotated[int, Field(ge=3, le=64)]]
+    square_m: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
+    marker_m: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = None
+    dictionary: str = "DICT_5X5_100"
+    px_per_square: Annotated[int, Field(ge=8, le=1024)] = 128
+    albedo: Annotated[float, Field(gt=BOARD_BLACK_ALBEDO, le=1)] = 0.8
+
+    @field_validator("marker_m")
+    @classmethod
+    def _marker(cls, v, info: ValidationInfo):
+        pattern, square = info.data.get("pattern"), info.data.get("square_m")
+        if pattern == "charuco" and v is None:
+            raise ValueError("a charuco board needs 'marker_m' (marker side, m, smaller than square_m)")
+        if pattern == "checkerboard" and v is not None:
+            raise ValueError("'marker_m' is for charuco boards; a checkerboard has no markers")
+        if v is not None and square is not None and v >= square:
+            raise ValueError(f"marker_m ({v}) must be smaller than square_m ({square})")
+        return v
+
+    @field_validator("dictionary")
+    @classmethod
+    def _dictionary(cls, v, info: ValidationInfo):
+        from scenes.boards import aruco_dictionary
+
+        d = aruco_dictionary(v)  # ValueError names the dictionary
+        squares = info.data.get("squares")
+        if info.data.get("pattern") == "charuco" and squares is not None:
+            need = squares[0] * squares[1] // 2
+            have = len(d.bytesList)
+            if need > have:
+                raise ValueError(f"{v} has {have} markers but a {squares[0]}x{squares[1]} charuco board needs {need}")
+        return v
+
+    @field_validator("px_per_square")
+    @classmethod
+    def _texture_size(cls, v, info: ValidationInfo):
+        squares = info.data.get("squares")
+        if squares is not None and max(squares) * v > MAX_BOARD_TEXTURE_PX:
+            raise ValueError(f"texture would be {squares[0] * v}x{squares[1] * v} px; "
+                             f"keep squares * px_per_square <= {MAX_BOARD_TEXTURE_PX}")
+        return v
+
+    def board(self):
+        """The :class:`scenes.boards.Board` of this target."""
+        from scenes.boards import Board
+
+        return Board(pattern=self.pattern, squares=tuple(self.squares), square_m=self.square_m,
+                     marker_m=self.marker_m, dictionary=self.dictionary)
+
+
 Target = Annotated[
-    Union[PlaneTarget, BoxTarget, SphereTarget, CylinderTarget, MeshTarget, TankTarget],
+    Union[PlaneTarget, BoxTarget, SphereTarget, CylinderTarget, MeshTarget, TankTarget, BoardTarget],
     Field(discriminator="type"),
 ]
 
@@ -284,17 +358,61 @@ class SineDrive(Strict):
     offset_deg: Finite = 0.0
 
 
+class RandomBoardPoses(Strict):
+    """Seeded board poses (:func:`scenes.boards.random_board_poses`): the whole
+    board inside the left view (with the water's index as a margin when there
+    is water), its centre at a distance in ``distance_range_m``, tilted by
+    10 deg to ``max_tilt_deg`` about a random in-plane axis."""
+
+    count: Annotated[int, Field(ge=1, le=10_000)]
+    seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
+    distance_range_m: tuple[PosFloat, PosFloat] = (0.5, 1.2)
+    max_tilt_deg: Annotated[float, Field(ge=10, le=80, allow_inf_nan=False)] = 40.0
+
+    @field_validator("distance_range_m")
+    @classmethod
+    def _range(cls, v):
+        if v[0] >= v[1]:
+            raise ValueError(f"expected [min, max] with min < max, got {list(v)}")
+        return v
+
+
+class BoardPoses(Strict):
+    """A calibration board moving in front of the rig: one pose per frame,
+    given (``poses``, each ``T_L_B``) or seeded (``random``). ``board`` names
+    the board target that moves (may be left out when the scene has one
+    board). Frames are ``frame_rate_hz`` apart (default 10 Hz)."""
+
+    board: str | None = None
+    poses: tuple[Pose, ...] | None = None
+    random: RandomBoardPoses | None = None
+    frame_rate_hz: PosFloat = 10.0
+
+    @model_validator(mode="after")
+    def _one_way(self) -> "BoardPoses":
+        if (self.poses is None) == (self.random is None):
+            raise ValueError("give exactly one of 'poses' or 'random'")
+        if self.poses is not None and len(self.poses) == 0:
+            raise ValueError("'poses' is empty")
+        return self
+
+    def count(self) -> int:
+        return len(self.poses) if self.poses is not None else self.random.count
+
+
 class SequenceSpec(Strict):
-    """Frames to render: explicit mechanical galvo angles or a sine drive."""
+    """Frames to render: explicit mechanical galvo angles, a sine drive, or
+    the poses of a moving calibration board (the mirror then stays at 0)."""
 
     galvo_angles_deg: tuple[Finite, ...] | None = None
     sine: SineDrive | None = None
+    board_poses: BoardPoses | None = None
     frames: Annotated[int, Field(ge=1, le=1_000_000)] | None = None
 
     @model_validator(mode="after")
     def _one_way(self) -> "SequenceSpec":
-        if (self.galvo_angles_deg is None) == (self.sine is None):
-            raise ValueError("give exactly one of 'galvo_angles_deg' or 'sine'")
+        if sum(x is not None for x in (self.galvo_angles_deg, self.sine, self.board_poses)) != 1:
+            raise ValueError("give exactly one of 'galvo_angles_deg' or 'sine' or 'board_poses'")
         if self.sine is not None and self.frames is None:
             raise ValueError("a sine drive needs 'frames'")
         if self.galvo_angles_deg is not None:
@@ -302,18 +420,32 @@ class SequenceSpec(Strict):
                 raise ValueError("'galvo_angles_deg' is empty")
             if self.frames is not None and self.frames != len(self.galvo_angles_deg):
                 raise ValueError("'frames' disagrees with the number of 'galvo_angles_deg'")
+        if self.board_poses is not None and self.frames is not None and self.frames != self.board_poses.count():
+            raise ValueError("'frames' disagrees with the number of board poses")
         return self
 
     def n_frames(self) -> int:
-        return len(self.galvo_angles_deg) if self.galvo_angles_deg is not None else int(self.frames)
+        if self.galvo_angles_deg is not None:
+            return len(self.galvo_angles_deg)
+        if self.board_poses is not None:
+            return self.board_poses.count()
+        return int(self.frames)
 
     def times_s(self) -> np.ndarray:
-        """(F,) frame timestamps in seconds (explicit angles: 0, 1/100 s, ...)."""
-        rate = self.sine.frame_rate_hz if self.sine is not None else 100.0
+        """(F,) frame timestamps in seconds (explicit angles: 0, 1/100 s, ...;
+        board poses: 0, 1/frame_rate_hz, ...)."""
+        if self.sine is not None:
+            rate = self.sine.frame_rate_hz
+        elif self.board_poses is not None:
+            rate = self.board_poses.frame_rate_hz
+        else:
+            rate = 100.0
         return np.arange(self.n_frames()) / rate
 
     def mirror_angles_rad(self) -> np.ndarray:
-        """(F,) mechanical mirror angles in radians."""
+        """(F,) mechanical mirror angles in radians (board poses: all 0)."""
+        if self.board_poses is not None:
+            return np.zeros(self.n_frames())
         if self.galvo_angles_deg is not None:
             return np.deg2rad(np.asarray(self.galvo_angles_deg, float))
         s = self.sine
@@ -323,7 +455,21 @@ class SequenceSpec(Strict):
 
 # ------------------------------------------------------------------ render
 class RenderSpec(Strict):
-    """Render settings (command-line flags override them)."""
+    """Render settings (command-line flags override them).
+
+    ``laser: false`` leaves the projector out (e.g. calibration images).
+    ``port: false`` leaves both ports out: the cameras look straight into
+    air (needs ``water: null``); the ground truth then uses the cameras with
+    every port index 1, which is the pinhole model. ``ambient_radiance``
+    (W m^-2 sr^-1) is a constant environment emitter; it only lights what it
+    reaches through air: rays that leave into the (infinite) water are
+    attenuated to nothing unless the water is perfectly clear; it is hidden
+    from direct view (black background), except behind a port in air.
+    ``sampler`` is Mitsuba's pixel sampler: ``independent`` (default) or a
+    stratified one (``multijitter``, ``stratified``, ``ldsampler``), which
+    anti-aliases edges (board corners) with far fewer samples; these
+    need ``spp`` a power of 4 (1, 4, 16, 64, ...: square and a power of two).
+    """
 
     spp: Annotated[int, Field(ge=1, le=65536)] = 16
     resolution_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
@@ -333,10 +479,28 @@ class RenderSpec(Strict):
     noise: bool = True
     exr: bool = False
     ambient_radiance: NonNegFloat = 0.0
+    laser: bool = True
+    port: bool = True
+    sampler: Literal["independent", "multijitter", "stratified", "ldsampler"] = "independent"
+
+    @model_validator(mode="after")
+    def _spp_fits_sampler(self) -> "RenderSpec":
+        if self.sampler != "independent" and 4 ** round(np.log(self.spp) / np.log(4)) != self.spp:
+            raise ValueError(f"sampler {self.sampler!r} needs spp a power of 4 (1, 4, 16, 64, ...), got {self.spp}")
+        return self
+
+
+class PointLight(Strict):
+    """An isotropic point light (Mitsuba ``point``) at ``position_m`` in the
+    left camera frame L (it moves with the rig). With water it must lie in
+    the water, in front of both ports' outer faces."""
+
+    position_m: Vec3
+    intensity_w_per_sr: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]
 
 
 class SceneSpec(Strict):
-    """A scene: rig (inline or a file), water, targets, sequence, render."""
+    """A scene: rig (inline or a file), water, targets, sequence, render, lights."""
 
     name: str = "scene"
     seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
@@ -346,6 +510,47 @@ class SceneSpec(Strict):
     targets: tuple[Target, ...] = ()
     sequence: SequenceSpec
     render: RenderSpec = RenderSpec()
+    lights: tuple[PointLight, ...] = ()
+
+    @field_validator("sequence")
+    @classmethod
+    def _moving_board(cls, seq: SequenceSpec, info: ValidationInfo) -> SequenceSpec:
+        bp = seq.board_poses
+        targets = info.data.get("targets")
+        if bp is None or targets is None:
+            return seq
+        i = _board_index(bp, targets)
+        if not np.array_equal(targets[i].pose.as_matrix(), np.eye(4)):  # (a dumped scene carries the identity)
+            raise ValueError(f"board_poses moves targets.{i}; remove its 'pose' (T_W_B of a static board)")
+        rig = info.data.get("rig")
+        if bp.random is not None and rig is not None:
+            _random_poses(bp.random, targets[i], rig, info.data.get("water") is not None)  # raises if impossible
+        return seq
+
+    @field_validator("render")
+    @classmethod
+    def _port_needs_air(cls, rs: RenderSpec, info: ValidationInfo) -> RenderSpec:
+        if not rs.port and info.data.get("water") is not None:
+            raise ValueError("'port: false' (cameras in air without ports) needs 'water: null'")
+        return rs
+
+    def moving_board(self) -> int | None:
+        """Index in ``targets`` of the board that ``sequence.board_poses`` moves, or None."""
+        bp = self.sequence.board_poses
+        return None if bp is None else _board_index(bp, self.targets)
+
+    def board_poses_L(self) -> np.ndarray | None:
+        """(F, 4, 4) poses ``T_L_B`` of the moving board per frame, or None.
+
+        Random poses use the left camera at full resolution (so they do not
+        depend on ``render.resolution_scale``) and, with water, its port's
+        water index as a field-of-view margin."""
+        bp = self.sequence.board_poses
+        if bp is None:
+            return None
+        if bp.poses is not None:
+            return np.stack([p.as_matrix() for p in bp.poses])
+        return _random_poses(bp.random, self.targets[self.moving_board()], self.rig, self.water is not None)
 
     @field_validator("sequence")
     @classmethod
@@ -360,3 +565,28 @@ class SceneSpec(Strict):
             raise ValueError(f"sequence drives the mirror to {a:.2f} deg, beyond the galvo's +-{rng} deg range "
                              f"(rig.laser.galvo.mechanical_range_deg)")
         return seq
+
+
+def _board_index(bp: BoardPoses, targets) -> int:
+    boards = [i for i, t in enumerate(targets) if isinstance(t, BoardTarget)]
+    if bp.board is None:
+        if len(boards) != 1:
+            raise ValueError(f"board_poses needs 'board' (the name of the board target that moves): "
+                             f"the scene has {len(boards)} board targets")
+        return boards[0]
+    named = [i for i in boards if targets[i].name == bp.board]
+    if not named:
+        names = ", ".join(repr(targets[i].name) for i in boards) or "none"
+        raise ValueError(f"board_poses.board {bp.board!r} names no board target (board targets: {names})")
+    if len(named) > 1:
+        raise ValueError(f"board_poses.board {bp.board!r} names {len(named)} board targets; give them distinct names")
+    return named[0]
+
+
+def _random_poses(rp: RandomBoardPoses, target: BoardTarget, rig: RigSpec, water: bool) -> np.ndarray:
+    from scenes.boards import random_board_poses
+
+    cam = rig.left
+    return random_board_poses(target.board(), cam.K(), cam.width, cam.height, rp.count, rp.seed,
+                              distance_range_m=rp.distance_range_m, max_tilt_deg=rp.max_tilt_deg,
+                              n_water=cam.port.n_water if water else 1.0)
