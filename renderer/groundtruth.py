@@ -90,7 +90,10 @@ class TrueStripe:
     target: np.ndarray
 
 
-def _visible_pixels(cam, T_W_C, P_W, caster, tol_m=1e-6) -> np.ndarray:
+def _visible_pixels(cam, T_W_C, P_W, caster, tol_m=1e-6, front_W: np.ndarray | None = None) -> np.ndarray:
+    """Pixels of world points ``P_W`` (N,3) in ``cam``; NaN where a point is
+    outside the image, hidden behind another surface, or (``front_W`` (3,),
+    the direction a one-sided face looks to) seen from the back."""
     uv = np.full((len(P_W), 2), np.nan)
     if len(P_W) == 0:
         return uv
@@ -104,6 +107,9 @@ def _visible_pixels(cam, T_W_C, P_W, caster, tol_m=1e-6) -> np.ndarray:
     t, _, _ = caster.cast(transform_points(T_W_C, o_C), transform_directions(T_W_C, d_C))
     expect = np.linalg.norm(P_C[ok] - o_C, axis=1)
     vis = np.isfinite(t) & (np.abs(t - expect) < tol_m)
+    if front_W is not None:  # the water ray must arrive against the face's direction
+        front_C = invert_transform(T_W_C)[:3, :3] @ np.asarray(front_W, float)
+        vis &= d_C @ front_C < 0
     idx = np.flatnonzero(ok)[vis]
     uv[idx] = proj[idx]
     return uv
@@ -123,6 +129,54 @@ def true_stripe(rig: StereoRig, T_W_L: np.ndarray, mirror_angle_rad: float, cast
     uv_r = _visible_pixels(rig.right, T_W_L @ rig.T_L_R, P_W, caster)
     return TrueStripe(points_L=transform_points(invert_transform(T_W_L), P_W), uv_left=uv_l, uv_right=uv_r,
                       fan_angle=phi, target=tgt)
+
+
+@dataclass(frozen=True)
+class BoardTruth:
+    """Where a board's inner corners are in one frame.
+
+    T_L_B (4,4) board pose in L; corner_ids (N,) OpenCV corner ids;
+    corners_L (N,3) m in L; uv_left, uv_right (N,2) exact pixels through the
+    ports, NaN where the corner is outside that image, hidden, or the board's
+    printed face looks away from that camera."""
+
+    T_L_B: np.ndarray
+    corner_ids: np.ndarray
+    corners_L: np.ndarray
+    uv_left: np.ndarray
+    uv_right: np.ndarray
+
+
+def true_board_corners(rig: StereoRig, T_W_L: np.ndarray, T_W_B: np.ndarray, corners_B: np.ndarray,
+                       caster: SceneRaycaster) -> BoardTruth:
+    """Project a board's corners (``corners_B`` (N,3), ids 0..N-1) into both
+    cameras with their exact models; ``caster`` holds the scene at this frame
+    (the board included) for the occlusion test. The printed face looks
+    along -z of B."""
+    P_W = transform_points(T_W_B, corners_B)
+    front_W = -T_W_B[:3, 2]
+    uv_l = _visible_pixels(rig.left, T_W_L, P_W, caster, front_W=front_W)
+    uv_r = _visible_pixels(rig.right, T_W_L @ rig.T_L_R, P_W, caster, front_W=front_W)
+    T_L_W = invert_transform(T_W_L)
+    return BoardTruth(T_L_B=T_L_W @ T_W_B, corner_ids=np.arange(len(corners_B)),
+                      corners_L=transform_points(T_L_W, P_W), uv_left=uv_l, uv_right=uv_r)
+
+
+def check_lights(rig: StereoRig, positions_L) -> None:
+    """Raise :class:`HousingError` unless every point light (positions in L,
+    as ``lights.K.position_m``) lies in the water, in front of both ports'
+    outer faces (as the laser must; a light behind a port gets no light
+    sampling connection through the glass)."""
+    for k, p_L in enumerate(np.asarray(positions_L, float).reshape(-1, 3)):
+        for name in ("left", "right"):
+            port = rig.camera(name).port
+            p_C = transform_points(invert_transform(rig.T_L_C(name)), p_L[None])[0]
+            axial = float(port.normal_vector @ p_C)
+            if axial <= port.outer_distance_m:
+                raise HousingError(
+                    f"lights.{k} at {[round(float(x), 4) for x in p_L]} m lies behind the {name} port's outer face "
+                    f"(axial {axial * 1e3:.1f} mm <= {port.outer_distance_m * 1e3:.1f} mm); "
+                    f"with water a light must be in the water in front of both ports")
 
 
 def check_housings(rig: StereoRig, T_W_L: np.ndarray, caster: SceneRaycaster, names=None, n: int = 24) -> None:

@@ -1,8 +1,8 @@
 """Load a scene description into Mitsuba and render stereo frames.
 
 Only this module (with :mod:`renderer.variant`) imports mitsuba. Per frame only
-the projector pose changes: it is updated through ``mi.traverse`` (no
-re-parsing, no recompilation).
+the projector pose and the vertices of a moving board change: both are
+updated through ``mi.traverse`` (no re-parsing, no recompilation).
 """
 from __future__ import annotations
 
@@ -20,12 +20,18 @@ def materialise(d, mi):
         if d.get("type") == "mesh_arrays":
             v = np.asarray(d["vertices"], np.float32)
             f = np.asarray(d["faces"], np.uint32)
+            uv = d.get("uv")
             props = mi.Properties()
             props["bsdf"] = mi.load_dict(materialise(d["bsdf"], mi))
-            mesh = mi.Mesh("target", len(v), len(f), props=props)
+            mesh = mi.Mesh("target", len(v), len(f), props=props, has_vertex_texcoords=uv is not None)
             params = mi.traverse(mesh)
             params["vertex_positions"] = dr.ravel(mi.TensorXf(v))
             params["faces"] = dr.ravel(mi.TensorXu(f))
+            if uv is not None:
+                uv = np.asarray(uv, np.float32)
+                if uv.shape != (len(v), 2):
+                    raise ValueError(f"mesh_arrays 'uv' must be ({len(v)}, 2), got {uv.shape}")
+                params["vertex_texcoords"] = dr.ravel(mi.TensorXf(uv))
             params.update()
             return mesh
         out = {}
@@ -44,7 +50,8 @@ def materialise(d, mi):
 
 
 class MitsubaStereo:
-    """A loaded stereo scene: render left/right radiance for a laser pose.
+    """A loaded stereo scene: render left/right radiance for a laser pose
+    (and a moving board's vertices).
 
     Parameters
     ----------
@@ -59,10 +66,24 @@ class MitsubaStereo:
         self.params = mi.traverse(self.scene)
         self._sensors = {s.id(): s for s in self.scene.sensors()}
         self._laser_key = "laser.to_world"
+        self.has_laser = self._laser_key in self.params
 
     def set_laser_pose(self, to_world_mm: np.ndarray) -> None:
         """Move the projector (Mitsuba ``to_world``, scene units)."""
+        if not self.has_laser:
+            raise ValueError("the scene has no laser (render.laser is false)")
         self.params[self._laser_key] = self.mi.Transform4f(np.asarray(to_world_mm, float).tolist())
+        self.params.update()
+
+    def set_vertices(self, shape_id: str, vertices_mm: np.ndarray) -> None:
+        """Move a mesh: new (N, 3) vertex positions (scene units), same N and faces."""
+        import drjit as dr
+
+        key = f"{shape_id}.vertex_positions"
+        v = np.asarray(vertices_mm, np.float32)
+        if dr.width(self.params[key]) != v.size:
+            raise ValueError(f"{shape_id}: expected {dr.width(self.params[key]) // 3} vertices, got {v.shape}")
+        self.params[key] = dr.ravel(self.mi.TensorXf(v))
         self.params.update()
 
     def render(self, camera: str, spp: int, seed: int) -> np.ndarray:

@@ -10,12 +10,18 @@ Layout (DESIGN.md)::
     right/...                the same for the right camera
     gt/pointmap_left.npy     float32 (H, W, 3): true surface point per pixel, left frame, m (NaN: none)
     gt/pointmap_right.npy    the same, right camera frame
-    gt/000000.npz            per frame: stripe points_L (N,3), uv_left / uv_right (N,2, NaN hidden),
-                             fan_angle (N,), target (N,), T_L_sheet (4,4), sheet_plane (4,) [n, offset],
-                             mirror_angle_rad, time_s
+    gt/000000.npz            per frame: time_s, mirror_angle_rad, and
+                             with the laser on (render.laser): stripe points_L (N,3), uv_left / uv_right
+                               (N,2, NaN hidden), fan_angle (N,), target (N,), T_L_sheet (4,4),
+                               sheet_plane (4,) [n, offset];
+                             with a moving board (sequence.board_poses): T_L_B (4,4), corner_ids (N,),
+                               corners_L (N,3), corners_uv_left / corners_uv_right (N,2) exact pixels
+                               through the ports (NaN: outside the image, hidden, or the printed face
+                               looks away from that camera)
     poses_gt.tum             T_W_L per frame (static rig): t tx ty tz qx qy qz qw
 
-The rig is static in this version: point maps are written once.
+The rig is static in this version: point maps are written once, and only
+when every target is static (a moving board leaves them out).
 """
 from __future__ import annotations
 
@@ -28,12 +34,14 @@ from pathlib import Path
 
 import numpy as np
 
-from recon.rig import StereoRig, rig_from_spec
+from recon.rig import StereoRig
 from renderer.dataset import DatasetWriter, encode_exr, encode_npz, encode_png16
-from renderer.groundtruth import SceneRaycaster, check_housings, point_map, true_stripe
-from renderer.scene_builder import build_scene_dict, laser_to_world
+from renderer.groundtruth import (HousingError, SceneRaycaster, check_housings, check_lights, point_map,
+                                  true_board_corners, true_stripe)
+from renderer.mitsuba_frames import MM_PER_M
+from renderer.scene_builder import build_scene_dict, laser_to_world, render_rig, target_id
 from renderer.sensor import SensorModel
-from scenes.geometry import scene_meshes
+from scenes.geometry import moving_board_T_W_B, scene_meshes, target_mesh_world
 from scenes.loader import dump_scene
 from scenes.schema import SceneSpec, SensorSpec
 
@@ -109,20 +117,60 @@ class Prepared:
     angles: np.ndarray
     times: np.ndarray
     T_W_L: np.ndarray
+    board: int | None = None
+    """Index of the target moved by ``sequence.board_poses`` (None: all static)."""
+    T_W_B: np.ndarray | None = None
+    """(F, 4, 4) poses of the moving board."""
+    _frame_caster: tuple = field(default=(None, None), init=False, repr=False)
+
+    def caster_at(self, i: int) -> SceneRaycaster:
+        """Ray caster of the scene at frame ``i`` (built per frame when a board moves)."""
+        if self.board is None or i == 0:
+            return self.caster
+        if self._frame_caster[0] != i:
+            self._frame_caster = (i, SceneRaycaster(scene_meshes(self.scene, i, T_W_B=self.T_W_B)))
+        return self._frame_caster[1]
+
+    def board_vertices_mm(self, i: int) -> np.ndarray:
+        """(4, 3) vertices of the moving board at frame ``i``, W, scene units."""
+        m = target_mesh_world(self.scene.targets[self.board], self.T_W_B[i])
+        return np.asarray(m.vertices, float) * MM_PER_M
 
 
 def prepare(scene: SceneSpec) -> Prepared:
-    """Validate geometry and build the scene description (no mitsuba, no files)."""
+    """Validate geometry and build the scene description (no mitsuba, no files).
+
+    A moving board is checked against the housings at every pose; the scene
+    description holds it at its first pose."""
     rs = scene.render
-    rig = rig_from_spec(scene.rig, rs.resolution_scale)
-    meshes = scene_meshes(scene)
-    caster = SceneRaycaster(meshes)
+    rig = render_rig(scene)
     T_W_L = scene.rig_pose.as_matrix()
+    if scene.water is not None and scene.lights:
+        check_lights(rig, [light.position_m for light in scene.lights])
+    board = scene.moving_board()
+    T_W_B = moving_board_T_W_B(scene)
+    meshes = scene_meshes(scene, 0, T_W_B=T_W_B)
+    caster = SceneRaycaster(meshes)
     check_housings(rig, T_W_L, caster, names=[t.name for t in scene.targets])
+    if board is not None:
+        target = scene.targets[board]
+        label = target.name or f"targets.{board}"
+        for i in range(1, len(T_W_B)):
+            try:
+                check_housings(rig, T_W_L, SceneRaycaster([target_mesh_world(target, T_W_B[i])]), names=[label])
+            except HousingError as e:
+                raise HousingError(f"{e} at board pose {i} (sequence.board_poses)") from None
     wl = scene.rig.laser.wavelength_nm * 1e-9
     sensors = {n: sensor_model(getattr(scene.rig, n).sensor, wl, rs.resolution_scale) for n in CAMERAS}
     return Prepared(scene, rig, caster, build_scene_dict(scene, 0.0, rig=rig, meshes=meshes), sensors,
-                    scene.sequence.mirror_angles_rad(), scene.sequence.times_s(), T_W_L)
+                    scene.sequence.mirror_angles_rad(), scene.sequence.times_s(), T_W_L,
+                    board=board, T_W_B=T_W_B)
+
+
+def static_files(prep: Prepared) -> tuple[str, ...]:
+    """Files written once per dataset (point maps only when all targets are static)."""
+    out = ("scene.yaml", "cameras.json", "poses_gt.tum")
+    return out if prep.board is not None else out + ("gt/pointmap_left.npy", "gt/pointmap_right.npy")
 
 
 @dataclass
@@ -157,17 +205,19 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True) -> RenderStats:
     stats = RenderStats(out=Path(out), variant=variant)
     todo = [i for i in range(len(prep.angles)) if not writer.frame_done(i)]
     stats.frames_skipped = len(prep.angles) - len(todo)
-    static_needed = not all(writer.file_done(p) for p in ("scene.yaml", "cameras.json", "gt/pointmap_left.npy",
-                                                          "gt/pointmap_right.npy", "poses_gt.tum"))
+    static_needed = not all(writer.file_done(p) for p in static_files(prep))
     if static_needed:
-        pm = {n: point_map(prep.rig.camera(n), prep.T_W_L @ prep.rig.T_L_C(n), prep.caster) for n in CAMERAS}
         tum = "# t tx ty tz qx qy qz qw  (T_W_L)\n" + "\n".join(tum_line(t, prep.T_W_L) for t in prep.times) + "\n"
-        writer.write_static({
+        static = {
             "scene.yaml": dump_scene(scene).encode(),
             "cameras.json": json.dumps(cameras_json(prep.rig), indent=1).encode(),
-            "gt/pointmap_left.npy": _npy(pm["left"]), "gt/pointmap_right.npy": _npy(pm["right"]),
             "poses_gt.tum": tum.encode(),
-        })
+        }
+        if prep.board is None:
+            for n in CAMERAS:
+                pm = point_map(prep.rig.camera(n), prep.T_W_L @ prep.rig.T_L_C(n), prep.caster)
+                static[f"gt/pointmap_{n}.npy"] = _npy(pm)
+        writer.write_static(static)
     if todo:
         stereo = MitsubaStereo(prep.scene_dict, rs.variant, rs.threads)
         stats.variant = stereo.variant
@@ -192,7 +242,10 @@ def render_frame(stereo, prep: Prepared, i: int) -> tuple[dict, float, float]:
     scene, rs = prep.scene, prep.scene.render
     t0 = time.perf_counter()
     angle = float(prep.angles[i])
-    stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, angle))
+    if rs.laser:
+        stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, angle))
+    if prep.board is not None:
+        stereo.set_vertices(target_id(prep.board), prep.board_vertices_mm(i))
     key = DatasetWriter.frame_key(i)
     files, t_render = {}, 0.0
     for c, name in enumerate(CAMERAS):
@@ -203,10 +256,24 @@ def render_frame(stereo, prep: Prepared, i: int) -> tuple[dict, float, float]:
         files[f"{name}/{key}.png"] = encode_png16(dn)
         if rs.exr:
             files[f"{name}/{key}.exr"] = encode_exr(radiance)
-    st = true_stripe(prep.rig, prep.T_W_L, angle, prep.caster)
-    n, off = prep.rig.laser.sheet_plane(angle)
-    files[f"gt/{key}.npz"] = encode_npz(
-        points_L=st.points_L, uv_left=st.uv_left, uv_right=st.uv_right, fan_angle=st.fan_angle,
-        target=st.target, T_L_sheet=prep.rig.laser.T_L_sheet(angle), sheet_plane=np.array([*n, off]),
-        mirror_angle_rad=np.array(angle), time_s=np.array(prep.times[i]))
+    files[f"gt/{key}.npz"] = encode_npz(**frame_truth(prep, i))
     return files, t_render, time.perf_counter() - t0 - t_render
+
+
+def frame_truth(prep: Prepared, i: int) -> dict:
+    """The arrays of ``gt/<frame>.npz`` (see the module docstring)."""
+    angle = float(prep.angles[i])
+    caster = prep.caster_at(i)
+    gt = {}
+    if prep.scene.render.laser:
+        st = true_stripe(prep.rig, prep.T_W_L, angle, caster)
+        n, off = prep.rig.laser.sheet_plane(angle)
+        gt.update(points_L=st.points_L, uv_left=st.uv_left, uv_right=st.uv_right, fan_angle=st.fan_angle,
+                  target=st.target, T_L_sheet=prep.rig.laser.T_L_sheet(angle), sheet_plane=np.array([*n, off]))
+    if prep.board is not None:
+        corners_B = prep.scene.targets[prep.board].board().corners_B()
+        bt = true_board_corners(prep.rig, prep.T_W_L, prep.T_W_B[i], corners_B, caster)
+        gt.update(T_L_B=bt.T_L_B, corner_ids=bt.corner_ids, corners_L=bt.corners_L,
+                  corners_uv_left=bt.uv_left, corners_uv_right=bt.uv_right)
+    gt.update(mirror_angle_rad=np.array(angle), time_s=np.array(prep.times[i]))
+    return gt

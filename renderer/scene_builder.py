@@ -3,9 +3,11 @@
 The result is a plain nested dict in Mitsuba's ``load_dict`` layout, in
 millimetres (see :mod:`renderer.mitsuba_frames`), except for two kinds of
 placeholder that :func:`renderer.mitsuba_scene.materialise` turns into Mitsuba
-objects: ``{'type': 'mesh_arrays', 'vertices': (N,3) mm, 'faces': (M,3)}`` and
-bitmap textures whose ``'data'`` is a float32 (H, W) array. ``to_world`` values
-are (4,4) numpy arrays.
+objects: ``{'type': 'mesh_arrays', 'vertices': (N,3) mm, 'faces': (M,3)}``
+(optionally ``'uv': (N,2)`` texture coordinates, Mitsuba's: ``(0, 0)`` is the
+*top-left* texel of a bitmap, v runs down the rows) and bitmap textures whose
+``'data'`` is a float32 (H, W) array. ``to_world`` values are (4,4) numpy
+arrays.
 
 What is in the scene
 --------------------
@@ -13,21 +15,32 @@ What is in the scene
   pixel filter, so a pixel is the mean radiance over its area;
 * per camera a flat port: two ``rectangle`` shapes with ``dielectric`` BSDFs
   (air|glass, glass|water, normals along the port normal, i.e. into the
-  water); the outer face carries the water medium as its exterior;
+  water); the outer face carries the water medium as its exterior
+  (no ports with ``render.port: false``);
 * the water: a ``homogeneous`` medium with an HG phase function
   (absent when ``water`` is null: the port still refracts with its indices);
-* the targets as triangle meshes with two-sided diffuse BSDFs;
+* the targets as triangle meshes with two-sided diffuse BSDFs; a board's
+  printed face (the side its normals point to) has a bitmap albedo texture
+  (white: ``albedo``, black: ``BOARD_BLACK_ALBEDO``), its back is plain;
 * the laser: a ``projector`` with a tall, narrow texture (rows along the
-  fan, a Gaussian across), placed at the galvo mirror in the water.
+  fan, a Gaussian across), placed at the galvo mirror in the water
+  (absent with ``render.laser: false``);
+* point lights (``lights``, intensity in W/sr) and a constant environment
+  (``render.ambient_radiance``).
+
+Shape ids: ``target_00``, ``target_01``, ... in scene order (see
+:func:`target_id`); a moving board's vertices are updated per frame.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
 from recon.rig import StereoRig, rig_from_spec
 from renderer.mitsuba_frames import MM_PER_M, T_C_M, mitsuba_to_world, perspective_params, to_scene_units
 from scenes.geometry import scene_meshes
-from scenes.schema import SceneSpec
+from scenes.schema import BOARD_BLACK_ALBEDO, BoardTarget, SceneSpec
 
 LASER_ROWS = 4096
 """Texture rows along the fan (pitch 0.15 mrad at 35 deg)."""
@@ -69,6 +82,58 @@ def laser_scale(power_w: float, tex: np.ndarray, pitch: float) -> float:
     return float(power_w / (np.pi * float(np.sum(tex, dtype=np.float64)) * pitch ** 2) * MM_PER_M ** 2)
 
 
+def render_rig(scene: SceneSpec) -> StereoRig:
+    """The measurement model of the rendered scene at its resolution scale.
+
+    With ``render.port: false`` the cameras keep their port geometry but get
+    every index 1 (air): refraction vanishes, so ``project``/``backproject``
+    are the pinhole model (the geometry only decides where a ray starts)."""
+    rig = rig_from_spec(scene.rig, scene.render.resolution_scale)
+    if scene.render.port:
+        return rig
+    air = {n: dataclasses.replace(rig.camera(n), port=rig.camera(n).port.with_indices(1.0, 1.0, 1.0))
+           for n in ("left", "right")}
+    return dataclasses.replace(rig, **air)
+
+
+def target_id(i: int) -> str:
+    """Mitsuba shape id of target ``i``."""
+    return f"target_{i:02d}"
+
+
+def board_albedo_texture(target: BoardTarget) -> np.ndarray:
+    """float32 (rows*px, cols*px) albedo image of a board as cv2 draws it:
+    white -> ``target.albedo``, black -> ``BOARD_BLACK_ALBEDO``."""
+    img = target.board().texture(target.px_per_square).astype(np.float32) / 255.0
+    return (BOARD_BLACK_ALBEDO + (target.albedo - BOARD_BLACK_ALBEDO) * img).astype(np.float32)
+
+
+def board_uv(target: BoardTarget) -> np.ndarray:
+    """(4, 2) Mitsuba texture coordinates of the board mesh's vertices.
+
+    :meth:`scenes.boards.Board.mesh_B` gives uv with v up ((0, 0) at the
+    texture's bottom-left), but Mitsuba 3 bitmaps put texture row 0 at
+    v = 0 (measured: tests/renderer/test_boards_render.py), so v is flipped
+    here: the board's top-left corner (B origin) shows texture row 0."""
+    _, _, uv = target.board().mesh_B()
+    return np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
+
+
+def _target_dict(t, m) -> dict:
+    d = {"type": "mesh_arrays", "vertices": np.asarray(m.vertices, float) * MM_PER_M,
+         "faces": np.asarray(m.faces, np.uint32)}
+    if isinstance(t, BoardTarget):
+        d["uv"] = board_uv(t)
+        front = {"type": "diffuse", "reflectance": {
+            "type": "bitmap", "data": board_albedo_texture(t), "raw": True, "filter_type": "bilinear",
+            "wrap_mode": "clamp"}}
+        back = {"type": "diffuse", "reflectance": {"type": "uniform", "value": float(t.albedo)}}
+        d["bsdf"] = {"type": "twosided", "front": front, "back": back}  # first: the side the normals point to
+    else:
+        d["bsdf"] = {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": {"type": "uniform", "value": float(t.albedo)}}}
+    return d
+
+
 def _frame_with_z(n: np.ndarray) -> np.ndarray:
     n = n / np.linalg.norm(n)
     x = np.cross((0.0, 1.0, 0.0), n)
@@ -107,17 +172,20 @@ def build_scene_dict(scene: SceneSpec, mirror_angle_rad: float = 0.0, rig: Stere
                      meshes=None, spp: int | None = None) -> dict:
     """Mitsuba scene description of ``scene`` with the mirror at ``mirror_angle_rad``.
 
-    ``rig`` (at the scene's resolution scale) and ``meshes`` (world frame,
-    metres) may be passed to avoid rebuilding them.
+    ``rig`` (:func:`render_rig`) and ``meshes`` (world frame, metres; a
+    moving board at its first pose) may be passed to avoid rebuilding them.
     """
     rs = scene.render
-    rig = rig if rig is not None else rig_from_spec(scene.rig, rs.resolution_scale)
+    rig = rig if rig is not None else render_rig(scene)
     meshes = meshes if meshes is not None else scene_meshes(scene)
     water = scene.water
     has_water = water is not None
     T_W_L = scene.rig_pose.as_matrix()
     d: dict = {"type": "scene"}
-    d["integrator"] = {"type": "volpath" if has_water else "path", "max_depth": int(rs.max_depth)}
+    # hide_emitters: the ambient environment lights the scene but is not seen directly (black background;
+    # Mitsuba still shows it behind a delta bounce, e.g. through a port in air)
+    d["integrator"] = {"type": "volpath" if has_water else "path", "max_depth": int(rs.max_depth),
+                       "hide_emitters": True}
     if has_water:
         sigma_t = water.extinction_per_m / MM_PER_M
         albedo = water.scattering_per_m / water.extinction_per_m if water.extinction_per_m > 0 else 0.0
@@ -130,31 +198,34 @@ def build_scene_dict(scene: SceneSpec, mirror_angle_rad: float = 0.0, rig: Stere
             "type": "perspective", **perspective_params(cam.K, cam.width, cam.height),
             "near_clip": 1.0, "far_clip": 1e6,
             "to_world": mitsuba_to_world(T_W_C),
-            "sampler": {"type": "independent", "sample_count": int(spp or rs.spp)},
+            "sampler": {"type": rs.sampler, "sample_count": int(spp or rs.spp)},
             "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height,
                      "rfilter": {"type": "box"}, "component_format": "float32", "sample_border": False},
         }
+        if not rs.port:
+            continue
         port = cam.port
         n = port.normal_vector
         half = port_half_size_m(cam)
         d[f"port_{name}_inner"] = _interface(T_W_C, n, port.distance_m, half, port.n_air, port.n_glass, False)
         d[f"port_{name}_outer"] = _interface(T_W_C, n, port.outer_distance_m, half, port.n_glass, port.n_water, has_water)
     for i, (t, m) in enumerate(zip(scene.targets, meshes)):
-        d[f"target_{i:02d}"] = {
-            "type": "mesh_arrays",
-            "vertices": np.asarray(m.vertices, float) * MM_PER_M,
-            "faces": np.asarray(m.faces, np.uint32),
-            "bsdf": {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": {"type": "uniform", "value": float(t.albedo)}}},
+        d[target_id(i)] = _target_dict(t, m)
+    if rs.laser:
+        laser = rig.laser
+        tex, pitch = laser_texture(laser.fan_angle_rad, laser.sheet_sigma_rad)
+        d["laser"] = {
+            "type": "projector",
+            "irradiance": {"type": "bitmap", "data": tex, "raw": True, "filter_type": "bilinear", "wrap_mode": "clamp"},
+            "fov": float(np.rad2deg(laser.fan_angle_rad)), "fov_axis": "y",
+            "scale": laser_scale(laser.power_w, tex, pitch),
+            "to_world": laser_to_world(T_W_L, rig, mirror_angle_rad),
         }
-    laser = rig.laser
-    tex, pitch = laser_texture(laser.fan_angle_rad, laser.sheet_sigma_rad)
-    d["laser"] = {
-        "type": "projector",
-        "irradiance": {"type": "bitmap", "data": tex, "raw": True, "filter_type": "bilinear", "wrap_mode": "clamp"},
-        "fov": float(np.rad2deg(laser.fan_angle_rad)), "fov_axis": "y",
-        "scale": laser_scale(laser.power_w, tex, pitch),
-        "to_world": laser_to_world(T_W_L, rig, mirror_angle_rad),
-    }
+    for k, light in enumerate(scene.lights):
+        p_W = T_W_L[:3, :3] @ np.asarray(light.position_m, float) + T_W_L[:3, 3]
+        # intensity per mm^2 of the mm scene -> rendered radiance in SI (as laser_scale)
+        d[f"light_{k:02d}"] = {"type": "point", "position": [float(x) for x in p_W * MM_PER_M],
+                               "intensity": {"type": "uniform", "value": float(light.intensity_w_per_sr * MM_PER_M ** 2)}}
     if rs.ambient_radiance > 0:
         d["ambient"] = {"type": "constant", "radiance": {"type": "uniform", "value": float(rs.ambient_radiance)}}
     return d
