@@ -117,6 +117,54 @@ def cmd_eval_planes(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    from bsl import calibrate as cal
+    from bsl.datasets import open_dataset
+    from scenes.loader import load_rig
+
+    if args.what == "study":
+        path = cal.run_study(args.out, views_air=args.views_air, views_water=args.views_water)
+        print(path.read_text())
+        print(f"study: {path.resolve()}")
+        return 0
+    if args.what == "imu":
+        rig = load_rig(args.air) if args.air else load_rig(cal.PACKAGE_RIG)
+        air = cal.air_intrinsics_from_rig(rig)
+        from scenes.loader import PACKAGE_DIR
+
+        r = cal.imu_study(args.out, PACKAGE_DIR / "calib_air.yaml", air.K_L, air.dist_L)
+        print(cal.imu_table(r))
+        return 0
+    if args.dataset is None:
+        raise cal.CalibrationError(f"bsl calibrate {args.what} needs a DATASET folder")
+    ds = open_dataset(args.dataset)
+    if args.what == "stereo":
+        r = cal.calibrate_stereo_dataset(ds)
+        written = cal.write_stereo_outputs(args.out, r.calibration, ds.scene.rig)
+        print(cal.stereo_table(r))
+        print(f"calibration: {written['rig'].resolve()} (+ stereo_opencv.yaml, camchain_kalibr.yaml)")
+        return 0
+    air = cal.air_intrinsics_from_rig(load_rig(args.air), ds.scene.render.resolution_scale) if args.air else None
+    r = cal.calibrate_port_dataset(ds, air=air)
+    print(cal.port_table(r))
+    if args.air:
+        from calib.export import rig_yaml_text
+
+        spec = load_rig(args.air)
+        d = spec.model_dump(mode="json")
+        for cam in ("left", "right"):
+            p = r.calibrations[cam].port
+            d[cam]["port"] = {"normal": list(p.normal), "distance_m": p.distance_m, "thickness_m": p.thickness_m,
+                              "n_air": p.n_air, "n_glass": p.n_glass, "n_water": p.n_water}
+        from bsl.atomic import atomic_write_bytes
+        from scenes.schema import RigSpec
+
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(Path(args.out) / "rig_calibrated.yaml", rig_yaml_text(RigSpec.model_validate(d)).encode())
+        print(f"calibration: {(Path(args.out) / 'rig_calibrated.yaml').resolve()}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bsl", description="Underwater binocular structured-light workbench")
     sub = p.add_subparsers(dest="command", required=True)
@@ -139,6 +187,17 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--rig", help="rig YAML to use instead of the one the dataset was rendered with")
     rc.add_argument("-q", "--quiet", action="store_true")
     rc.set_defaults(func=cmd_reconstruct)
+    ca = sub.add_parser("calibrate", help="calibrate from rendered data and report every error against the truth")
+    ca.add_argument("what", choices=["stereo", "port", "imu", "study"],
+                    help="stereo: air stage on a board dataset; port: underwater stage on a board dataset "
+                         "(--air: the calibrated rig's intrinsics); imu: renders a board sequence along a trajectory "
+                         "and calibrates T_L_I; study: the whole air-water pipeline plus error propagation")
+    ca.add_argument("dataset", nargs="?", help="board dataset (stereo, port)")
+    ca.add_argument("--out", required=True)
+    ca.add_argument("--air", help="rig YAML from the air stage (port, imu); default: the rendering rig")
+    ca.add_argument("--views-air", type=int, help="study: board views in air (default: the scene's)")
+    ca.add_argument("--views-water", type=int, help="study: board views in water (default: the scene's)")
+    ca.set_defaults(func=cmd_calibrate)
     ev = sub.add_parser("eval", help="evaluate a dataset against its ground truth")
     evsub = ev.add_subparsers(dest="what", required=True)
     ep = evsub.add_parser("planes", help="plane fitting and angles (Tables III/IV), all camera models, report")

@@ -1,0 +1,425 @@
+"""Calibration commands on rendered datasets: stereo (air), port (water),
+camera-IMU (a rendered board sequence along a trajectory with a synthetic
+IMU), exports, and the whole air-water study with error propagation.
+
+Every estimate is reported against the truth the renderer used.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bsl.atomic import atomic_write_bytes
+from bsl.datasets import Dataset, open_dataset
+from calib.detect import detect_board
+from calib.errors import CalibrationError
+from scenes.loader import RIGS_DIR
+from scenes.schema import BoardTarget
+
+PACKAGE_RIG = RIGS_DIR / "rov_scanner.yaml"
+
+
+def board_of(ds: Dataset):
+    """The dataset's calibration board (its first board target)."""
+    for t in ds.scene.targets:
+        if isinstance(t, BoardTarget):
+            return t.board()
+    raise CalibrationError(f"{ds.root}: the scene has no board target; render a calibration scene "
+                           f"(e.g. scenes/calib_air.yaml)")
+
+
+def detect_all(ds: Dataset, cams=("left", "right"), progress: bool = True) -> dict:
+    """Board detections per camera and frame: {cam: [Detection, ...]}."""
+    from tqdm import tqdm
+
+    board = board_of(ds)
+    out = {c: [] for c in cams}
+    for i in tqdm(ds.frames, desc="detect board", unit="frame", disable=not progress, file=sys.stderr):
+        for c in cams:
+            out[c].append(detect_board(ds.image(c, i), board, black_level=ds.black_level(c)))
+    return out
+
+
+def detection_accuracy(ds: Dataset, dets: dict) -> dict:
+    """RMS (px) of detected corners against the exact ground-truth pixels."""
+    out = {}
+    for cam, lst in dets.items():
+        err = []
+        for i, d in zip(ds.frames, lst):
+            if not d:
+                continue
+            gt = ds.truth(i)
+            uv_t = gt[f"corners_uv_{cam}"]
+            ids_t = {int(k): j for j, k in enumerate(gt["corner_ids"])}
+            for k, uv in zip(d.ids, d.uv):
+                j = ids_t.get(int(k))
+                if j is not None and np.all(np.isfinite(uv_t[j])):
+                    err.append(uv - uv_t[j])
+        e = np.array(err).reshape(-1, 2)
+        out[cam] = {"corners": len(e), "rms_px": float(np.sqrt((e ** 2).sum(axis=1).mean())) if len(e) else None,
+                    "views_detected": int(sum(bool(d) for d in lst)), "views": len(lst)}
+    return out
+
+
+# ------------------------------------------------------------------ stereo
+@dataclass
+class StereoResult:
+    calibration: object
+    errors: dict
+    detection: dict
+    seconds: float
+
+
+def calibrate_stereo_dataset(ds: Dataset, progress: bool = True, **kw) -> StereoResult:
+    """Air stage on a rendered board dataset; errors against the rendering rig."""
+    from calib.stereo import calibrate_stereo, stereo_errors
+    from recon.rig import rig_from_spec
+
+    t0 = time.perf_counter()
+    dets = detect_all(ds, progress=progress)
+    cam = ds.rig.left
+    calib = calibrate_stereo(dets["left"], dets["right"], board_of(ds), (cam.width, cam.height), **kw)
+    truth = rig_from_spec(ds.scene.rig, ds.scene.render.resolution_scale)
+    return StereoResult(calib, stereo_errors(calib, truth), detection_accuracy(ds, dets), time.perf_counter() - t0)
+
+
+# -------------------------------------------------------------------- port
+@dataclass
+class PortResult:
+    calibrations: dict
+    errors: dict
+    detection: dict
+    seconds: float
+
+
+def calibrate_port_dataset(ds: Dataset, air=None, progress: bool = True) -> PortResult:
+    """Underwater stage per camera, air intrinsics fixed: ``air`` is a
+    StereoCalibration (its K and distortion) or None for the rendering rig's
+    (true) intrinsics. Errors against the rendering rig's ports."""
+    from calib.port import calibrate_port, port_errors
+    from recon.refraction import FlatPort
+
+    t0 = time.perf_counter()
+    dets = detect_all(ds, progress=progress)
+    board = board_of(ds)
+    out, errs = {}, {}
+    for cam in ("left", "right"):
+        c = ds.rig.camera(cam)
+        if air is not None:
+            K, dist = (air.K_L, air.dist_L) if cam == "left" else (air.K_R, air.dist_R)
+        else:
+            K, dist = c.K, getattr(c, "dist", None)
+        spec = getattr(ds.scene.rig, cam).port
+        start = FlatPort(normal=(0.0, 0.0, 1.0), distance_m=0.035, thickness_m=spec.thickness_m,
+                         n_air=spec.n_air, n_glass=spec.n_glass, n_water=1.33)
+        out[cam] = calibrate_port(K, dist, dets[cam], board, spec.thickness_m, spec.n_glass, spec.n_air, init=start)
+        errs[cam] = port_errors(out[cam], c.port)
+    return PortResult(out, errs, detection_accuracy(ds, dets), time.perf_counter() - t0)
+
+
+def air_intrinsics_from_rig(rig_spec, resolution_scale: float = 1.0):
+    """K and distortion of both cameras of a (calibrated) rig, as the port
+    stage wants them (attributes K_L, dist_L, K_R, dist_R)."""
+    from types import SimpleNamespace
+
+    from recon.rig import rig_from_spec
+
+    r = rig_from_spec(rig_spec, resolution_scale)
+    return SimpleNamespace(K_L=r.left.K, dist_L=getattr(r.left, "dist", None),
+                           K_R=r.right.K, dist_R=getattr(r.right, "dist", None))
+
+
+def write_stereo_outputs(out, stereo, template_rig, ports=None, T_L_I=None) -> dict:
+    """Calibration YAML (rig format) + OpenCV FileStorage + Kalibr camchain."""
+    from calib.export import export_kalibr_camchain, export_opencv_stereo, export_rig_yaml
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    spec = export_rig_yaml(out / "rig_calibrated.yaml", stereo, template_rig, ports=ports)
+    export_opencv_stereo(out / "stereo_opencv.yaml", stereo)
+    export_kalibr_camchain(out / "camchain_kalibr.yaml", stereo, T_L_I=T_L_I)
+    return {"rig": out / "rig_calibrated.yaml", "spec": spec}
+
+
+def _json(path, obj) -> None:
+    atomic_write_bytes(Path(path), json.dumps(obj, indent=1, default=lambda o: np.asarray(o).tolist()).encode())
+
+
+# -------------------------------------------------------------- camera-IMU
+T_L_I_TABLE_II = np.array([[0.9959, -0.0885, 0.0195, 0.0312],
+                           [0.0163, -0.0364, -0.9992, 0.0530],
+                           [0.0891, 0.9954, -0.0348, -0.0479],
+                           [0.0, 0.0, 0.0, 1.0]])
+"""T_L_I as printed in Table II (re-orthonormalised where used)."""
+
+
+def true_T_L_I(rig_spec) -> np.ndarray:
+    """The rig's T_L_I (Table II when the rig file does not give one)."""
+    from recon.se3 import orthonormalize_rotation
+
+    pose = getattr(rig_spec, "T_L_I", None)
+    if pose is not None:
+        return pose.as_matrix()
+    T = T_L_I_TABLE_II.copy()
+    T[:3, :3] = orthonormalize_rotation(T[:3, :3])
+    return T
+
+
+def board_sequence_scene(base_scene_path, traj, t_cam, T_W_B, scale: float, spp: int):
+    """The in-air board scene with the board moving as seen from a camera on ``traj``."""
+    from recon.se3 import invert_transform
+    from scenes.loader import load_scene, scene_from_dict
+
+    base = load_scene(base_scene_path)
+    d = base.model_dump(mode="json")
+    poses = [{"matrix": (invert_transform(T) @ T_W_B).tolist()} for T in traj.pose(t_cam)]
+    rate = 1.0 / float(np.median(np.diff(t_cam)))
+    d["sequence"] = {"board_poses": {"board": d["sequence"]["board_poses"].get("board"), "poses": poses,
+                                     "frame_rate_hz": rate}}
+    d["render"]["resolution_scale"] = scale
+    d["render"]["spp"] = spp
+    return scene_from_dict(d, Path(base_scene_path), base_dir=Path(base_scene_path).parent)
+
+
+@dataclass
+class ImuStudyResult:
+    errors: list            # per IMU noise seed: rotation_deg, translation_mm, time_offset_ms
+    summary: dict
+    n_poses: int
+    pnp_errors: dict
+    seconds: float
+    T_L_I: np.ndarray = None   # the estimate of the first seed
+
+
+def imu_study(out, base_scene_path, K, dist, seeds=(0, 1, 2, 3, 4), duration_s: float = 20.0,
+              camera_rate_hz: float = 20.0, scale: float = 0.5, spp: int = 16, time_offset_s: float = 0.004,
+              rotation_amplitude_deg: float = 15.0, knot_spacing_s: float = 0.25,
+              progress: bool = True) -> ImuStudyResult:
+    """Camera-IMU calibration on a rendered board sequence.
+
+    A camera on a smooth exciting trajectory looks down at the board (W z-up,
+    board in z = 0); the sequence is rendered, the board detected, and each
+    camera pose recovered by PnP with the calibrated intrinsics ``K``, ``dist``
+    (full-resolution values; scaled to the render). A 400 Hz IMU with the
+    default datasheet noise is synthesised on the same trajectory with the true
+    ``T_L_I`` and a time offset, once per seed; the estimate is compared with
+    the truth.
+    """
+    import cv2
+
+    from calib.imu import calibrate_camera_imu
+    from calib.stereo import T_from_opencv_rt
+    from recon.rig import scaled_intrinsics
+    from recon.se3 import invert_transform
+    from recon.trajectory import exciting_trajectory
+    from renderer.imu import ImuNoise, imu_timestamps, synthesize_imu
+    from renderer.render_dataset import render_dataset
+    from scenes.schema import CameraSpec
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    traj = exciting_trajectory(duration_s, 1000, rotation_amplitude_deg=rotation_amplitude_deg, translation_amplitude_m=0.05,
+                               standoff_m=0.6)
+    t_cam = np.arange(0.0, duration_s, 1.0 / camera_rate_hz)
+    from scenes.loader import load_scene
+
+    board = next(t for t in load_scene(base_scene_path).targets if isinstance(t, BoardTarget)).board()
+    W, H = board.size_m
+    T_W_B = np.eye(4)  # board face up (-z_B = +z_W), centred at the W origin
+    T_W_B[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T_W_B[:3, 3] = (-W / 2, H / 2, 0.0)
+    scene = board_sequence_scene(base_scene_path, traj, t_cam, T_W_B, scale, spp)
+    render_dataset(scene, out / "dataset", progress=progress)
+    ds = open_dataset(out / "dataset")
+    dets = detect_all(ds, cams=("left",), progress=progress)["left"]
+    Ks = np.array(K, float).copy()
+    Ks[:2, :2] *= scale
+    Ks[:2, 2] = scale * (Ks[:2, 2] + 0.5) - 0.5
+    corners = board.corners_B()
+    t_ok, T_ok, pos_err, rot_err = [], [], [], []
+    for i, d in zip(ds.frames, dets):
+        if not d or len(d.ids) < 8:
+            continue
+        ok, rvec, tvec = cv2.solvePnP(corners[d.ids].astype(np.float64), d.uv.astype(np.float64), Ks,
+                                      None if dist is None else np.asarray(dist, float), flags=cv2.SOLVEPNP_ITERATIVE)
+        if not ok:
+            continue
+        T_L_B = T_from_opencv_rt(cv2.Rodrigues(rvec)[0], tvec)
+        T_W_L = T_W_B @ invert_transform(T_L_B)
+        T_true = traj.pose(t_cam[i])
+        pos_err.append(np.linalg.norm(T_W_L[:3, 3] - T_true[:3, 3]))
+        c = np.clip((np.trace(T_true[:3, :3].T @ T_W_L[:3, :3]) - 1) / 2, -1, 1)
+        rot_err.append(np.degrees(np.arccos(c)))
+        t_ok.append(t_cam[i])
+        T_ok.append(T_W_L)
+    if len(T_ok) < 20:
+        raise CalibrationError(f"the board was found in only {len(T_ok)} of {len(dets)} frames; need >= 20")
+    pos_err, rot_err = np.array(pos_err), np.array(rot_err)
+    sigma_p = max(float(np.sqrt(np.mean(pos_err ** 2)) / np.sqrt(3)), 1e-5)
+    sigma_r = max(float(np.radians(np.sqrt(np.mean(rot_err ** 2)) / np.sqrt(3))), 1e-5)
+    T_L_I = true_T_L_I(ds.scene.rig)
+    noise = ImuNoise()
+    errors, first = [], None
+    for seed in seeds:
+        imu = synthesize_imu(traj, T_L_I, imu_timestamps(0.0, duration_s, 400.0), noise=noise, seed=seed,
+                             time_offset_s=time_offset_s)
+        est = calibrate_camera_imu(np.array(t_ok), np.array(T_ok), imu.t_s, imu.gyro_rad_s, imu.accel_m_s2,
+                                   gyro_noise_density=noise.gyro_noise_density,
+                                   accel_noise_density=noise.accel_noise_density,
+                                   sigma_position_m=sigma_p, sigma_rotation_rad=sigma_r,
+                                   knot_spacing_s=knot_spacing_s)
+        first = est.T_L_I if first is None else first
+        dR = est.T_L_I[:3, :3].T @ T_L_I[:3, :3]
+        errors.append({"seed": seed,
+                       "rotation_deg": float(np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1)))),
+                       "translation_mm": float(1e3 * np.linalg.norm(est.T_L_I[:3, 3] - T_L_I[:3, 3])),
+                       "time_offset_ms": float(1e3 * (est.time_offset_s - time_offset_s)),
+                       "converged": bool(est.converged)})
+    summary = {k: {"mean": float(np.mean([abs(e[k]) for e in errors])), "std": float(np.std([e[k] for e in errors])),
+                   "max": float(np.max([abs(e[k]) for e in errors]))}
+               for k in ("rotation_deg", "translation_mm", "time_offset_ms")}
+    pnp = {"frames": len(dets), "poses": len(T_ok), "position_rms_mm": float(1e3 * np.sqrt(np.mean(pos_err ** 2))),
+           "rotation_rms_deg": float(np.sqrt(np.mean(rot_err ** 2)))}
+    return ImuStudyResult(errors, summary, len(T_ok), pnp, time.perf_counter() - t0, np.array(first))
+
+
+# ------------------------------------------------------------------- study
+def _scene_with(path, **changes):
+    """A bundled scene with top-level or render changes (``render__spp=..``)."""
+    from scenes.loader import load_scene, scene_from_dict
+
+    d = load_scene(path).model_dump(mode="json")
+    for k, v in changes.items():
+        if v is None:
+            continue
+        if k == "views":
+            d["sequence"]["board_poses"]["random"]["count"] = v
+        elif k.startswith("render__"):
+            d["render"][k[8:]] = v
+        else:
+            d[k] = v
+    return scene_from_dict(d, Path(path), base_dir=Path(path).parent)
+
+
+def _fmt(v, unit="", digits=3) -> str:
+    return f"{v:+.{digits}f}{unit}" if isinstance(v, float) else str(v)
+
+
+def stereo_table(r: StereoResult) -> str:
+    e = r.errors
+    rows = [f"| reprojection RMS | {r.calibration.rms_px:.3f} px | <= 0.1 px |",
+            f"| baseline | {e['baseline_mm']:+.4f} mm | <= 0.1 mm |",
+            f"| translation (vector) | {e['translation_mm']:.4f} mm | |",
+            f"| rotation | {e['rotation_deg']:.4f} deg | <= 0.01 deg |"]
+    for cam in ("left", "right"):
+        c = e[cam]
+        rows.append(f"| {cam} fx, fy | {c['fx_pct']:+.4f} %, {c['fy_pct']:+.4f} % ({c['fx_px']:+.3f}, {c['fy_px']:+.3f} px) "
+                    f"| <= 0.05 % |")
+        rows.append(f"| {cam} cx, cy | {c['cx_px']:+.3f}, {c['cy_px']:+.3f} px | |")
+    det = ", ".join(f"{k} {v['rms_px']:.3f} px ({v['views_detected']}/{v['views']} views)" for k, v in r.detection.items())
+    rows.append(f"| detected corners vs true pixels | {det} | |")
+    return "| stereo (air) | error vs truth | target |\n|---|---|---|\n" + "\n".join(rows)
+
+
+def port_table(r: PortResult) -> str:
+    rows = []
+    for cam, e in r.errors.items():
+        c = r.calibrations[cam]
+        rows.append(f"| {cam} | {e['distance_mm']:+.3f} mm | {e['normal_deg']:.4f} deg | {e['n_water']:+.5f} | "
+                    f"{c.rms_px:.3f} px | {c.n_views} |")
+    return ("| port (water) | distance error (<= 0.2 mm) | normal error (<= 0.1 deg) | water index error (<= 1e-3) "
+            "| RMS | views |\n|---|---|---|---|---|---|\n" + "\n".join(rows))
+
+
+def imu_table(r: ImuStudyResult) -> str:
+    s = r.summary
+    return ("| camera-IMU (rendered board, 5 IMU seeds) | mean abs | std | max | target |\n|---|---|---|---|---|\n"
+            f"| rotation | {s['rotation_deg']['mean']:.4f} deg | {s['rotation_deg']['std']:.4f} | {s['rotation_deg']['max']:.4f} | <= 0.1 deg |\n"
+            f"| translation | {s['translation_mm']['mean']:.3f} mm | {s['translation_mm']['std']:.3f} | {s['translation_mm']['max']:.3f} | <= 2 mm |\n"
+            f"| time offset | {s['time_offset_ms']['mean']:.4f} ms | {s['time_offset_ms']['std']:.4f} | {s['time_offset_ms']['max']:.4f} | <= 0.5 ms |\n"
+            f"\nPnP poses from the rendered sequence: {r.pnp_errors['poses']}/{r.pnp_errors['frames']} frames, "
+            f"position RMS {r.pnp_errors['position_rms_mm']:.3f} mm, rotation RMS {r.pnp_errors['rotation_rms_deg']:.4f} deg.")
+
+
+def propagation(tank_ds: Dataset, est_rig_spec, out) -> tuple[str, dict]:
+    """Plane accuracy with the true rig, the estimated rig, and the estimated
+    rig without the port correction (pinhole models)."""
+    from bsl.pipeline import evaluate_planes, reconstruct_dataset
+    from recon.reconstruct import ReconstructionParams
+    from recon.scan import merge_scans
+
+    est_ds = open_dataset(tank_ds.root, rig=est_rig_spec)
+    cases = [("(a) true rig, refractive", tank_ds, "refractive"),
+             ("(b) estimated rig, refractive", est_ds, "refractive"),
+             ("(c) estimated rig, no port: pinhole in water", est_ds, "pinhole_water"),
+             ("(c') estimated rig, no port: pinhole in air", est_ds, "pinhole_air")]
+    rows, summary = [], {}
+    for name, ds, model in cases:
+        P = merge_scans(reconstruct_dataset(ds, ReconstructionParams(model=model), progress=False))
+        ev = evaluate_planes(ds, P, model=model, threshold_m=0.003 if model == "refractive" else 0.02)
+        e = ev.errors
+        rms = ", ".join(f"{v:.3f}" for v in ev.plane_rms_mm().values())
+        ang = ev.max_angle_error_deg()
+        rows.append(f"| {name} | {ev.n_points} | {e.bias_m * 1e3:+.3f} | {e.rms_m * 1e3:.3f} | {rms} | {ang:.3f} |")
+        summary[name] = {"points": ev.n_points, "bias_mm": e.bias_m * 1e3, "rms_mm": e.rms_m * 1e3,
+                         "plane_rms_mm": ev.plane_rms_mm(), "max_angle_error_deg": ang}
+    head = ("| reconstruction of the tank planes | points | bias vs truth [mm] | RMS vs truth [mm] "
+            "| plane RMS alpha, beta, gamma [mm] | worst angle error [deg] |\n|---|---:|---:|---:|---|---:|")
+    return head + "\n" + "\n".join(rows), summary
+
+
+def run_study(out, views_air: int | None = None, views_water: int | None = None, imu_seeds=(0, 1, 2, 3, 4),
+              progress: bool = True) -> Path:
+    """The whole air-water pipeline, from rendering to error tables (study.md)."""
+    from calib.export import export_kalibr_imu
+    from renderer.imu import ImuNoise
+    from renderer.render_dataset import render_dataset
+    from scenes.loader import PACKAGE_DIR
+
+    out = Path(out)
+    times = {}
+    air_scene = _scene_with(PACKAGE_DIR / "calib_air.yaml", views=views_air)
+    render_dataset(air_scene, out / "air", progress=progress)
+    stereo = calibrate_stereo_dataset(open_dataset(out / "air"), progress=progress)
+    times["stereo_s"] = stereo.seconds
+    water_scene = _scene_with(PACKAGE_DIR / "calib_water.yaml", views=views_water)
+    render_dataset(water_scene, out / "water", progress=progress)
+    port = calibrate_port_dataset(open_dataset(out / "water"), air=stereo.calibration, progress=progress)
+    times["port_s"] = port.seconds
+    imu = imu_study(out / "imu", PACKAGE_DIR / "calib_air.yaml", stereo.calibration.K_L, stereo.calibration.dist_L,
+                    seeds=imu_seeds, progress=progress)
+    times["imu_s"] = imu.seconds
+    # the estimated rig: air stage + ports (+ T_L_I in the Kalibr export)
+    T_L_I_est = imu.T_L_I
+    written = write_stereo_outputs(out / "calibration", stereo.calibration, air_scene.rig,
+                                   ports=(port.calibrations["left"].port, port.calibrations["right"].port),
+                                   T_L_I=T_L_I_est)
+    n = ImuNoise()
+    export_kalibr_imu(out / "calibration" / "imu_kalibr.yaml", accelerometer_noise_density=n.accel_noise_density,
+                      accelerometer_random_walk=n.accel_random_walk, gyroscope_noise_density=n.gyro_noise_density,
+                      gyroscope_random_walk=n.gyro_random_walk, update_rate_hz=400.0)
+    # error propagation on the demo plane scene
+    from bsl.demo import DEMO_SCENE
+    from scenes.loader import load_scene
+
+    render_dataset(load_scene(DEMO_SCENE), out / "tank", progress=progress)
+    prop_md, prop = propagation(open_dataset(out / "tank"), written["spec"], out)
+    md = ["# Air-water calibration study", "",
+          "Every figure is the estimate minus the truth the renderer used.", "",
+          "## Air stage: stereo", "", stereo_table(stereo), "",
+          "## Underwater stage: flat ports (air intrinsics fixed)", "", port_table(port), "",
+          "## Camera-IMU", "", imu_table(imu), "",
+          "## What calibration error costs", "", prop_md, "",
+          "Wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()), "",
+          f"Calibrated rig: {written['rig']}; OpenCV: stereo_opencv.yaml; Kalibr: camchain_kalibr.yaml, imu_kalibr.yaml."]
+    atomic_write_bytes(out / "study.md", "\n".join(md).encode())
+    _json(out / "study.json", {"stereo": stereo.errors, "stereo_rms_px": stereo.calibration.rms_px,
+                               "detection": stereo.detection, "port": port.errors, "imu": imu.errors,
+                               "imu_summary": imu.summary, "pnp": imu.pnp_errors, "propagation": prop,
+                               "times": times})
+    return out / "study.md"
