@@ -93,6 +93,7 @@ def cameras_json(rig: StereoRig) -> dict:
         c = rig.camera(name)
         p = c.port
         out[name] = {"K": c.K.tolist(), "width": c.width, "height": c.height,
+                     "dist": list(c.dist) if getattr(c, "dist", None) is not None else None,
                      "port": {"normal": list(p.normal), "distance_m": p.distance_m, "thickness_m": p.thickness_m,
                               "n_air": p.n_air, "n_glass": p.n_glass, "n_water": p.n_water}}
     return out
@@ -121,6 +122,8 @@ class Prepared:
     """Index of the target moved by ``sequence.board_poses`` (None: all static)."""
     T_W_B: np.ndarray | None = None
     """(F, 4, 4) poses of the moving board."""
+    resamplers: dict = field(default_factory=dict)
+    """Per camera with lens distortion: ideal film -> distorted image (renderer.distortion)."""
     _frame_caster: tuple = field(default=(None, None), init=False, repr=False)
 
     def caster_at(self, i: int) -> SceneRaycaster:
@@ -162,9 +165,19 @@ def prepare(scene: SceneSpec) -> Prepared:
                 raise HousingError(f"{e} at board pose {i} (sequence.board_poses)") from None
     wl = scene.rig.laser.wavelength_nm * 1e-9
     sensors = {n: sensor_model(getattr(scene.rig, n).sensor, wl, rs.resolution_scale) for n in CAMERAS}
+    from renderer.distortion import DistortionResampler
+    from renderer.scene_builder import render_film
+
+    resamplers = {}
+    for n in CAMERAS:
+        cam = rig.camera(n)
+        K_film, w_film, h_film = render_film(cam)
+        if (w_film, h_film) != (cam.width, cam.height) or not np.array_equal(K_film, cam.K):
+            resamplers[n] = DistortionResampler(K_film, w_film, h_film, cam.K, cam.dist,
+                                                cam.width, cam.height, supersample=2)
     return Prepared(scene, rig, caster, build_scene_dict(scene, 0.0, rig=rig, meshes=meshes), sensors,
                     scene.sequence.mirror_angles_rad(), scene.sequence.times_s(), T_W_L,
-                    board=board, T_W_B=T_W_B)
+                    board=board, T_W_B=T_W_B, resamplers=resamplers)
 
 
 def static_files(prep: Prepared) -> tuple[str, ...]:
@@ -252,6 +265,8 @@ def render_frame(stereo, prep: Prepared, i: int) -> tuple[dict, float, float]:
         t1 = time.perf_counter()
         radiance = stereo.render(name, rs.spp, render_seed(scene.seed, i, c))
         t_render += time.perf_counter() - t1
+        if name in prep.resamplers:
+            radiance = prep.resamplers[name](radiance)
         dn = prep.sensors[name].expose(radiance, noise_rng(scene.seed, i, c), noise=rs.noise)
         files[f"{name}/{key}.png"] = encode_png16(dn)
         if rs.exr:

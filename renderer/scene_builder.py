@@ -168,6 +168,20 @@ def _interface(T_W_C, n, dist_m, half_m, int_ior, ext_ior, exterior_water: bool)
     return shape
 
 
+def render_film(cam) -> tuple[np.ndarray, int, int]:
+    """Intrinsics and size of the film Mitsuba renders for ``cam``: the camera
+    itself, or with lens distortion the ideal (undistorted) supersampled film
+    of :func:`renderer.distortion.ideal_film`, resampled after rendering."""
+    from recon.distortion import is_identity
+
+    dist = getattr(cam, "dist", None)
+    if dist is None or is_identity(dist):
+        return cam.K, cam.width, cam.height
+    from renderer.distortion import ideal_film
+
+    return ideal_film(cam.K, dist, cam.width, cam.height)
+
+
 def build_scene_dict(scene: SceneSpec, mirror_angle_rad: float = 0.0, rig: StereoRig | None = None,
                      meshes=None, spp: int | None = None) -> dict:
     """Mitsuba scene description of ``scene`` with the mirror at ``mirror_angle_rad``.
@@ -194,12 +208,13 @@ def build_scene_dict(scene: SceneSpec, mirror_angle_rad: float = 0.0, rig: Stere
     for name in ("left", "right"):
         cam = rig.camera(name)
         T_W_C = T_W_L @ rig.T_L_C(name)
+        K_film, w_film, h_film = render_film(cam)
         d[name] = {
-            "type": "perspective", **perspective_params(cam.K, cam.width, cam.height),
+            "type": "perspective", **perspective_params(K_film, w_film, h_film),
             "near_clip": 1.0, "far_clip": 1e6,
             "to_world": mitsuba_to_world(T_W_C),
             "sampler": {"type": rs.sampler, "sample_count": int(spp or rs.spp)},
-            "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height,
+            "film": {"type": "hdrfilm", "width": w_film, "height": h_film,
                      "rfilter": {"type": "box"}, "component_format": "float32", "sample_border": False},
         }
         if not rs.port:
