@@ -189,6 +189,10 @@ class RigSpec(Strict):
     left: CameraSpec = CameraSpec()
     right: CameraSpec = CameraSpec()
     T_L_R: Pose = Pose(position_m=(0.1373, 0.0, 0.0))
+    T_L_I: Pose | None = None
+    """IMU -> left camera (Table II); None: the rig has no IMU."""
+    T_L_D: Pose | None = None
+    """DVL -> left camera (Table II); None: the rig has no DVL."""
     laser: LaserSpec = LaserSpec()
 
 

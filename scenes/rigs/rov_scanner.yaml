@@ -37,6 +37,18 @@ T_L_R:                         # Table II as printed; re-orthonormalised on load
     - [0.0014,  1.0000, -0.0011, 0.0059]
     - [0.0153,  0.0011,  0.9999, 0.0024]
     - [0.0, 0.0, 0.0, 1.0]
+T_L_I:                         # IMU -> left camera, Table II as printed (re-orthonormalised)
+  matrix:
+    - [0.9959, -0.0885,  0.0195,  0.0312]
+    - [0.0163, -0.0364, -0.9992,  0.0530]
+    - [0.0891,  0.9954, -0.0348, -0.0479]
+    - [0.0, 0.0, 0.0, 1.0]
+T_L_D:                         # DVL -> left camera. Table II's printed rotation is not orthonormal
+  matrix:                      # (|R^T R - I| = 0.077, more than rounding); this is its nearest rotation
+    - [-0.214344, 0.967541, -0.133874,  0.1582]   # (SVD; entries move by up to 0.040). Printed:
+    - [-0.028922, 0.130712,  0.990998,  0.0222]   # [-0.2092 0.9687 -0.1338; -0.0672 0.1222 0.9902;
+    - [ 0.976330, 0.216286, -0.000034, -0.3546]   #  0.9756 0.2161 -0.0396]
+    - [0.0, 0.0, 0.0, 1.0]
 laser:
   wavelength_nm: 450           # Table I
   power_mw: 400
