@@ -9,7 +9,7 @@ import time
 import tests.benchmarks as pkg
 
 ORDER = ["bench_refraction", "bench_triangulate", "bench_centreline", "bench_render", "bench_turbid",
-         "bench_centreline_accuracy"]
+         "bench_centreline_accuracy", "bench_calib_imu", "bench_calibration"]
 
 
 def main(argv=None) -> int:
