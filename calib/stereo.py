@@ -22,7 +22,7 @@ import numpy as np
 
 from calib.detect import Detection
 from calib.errors import CalibrationError
-from recon.se3 import check_transform, invert_transform
+from recon.se3 import check_transform, invert_transform, transform_from
 from scenes.boards import Board
 
 MIN_VIEWS = 4
@@ -56,10 +56,7 @@ def T_from_opencv_rt(R, T) -> np.ndarray:
     t = np.asarray(T, dtype=np.float64).reshape(-1)
     if t.shape != (3,):
         raise ValueError(f"T: expected 3 elements, got shape {np.shape(T)}")
-    M = np.eye(4)
-    M[:3, :3] = R
-    M[:3, 3] = t
-    return check_transform(M, "T_from_opencv_rt")
+    return transform_from(R, t)
 
 
 def opencv_rt_from_T(T_A_B, rodrigues: bool = False) -> tuple[np.ndarray, np.ndarray]:

@@ -25,9 +25,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from numbers import Integral
 
 import numpy as np
+
+from bsl.rng import as_generator as _rng
 
 from recon.se3 import check_transform
 from recon.trajectory import Trajectory, cayley_to_rotation
@@ -47,14 +48,6 @@ GRAVITY_M_S2 = 9.81
 
 GRAVITY_W = (0.0, 0.0, -GRAVITY_M_S2)
 """Gravity in the (z-up) world frame W, m/s^2."""
-
-
-def _rng(seed) -> np.random.Generator:
-    if isinstance(seed, np.random.Generator):
-        return seed
-    if isinstance(seed, Integral) and not isinstance(seed, bool):
-        return np.random.default_rng(int(seed))
-    raise TypeError(f"seed: expected an int or a numpy Generator, got {type(seed).__name__}")
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from numbers import Integral
 
 import numpy as np
+
+from bsl.rng import as_generator as _as_rng
 from scipy.constants import c as SPEED_OF_LIGHT_M_PER_S  # exact SI value
 from scipy.constants import h as PLANCK_J_S  # exact SI value
 
@@ -31,14 +33,6 @@ def _finite_pos(x) -> bool:
 
 def _finite_nonneg(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x >= 0
-
-
-def _as_rng(rng) -> np.random.Generator:
-    if isinstance(rng, np.random.Generator):
-        return rng
-    if isinstance(rng, Integral) and not isinstance(rng, bool):
-        return np.random.default_rng(int(rng))
-    raise TypeError(f"rng must be a numpy Generator or an int seed, got {type(rng).__name__}")
 
 
 @dataclass(frozen=True)
