@@ -12,9 +12,9 @@ targets:
   - type: board
     name: charuco
     pattern: charuco
-    squares: [8, 6]            # columns, rows: 0.32 m x 0.24 m, 35 inner corners
-    square_m: 0.04
-    marker_m: 0.03
+    squares: [12, 9]           # columns, rows: 0.30 m x 0.225 m, 88 inner corners
+    square_m: 0.025            # denser and closer than in air: the port distance shows only in the
+    marker_m: 0.019            # off-axis bending, so corners near the image edges matter
     dictionary: DICT_5X5_100
     px_per_square: 128
     albedo: 0.8
@@ -22,7 +22,7 @@ sequence:
   board_poses:
     board: charuco
     # the whole board stays inside the left view with the water's index as a margin
-    random: {count: 20, seed: 0, distance_range_m: [0.5, 1.1], max_tilt_deg: 40}
+    random: {count: 30, seed: 0, distance_range_m: [0.35, 0.7], max_tilt_deg: 40}
     frame_rate_hz: 10
 lights:                        # in L; in the water in front of the ports' outer faces (z > 0.03 m)
   - {position_m: [-0.30, 0.0, 0.05], intensity_w_per_sr: 100.0}   # 0.3 m left of the left port

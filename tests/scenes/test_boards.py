@@ -45,18 +45,21 @@ def _board(**change) -> dict:
 # ------------------------------------------------------------------ bundled scenes
 def test_bundled_calibration_scenes_load():
     air, water = load_scene(CALIB_AIR), load_scene(CALIB_WATER)
+    expect = {id(air): ((8, 6), 0.04, 0.03, 20, (0.5, 1.1)), id(water): ((12, 9), 0.025, 0.019, 30, (0.35, 0.7))}
     for s in (air, water):
+        squares, square, marker, n, (z0, z1) = expect[id(s)]
         b = s.targets[0]
-        assert isinstance(b, BoardTarget) and b.pattern == "charuco" and b.squares == (8, 6)
-        assert (b.square_m, b.marker_m, b.dictionary) == (0.04, 0.03, "DICT_5X5_100")
-        assert s.sequence.n_frames() == 20 and s.moving_board() == 0
+        assert isinstance(b, BoardTarget) and b.pattern == "charuco" and b.squares == squares
+        assert (b.square_m, b.marker_m, b.dictionary) == (square, marker, "DICT_5X5_100")
+        assert s.sequence.n_frames() == n and s.moving_board() == 0
         assert not s.render.laser and s.render.spp == 16 and s.render.resolution_scale == 1.0
         T = s.board_poses_L()
-        assert T.shape == (20, 4, 4)
-        d = np.linalg.norm((T[:, :3, :3] @ np.array([0.16, 0.12, 0.0]) + T[:, :3, 3]), axis=1)
-        assert d.min() > 0.45 and d.max() < 1.2  # board centres at 0.5-1.1 m along z (plus lateral offset)
+        assert T.shape == (n, 4, 4)
+        centre = np.array([b.squares[0] * square / 2, b.squares[1] * square / 2, 0.0])
+        d = np.linalg.norm((T[:, :3, :3] @ centre + T[:, :3, 3]), axis=1)
+        assert d.min() > 0.9 * z0 and d.max() < 1.1 * z1  # board centres in the range along z (plus lateral offset)
         np.testing.assert_allclose(s.sequence.times_s()[:3], [0.0, 0.1, 0.2])
-        np.testing.assert_array_equal(s.sequence.mirror_angles_rad(), np.zeros(20))
+        np.testing.assert_array_equal(s.sequence.mirror_angles_rad(), np.zeros(n))
     assert air.water is None and not air.render.port and air.render.ambient_radiance > 0
     assert water.water is not None and water.render.port and len(water.lights) == 2
 
@@ -180,7 +183,8 @@ def test_random_poses_do_not_depend_on_resolution_scale():
 def test_random_poses_keep_the_board_in_the_left_view_with_the_water_margin():
     s = load_scene(CALIB_WATER)
     K, cam = s.rig.left.K(), s.rig.left
-    corners = np.array([[0, 0, 0], [0.32, 0, 0], [0.32, 0.24, 0], [0, 0.24, 0]], float)
+    W, H = s.targets[0].board().size_m
+    corners = np.array([[0, 0, 0], [W, 0, 0], [W, H, 0], [0, H, 0]], float)
     for T in s.board_poses_L():
         P = corners @ T[:3, :3].T + T[:3, 3]
         f = K[0, 0] * cam.port.n_water  # the margin the generator keeps
