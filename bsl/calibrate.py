@@ -159,7 +159,7 @@ T_L_I_TABLE_II = np.array([[0.9959, -0.0885, 0.0195, 0.0312],
 
 
 def true_T_L_I(rig_spec) -> np.ndarray:
-    """The rig's T_L_I (Table II when the rig file does not give one)."""
+    """The rig's T_L_I (Table II when the rig file gives none)."""
     from recon.se3 import orthonormalize_rotation
 
     pose = getattr(rig_spec, "T_L_I", None)
