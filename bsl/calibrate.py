@@ -414,8 +414,13 @@ def propagation(tank_ds: Dataset, est_rig_spec, out) -> tuple[str, dict]:
 
 
 def run_study(out, views_air: int | None = None, views_water: int | None = None, imu_seeds=(0, 1, 2, 3, 4),
-              progress: bool = True) -> Path:
-    """The whole air-water pipeline, from rendering to error tables (study.md)."""
+              tangential: bool = False, progress: bool = True) -> Path:
+    """The whole air-water pipeline, from rendering to error tables (study.md).
+
+    The lens model is radial (k1, k2) unless ``tangential`` (k1, k2, p1, p2):
+    with p1, p2 free the principal points carry ~0.4 px more uncertainty
+    (measured: rotation 0.014 instead of 0.004 deg), which also feeds the port
+    distance."""
     from calib.export import export_kalibr_imu
     from renderer.imu import ImuNoise
     from renderer.render_dataset import render_dataset
@@ -425,7 +430,7 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     times = {}
     air_scene = _scene_with(PACKAGE_DIR / "calib_air.yaml", views=views_air)
     render_dataset(air_scene, out / "air", progress=progress)
-    stereo = calibrate_stereo_dataset(open_dataset(out / "air"), progress=progress)
+    stereo = calibrate_stereo_dataset(open_dataset(out / "air"), progress=progress, zero_tangent=not tangential)
     times["stereo_s"] = stereo.seconds
     water_scene = _scene_with(PACKAGE_DIR / "calib_water.yaml", views=views_water)
     render_dataset(water_scene, out / "water", progress=progress)
@@ -451,7 +456,9 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     prop_md, prop = propagation(open_dataset(out / "tank"), written["spec"], out)
     md = ["# Air-water calibration study", "",
           "Every figure is the estimate minus the truth the renderer used.", "",
-          "## Air stage: stereo", "", stereo_table(stereo), "",
+          "## Air stage: stereo", "",
+          f"Lens model: {'radial + tangential (k1 k2 p1 p2)' if tangential else 'radial (k1 k2), tangential fixed at 0'}.",
+          "", stereo_table(stereo), "",
           "## Underwater stage: flat ports (air intrinsics fixed)", "", port_table(port), "",
           "## Camera-IMU", "", imu_table(imu), "",
           "## What calibration error costs", "", prop_md, "",

@@ -123,7 +123,8 @@ def cmd_calibrate(args) -> int:
     from scenes.loader import load_rig
 
     if args.what == "study":
-        path = cal.run_study(args.out, views_air=args.views_air, views_water=args.views_water)
+        path = cal.run_study(args.out, views_air=args.views_air, views_water=args.views_water,
+                             tangential=args.tangential)
         print(path.read_text())
         print(f"study: {path.resolve()}")
         return 0
@@ -139,7 +140,7 @@ def cmd_calibrate(args) -> int:
         raise cal.CalibrationError(f"bsl calibrate {args.what} needs a DATASET folder")
     ds = open_dataset(args.dataset)
     if args.what == "stereo":
-        r = cal.calibrate_stereo_dataset(ds)
+        r = cal.calibrate_stereo_dataset(ds, zero_tangent=not args.tangential)
         written = cal.write_stereo_outputs(args.out, r.calibration, ds.scene.rig)
         print(cal.stereo_table(r))
         print(f"calibration: {written['rig'].resolve()} (+ stereo_opencv.yaml, camchain_kalibr.yaml)")
@@ -195,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("dataset", nargs="?", help="board dataset (stereo, port)")
     ca.add_argument("--out", required=True)
     ca.add_argument("--air", help="rig YAML from the air stage (port, imu); default: the rendering rig")
+    ca.add_argument("--tangential", action="store_true",
+                    help="stereo/study: also estimate tangential distortion p1, p2 (default: radial k1, k2)")
     ca.add_argument("--views-air", type=int, help="study: board views in air (default: the scene's)")
     ca.add_argument("--views-water", type=int, help="study: board views in water (default: the scene's)")
     ca.set_defaults(func=cmd_calibrate)
