@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -254,12 +254,11 @@ def imu_study(out, base_scene_path, K, dist, seeds=(0, 1, 2, 3, 4), duration_s: 
 
     from calib.imu import calibrate_camera_imu
     from calib.stereo import T_from_opencv_rt
-    from recon.rig import scaled_intrinsics
+    from recon.rig import scale_intrinsic_matrix
     from recon.se3 import invert_transform
     from recon.trajectory import exciting_trajectory
     from renderer.imu import ImuNoise, imu_timestamps, synthesize_imu
     from renderer.render_dataset import render_dataset
-    from scenes.schema import CameraSpec
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -277,9 +276,7 @@ def imu_study(out, base_scene_path, K, dist, seeds=(0, 1, 2, 3, 4), duration_s: 
     render_dataset(scene, out / "dataset", progress=progress)
     ds = open_dataset(out / "dataset")
     dets = detect_all(ds, cams=("left",), progress=progress)["left"]
-    Ks = np.array(K, float).copy()
-    Ks[:2, :2] *= scale
-    Ks[:2, 2] = scale * (Ks[:2, 2] + 0.5) - 0.5
+    Ks = scale_intrinsic_matrix(K, scale)
     corners = board.corners_B()
     t_ok, T_ok, pos_err, rot_err = [], [], [], []
     for i, d in zip(ds.frames, dets):
@@ -346,10 +343,6 @@ def _scene_with(path, **changes):
     return scene_from_dict(d, Path(path), base_dir=Path(path).parent)
 
 
-def _fmt(v, unit="", digits=3) -> str:
-    return f"{v:+.{digits}f}{unit}" if isinstance(v, float) else str(v)
-
-
 def stereo_table(r: StereoResult) -> str:
     e = r.errors
     rows = [f"| reprojection RMS | {r.calibration.rms_px:.3f} px | <= 0.1 px |",
@@ -386,7 +379,7 @@ def imu_table(r: ImuStudyResult) -> str:
             f"position RMS {r.pnp_errors['position_rms_mm']:.3f} mm, rotation RMS {r.pnp_errors['rotation_rms_deg']:.4f} deg.")
 
 
-def propagation(tank_ds: Dataset, est_rig_spec, out) -> tuple[str, dict]:
+def propagation(tank_ds: Dataset, est_rig_spec) -> tuple[str, dict]:
     """Plane accuracy with the true rig, the estimated rig, and the estimated
     rig without the port correction (pinhole models)."""
     from bsl.pipeline import evaluate_planes, reconstruct_dataset
@@ -453,7 +446,7 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     from scenes.loader import load_scene
 
     render_dataset(load_scene(DEMO_SCENE), out / "tank", progress=progress)
-    prop_md, prop = propagation(open_dataset(out / "tank"), written["spec"], out)
+    prop_md, prop = propagation(open_dataset(out / "tank"), written["spec"])
     md = ["# Air-water calibration study", "",
           "Every figure is the estimate minus the truth the renderer used.", "",
           "## Air stage: stereo", "",

@@ -16,7 +16,7 @@ DEFAULT_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "tank_planes
 
 
 def _scene_with_overrides(path, args):
-    from scenes.loader import SceneError, load_scene, scene_from_dict
+    from scenes.loader import load_scene, scene_from_dict
 
     scene = load_scene(path)
     render = {k: v for k, v in {
@@ -155,8 +155,7 @@ def cmd_calibrate(args) -> int:
         d = spec.model_dump(mode="json")
         for cam in ("left", "right"):
             p = r.calibrations[cam].port
-            d[cam]["port"] = {"normal": list(p.normal), "distance_m": p.distance_m, "thickness_m": p.thickness_m,
-                              "n_air": p.n_air, "n_glass": p.n_glass, "n_water": p.n_water}
+            d[cam]["port"] = p.as_dict()
         from bsl.atomic import atomic_write_bytes
         from scenes.schema import RigSpec
 

@@ -2,18 +2,15 @@
 write the report. Library functions return result objects; the CLI prints."""
 from __future__ import annotations
 
-import json
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from bsl.datasets import Dataset
-from eval.planes import Plane, fit_plane, match_planes, pairwise_angles_deg, plane_label, segment_planes
+from eval.planes import Plane, fit_plane, match_planes, pairwise_angles_deg, segment_planes
 from eval.surface import ErrorStats, distance_to_mesh
-from eval.tables import plane_angle_table, plane_fit_table
 from recon.reconstruct import ReconstructionParams, reconstruct_frame
 from recon.scan import Scan, merge_scans, write_ply
 from recon.se3 import invert_transform, transform_points

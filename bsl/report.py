@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from bsl.datasets import Dataset
-from bsl.pipeline import PlaneEvaluation, gt_labelled_plane_fits
+from bsl.pipeline import gt_labelled_plane_fits
 from eval.planes import pairwise_angles_deg
 from eval.report_plots import plot_error_histograms, plot_stripe_pair, render_cloud
 from eval.tables import plane_angle_table, plane_fit_table
@@ -53,6 +53,7 @@ def error_by_position(ds: Dataset, scans_by_model: dict, evals: dict, n_bins: in
         data[model] = (uv, evals[model].errors_m)
     P = np.concatenate([s.points_L for s in scans_by_model["refractive"]])
     z_edges = np.linspace(P[:, 2].min(), P[:, 2].max() + 1e-9, n_bins + 1) if len(P) else np.zeros(n_bins + 1)
+    range_of_pixel = {(round(u, 1), round(v, 1)): z for (u, v), z in zip(data["refractive"][0], P[:, 2])}
     r_max = float(np.hypot(cam.width / 2, cam.height / 2))
     r_edges = np.linspace(0, r_max, n_bins + 1)
     for title, edges, key in (("range z [m] (true range of the refractive points)", z_edges, "z"),
@@ -63,9 +64,7 @@ def error_by_position(ds: Dataset, scans_by_model: dict, evals: dict, n_bins: in
         for model, (uv, e) in data.items():
             if key == "z":
                 # bin every model by the refractive point of the same left pixel (true range)
-                ref_uv = data["refractive"][0]
-                lut = {(round(u, 1), round(v, 1)): z for (u, v), z in zip(ref_uv, P[:, 2])}
-                x = np.array([lut.get((round(u, 1), round(v, 1)), np.nan) for u, v in uv])
+                x = np.array([range_of_pixel.get((round(u, 1), round(v, 1)), np.nan) for u, v in uv])
             else:
                 x = np.hypot(uv[:, 0] - cam.K[0, 2], uv[:, 1] - cam.K[1, 2]) if len(uv) else np.zeros(0)
             cells = []

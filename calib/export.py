@@ -65,12 +65,6 @@ def _matrix_rows(T) -> list:
 
 
 # ----------------------------------------------------------------- rig YAML
-def _port_dict(port: FlatPort) -> dict:
-    return {"normal": [float(v) for v in port.normal], "distance_m": float(port.distance_m),
-            "thickness_m": float(port.thickness_m), "n_air": float(port.n_air), "n_glass": float(port.n_glass),
-            "n_water": float(port.n_water)}
-
-
 def rig_spec_from_calibration(stereo: StereoCalibration, template: RigSpec, ports=None, name: str | None = None,
                               source: str | None = None) -> RigSpec:
     """A :class:`RigSpec` with the estimated intrinsics, distortion, ``T_L_R`` and ports.
@@ -116,7 +110,7 @@ def rig_spec_from_calibration(stereo: StereoCalibration, template: RigSpec, port
             "width": int(w), "height": int(h), "fx_px": float(K[0, 0]), "fy_px": float(K[1, 1]),
             "cx_px": float(K[0, 2]), "cy_px": float(K[1, 2]),
             "distortion": [float(v) for v in np.asarray(D).reshape(-1)],
-            "port": _port_dict(ports[idx]) if ports is not None else base[side]["port"],
+            "port": ports[idx].as_dict() if ports is not None else base[side]["port"],
             "sensor": base[side]["sensor"],
         }
         data[side] = cam

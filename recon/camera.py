@@ -159,6 +159,16 @@ def in_image(uv, width: int, height: int) -> np.ndarray:
     return (u >= -0.5) & (u < width - 0.5) & (v >= -0.5) & (v < height - 0.5)
 
 
+def check_camera_fields(cam) -> None:
+    """Validate and normalise the ``K``, ``dist``, ``width``, ``height`` fields
+    of a frozen camera dataclass in place (shared by every camera model)."""
+    object.__setattr__(cam, "K", check_intrinsic_matrix(cam.K))
+    object.__setattr__(cam, "dist", check_distortion(cam.dist))
+    w, h = check_image_size(cam.width, cam.height)
+    object.__setattr__(cam, "width", w)
+    object.__setattr__(cam, "height", h)
+
+
 @dataclass(frozen=True, eq=False)
 class PinholeCamera:
     """Pinhole camera in air, optionally with lens distortion.
@@ -181,11 +191,7 @@ class PinholeCamera:
     dist: tuple[float, ...] | None = None
 
     def __post_init__(self):
-        object.__setattr__(self, "K", check_intrinsic_matrix(self.K))
-        object.__setattr__(self, "dist", check_distortion(self.dist))
-        w, h = check_image_size(self.width, self.height)
-        object.__setattr__(self, "width", w)
-        object.__setattr__(self, "height", h)
+        check_camera_fields(self)
 
     def project(self, P_C) -> np.ndarray:
         """Project camera-frame points (N, 3) in metres to pixels (N, 2).

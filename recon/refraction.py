@@ -32,13 +32,11 @@ import numpy as np
 from recon.camera import (
     PinholeCamera,
     as_array_last,
-    check_image_size,
-    check_intrinsic_matrix,
+    check_camera_fields,
     in_image,
     pixel_rays,
     project_directions,
 )
-from recon.distortion import check_distortion
 
 _EPS = np.finfo(np.float64).eps
 _MAX_NEWTON_ITERATIONS = 100  # never reached in practice: monotone, quadratic once close
@@ -119,6 +117,12 @@ class FlatPort:
         """Refractive indices ``mu = (air, glass, water)``."""
         return (self.n_air, self.n_glass, self.n_water)
 
+    def as_dict(self) -> dict:
+        """The port as plain floats, keyed like the rig YAML (``FlatPort(**d)`` inverts it)."""
+        return {"normal": [float(v) for v in self.normal], "distance_m": float(self.distance_m),
+                "thickness_m": float(self.thickness_m), "n_air": float(self.n_air),
+                "n_glass": float(self.n_glass), "n_water": float(self.n_water)}
+
     def with_indices(self, n_air=None, n_glass=None, n_water=None) -> "FlatPort":
         """Copy with some refractive indices replaced (``None`` keeps the current value)."""
         given = {"n_air": n_air, "n_glass": n_glass, "n_water": n_water}
@@ -188,13 +192,9 @@ class RefractiveCamera:
     dist: tuple[float, ...] | None = None
 
     def __post_init__(self):
-        object.__setattr__(self, "K", check_intrinsic_matrix(self.K))
-        object.__setattr__(self, "dist", check_distortion(self.dist))
+        check_camera_fields(self)
         if not isinstance(self.port, FlatPort):
             raise ValueError(f"port: expected a FlatPort, got {type(self.port).__name__}")
-        w, h = check_image_size(self.width, self.height)
-        object.__setattr__(self, "width", w)
-        object.__setattr__(self, "height", h)
 
     @property
     def pinhole(self) -> PinholeCamera:

@@ -46,6 +46,17 @@ class StereoRig:
         return np.eye(4) if name == "left" else self.T_L_R
 
 
+def scale_intrinsic_matrix(K, scale: float) -> np.ndarray:
+    """K of a camera whose image is resampled by ``scale`` (pixel binning:
+    centres move as u' = s (u + 0.5) - 0.5); returns a new (3, 3) array."""
+    K = np.array(K, dtype=float, copy=True)
+    K[0, 0] *= scale
+    K[1, 1] *= scale
+    K[0, 2] = scale * (K[0, 2] + 0.5) - 0.5
+    K[1, 2] = scale * (K[1, 2] + 0.5) - 0.5
+    return K
+
+
 def scaled_intrinsics(cam: CameraSpec, scale: float) -> tuple[np.ndarray, int, int]:
     """K, width, height of ``cam`` rendered at ``scale`` x its resolution
     (pixel binning: centres move as u' = s (u + 0.5) - 0.5).
@@ -56,11 +67,7 @@ def scaled_intrinsics(cam: CameraSpec, scale: float) -> tuple[np.ndarray, int, i
     if abs(w - round(w)) > 1e-9 or abs(h - round(h)) > 1e-9:
         raise RigGeometryError(f"resolution scale {scale} does not give whole pixels for "
                                f"{cam.width}x{cam.height} (got {w}x{h})")
-    K = cam.K()
-    K[0, 0] *= scale
-    K[1, 1] *= scale
-    K[0, 2] = scale * (K[0, 2] + 0.5) - 0.5
-    K[1, 2] = scale * (K[1, 2] + 0.5) - 0.5
+    K = scale_intrinsic_matrix(cam.K(), scale)
     return K, int(round(w)), int(round(h))
 
 

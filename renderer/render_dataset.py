@@ -94,8 +94,7 @@ def cameras_json(rig: StereoRig) -> dict:
         p = c.port
         out[name] = {"K": c.K.tolist(), "width": c.width, "height": c.height,
                      "dist": list(c.dist) if getattr(c, "dist", None) is not None else None,
-                     "port": {"normal": list(p.normal), "distance_m": p.distance_m, "thickness_m": p.thickness_m,
-                              "n_air": p.n_air, "n_glass": p.n_glass, "n_water": p.n_water}}
+                     "port": p.as_dict()}
     return out
 
 

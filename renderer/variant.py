@@ -88,7 +88,7 @@ def set_variant(requested: str = "auto", threads: int = 0):
 
         try:
             mi.set_variant(name)
-        except (ImportError, AttributeError) as e:
+        except (ImportError, AttributeError):
             if name == "cuda_ad_mono" and requested == "auto":
                 name = choose_variant("llvm_ad_mono")
                 mi.set_variant(name)

@@ -5,7 +5,6 @@ Run: ``python -m tests.benchmarks.bench_refraction``. Prints figures; asserts no
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 

@@ -11,12 +11,10 @@ import pytest
 
 from eval.stripe import row_centroid_errors
 from recon.camera import PinholeCamera
-from recon.rig import rig_from_spec
-from renderer.groundtruth import SceneRaycaster, true_stripe
+from renderer.groundtruth import true_stripe
 from renderer.mitsuba_scene import MitsubaStereo
 from renderer.render_dataset import prepare
 from renderer.scene_builder import laser_to_world
-from scenes.geometry import scene_meshes
 from tests.renderer.scenes_for_tests import plane_scene
 
 pytestmark = pytest.mark.render
