@@ -30,6 +30,7 @@ import numpy as np
 
 from bsl.rng import as_generator as _rng
 
+from recon.navdata import ImuStream
 from recon.se3 import check_transform
 from recon.trajectory import Trajectory, cayley_to_rotation
 
@@ -119,6 +120,10 @@ class ImuData:
         for name in ("t_s", "gyro_rad_s", "accel_m_s2", "bias_gyro", "bias_accel", "gyro_true_rad_s",
                      "accel_true_m_s2", "T_L_I", "gravity_W"):
             getattr(self, name).setflags(write=False)
+
+    def as_stream(self) -> ImuStream:
+        """The measured samples only (what a real IMU delivers and ``imu.csv`` stores)."""
+        return ImuStream(self.t_s, self.gyro_rad_s, self.accel_m_s2)
 
 
 def imu_timestamps(t_start_s: float, t_end_s: float, rate_hz: float = 400.0) -> np.ndarray:

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from recon.tum import tum_text
 from recon.rig import StereoRig
 from renderer.dataset import DatasetWriter, encode_exr, encode_npz, encode_png16
 from renderer.groundtruth import (HousingError, SceneRaycaster, check_housings, check_lights, point_map,
@@ -96,13 +97,6 @@ def cameras_json(rig: StereoRig) -> dict:
                      "dist": list(c.dist) if getattr(c, "dist", None) is not None else None,
                      "port": p.as_dict()}
     return out
-
-
-def tum_line(t: float, T: np.ndarray) -> str:
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(T[:3, :3]).as_quat()  # scipy: x y z w
-    return f"{t:.9f} " + " ".join(f"{x:.9f}" for x in (*T[:3, 3], *q))
 
 
 @dataclass
@@ -219,7 +213,7 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True) -> RenderStats:
     stats.frames_skipped = len(prep.angles) - len(todo)
     static_needed = not all(writer.file_done(p) for p in static_files(prep))
     if static_needed:
-        tum = "# t tx ty tz qx qy qz qw  (T_W_L)\n" + "\n".join(tum_line(t, prep.T_W_L) for t in prep.times) + "\n"
+        tum = tum_text(prep.times, np.repeat(prep.T_W_L[None], len(prep.times), axis=0))
         static = {
             "scene.yaml": dump_scene(scene).encode(),
             "cameras.json": json.dumps(cameras_json(prep.rig), indent=1).encode(),
