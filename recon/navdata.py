@@ -26,6 +26,10 @@ __all__ = [
     "DvlStream",
     "ImuStream",
     "NavDataError",
+    "STANDARD_ATMOSPHERE_PA",
+    "WATER_DENSITY_KG_M3",
+    "depth_from_pressure",
+    "pressure_from_depth",
     "NavStreams",
     "PressureStream",
     "read_imu_csv",
@@ -40,6 +44,25 @@ IMU_COLUMNS = ("t_s", "gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s",
                "accel_x_m_s2", "accel_y_m_s2", "accel_z_m_s2")
 DVL_COLUMNS = ("t_s", "vx_m_s", "vy_m_s", "vz_m_s", "valid")
 PRESSURE_COLUMNS = ("t_s", "pressure_pa")
+
+
+STANDARD_ATMOSPHERE_PA = 101_325.0
+"""Air pressure at the water surface used by default, Pa."""
+
+WATER_DENSITY_KG_M3 = {"fresh": 997.0, "sea": 1025.0}
+"""Water densities for Pascal's law (fresh at 25 C, typical sea water), kg/m^3."""
+
+
+def pressure_from_depth(depth_m, density_kg_m3: float, surface_pa: float = STANDARD_ATMOSPHERE_PA,
+                        gravity_m_s2: float = 9.81):
+    """Pascal's law: absolute pressure (Pa) at ``depth_m`` (m, positive down)."""
+    return surface_pa + density_kg_m3 * gravity_m_s2 * np.asarray(depth_m, dtype=np.float64)
+
+
+def depth_from_pressure(pressure_pa, density_kg_m3: float, surface_pa: float = STANDARD_ATMOSPHERE_PA,
+                        gravity_m_s2: float = 9.81):
+    """Inverse of :func:`pressure_from_depth`: depth (m, positive down)."""
+    return (np.asarray(pressure_pa, dtype=np.float64) - surface_pa) / (density_kg_m3 * gravity_m_s2)
 
 
 class NavDataError(BslError):

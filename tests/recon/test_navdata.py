@@ -46,3 +46,10 @@ def test_bad_csv(tmp_path):
     p.write_text("t_s,pressure_pa\n0,1\n1,x\n")
     with pytest.raises(NavDataError, match=r"imu.csv:3: not a number"):
         read_pressure_csv(p)
+
+
+def test_pascal_law_against_hand_values():
+    from recon.navdata import depth_from_pressure, pressure_from_depth
+    # 10 m of sea water: 1025 * 9.81 * 10 = 100552.5 Pa above the surface pressure
+    assert pressure_from_depth(10.0, 1025.0) == pytest.approx(101325.0 + 100552.5)
+    assert depth_from_pressure(101325.0 + 100552.5, 1025.0) == pytest.approx(10.0)
