@@ -101,7 +101,8 @@ def load_rig(path: str | Path) -> RigSpec:
 
 def scene_from_dict(data: dict, path: str | Path = "<scene>", base_dir: str | Path | None = None) -> SceneSpec:
     """Validate a scene mapping. ``rig`` may be a file name; mesh ``file``
-    entries are resolved against ``base_dir`` (default: the scene's folder)."""
+    entries and ``motion.poses_file.file`` are resolved against ``base_dir``
+    (default: the scene's folder)."""
     path = Path(path)
     base = Path(base_dir) if base_dir is not None else path.parent
     data = dict(data)
@@ -120,6 +121,11 @@ def scene_from_dict(data: dict, path: str | Path = "<scene>", base_dir: str | Pa
             if isinstance(t, dict) and t.get("type") == "mesh" and isinstance(t.get("file"), str) else t
             for t in targets
         ]
+    motion = data.get("motion")
+    if isinstance(motion, dict) and isinstance(motion.get("poses_file"), dict) \
+            and isinstance(motion["poses_file"].get("file"), str):
+        pf = motion["poses_file"]
+        data["motion"] = {**motion, "poses_file": {**pf, "file": str((base / pf["file"]).resolve())}}
     try:
         return SceneSpec.model_validate(data)
     except ValidationError as e:

@@ -193,7 +193,17 @@ class RigSpec(Strict):
     """IMU -> left camera (Table II); None: the rig has no IMU."""
     T_L_D: Pose | None = None
     """DVL -> left camera (Table II); None: the rig has no DVL."""
+    T_L_P: Pose | None = None
+    """Pressure sensor -> left camera (only its origin matters); None: at the
+    DVL's origin (``T_L_D``), or at L's origin when the rig has no DVL."""
     laser: LaserSpec = LaserSpec()
+
+    def pressure_sensor_pose(self) -> np.ndarray:
+        """``T_L_P`` (4, 4): the pressure sensor in L (see ``T_L_P``)."""
+        for p in (self.T_L_P, self.T_L_D):
+            if p is not None:
+                return p.as_matrix()
+        return np.eye(4)
 
 
 # ------------------------------------------------------------------- water
@@ -503,8 +513,196 @@ class PointLight(Strict):
     intensity_w_per_sr: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]
 
 
+# ------------------------------------------------------------------ motion
+class _Timed(Strict):
+    duration_s: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)]
+    hold_s: Annotated[float, Field(ge=0, le=1e5, allow_inf_nan=False)] = 0.0
+    """Rest at the start pose before, and at the end pose after, the motion (s)."""
+
+
+def _nonzero_axis(v):
+    n = float(np.linalg.norm(np.asarray(v, float)))
+    if n < 1e-9:
+        raise ValueError("expected a non-zero vector")
+    return v
+
+
+class StraightMotion(_Timed):
+    """A straight run: the rig translates by ``displacement_m`` (in the start
+    pose's body frame L0 with ``frame: body``, or in W) over ``duration_s``
+    without turning; quintic smootherstep profile (starts and stops at rest)."""
+
+    displacement_m: Vec3
+    frame: Literal["body", "world"] = "body"
+
+
+class RotationMotion(_Timed):
+    """A rotation in place by ``angle_deg`` (any angle, e.g. 360) about
+    ``axis`` through ``center_m``, both in ``frame`` (``world``: W; ``body``:
+    the start pose L0); ``center_m`` None: L0's origin. Smootherstep profile."""
+
+    angle_deg: Annotated[float, Field(allow_inf_nan=False, ge=-36000, le=36000)]
+    axis: Vec3 = (0.0, 0.0, 1.0)
+    center_m: Vec3 | None = None
+    frame: Literal["world", "body"] = "world"
+
+    @field_validator("axis")
+    @classmethod
+    def _axis(cls, v):
+        return _nonzero_axis(v)
+
+
+_Deg90 = Annotated[float, Field(ge=0, le=90, allow_inf_nan=False)]
+
+
+class RandomMotion(Strict):
+    """Smooth seeded free motion around the start pose (sums of sines,
+    :class:`recon.motion.RandomMotionTrajectory`): per axis, translation within
+    ``+-translation_amplitude_m`` (axes of ``frame``) and rotation about L0's
+    axes within ``+-rotation_amplitude_deg``; frequencies in ``frequency_hz``;
+    faded in and out over ``ramp_s`` so it starts and ends at rest at the start
+    pose. Non-zero rotation amplitudes on all three axes excite hand-eye
+    (camera-DVL) calibration."""
+
+    duration_s: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)]
+    seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
+    translation_amplitude_m: tuple[NonNegFloat, NonNegFloat, NonNegFloat] = (0.2, 0.2, 0.05)
+    rotation_amplitude_deg: tuple[_Deg90, _Deg90, _Deg90] = (5.0, 5.0, 15.0)
+    frequency_hz: tuple[PosFloat, PosFloat] = (0.05, 0.3)
+    n_sines: Annotated[int, Field(ge=1, le=32)] = 3
+    ramp_s: NonNegFloat = 1.0
+    frame: Literal["world", "body"] = "world"
+
+    @field_validator("frequency_hz")
+    @classmethod
+    def _band(cls, v):
+        if v[0] > v[1]:
+            raise ValueError(f"expected [low, high] with low <= high, got {list(v)}")
+        return v
+
+    @model_validator(mode="after")
+    def _ramp_fits(self) -> "RandomMotion":
+        if 2 * self.ramp_s > self.duration_s:
+            raise ValueError(f"ramp_s ({self.ramp_s}) must be at most half of duration_s ({self.duration_s})")
+        return self
+
+
+class PosesFileMotion(Strict):
+    """Timed poses from a TUM file (``t tx ty tz qx qy qz qw``), interpolated
+    by a C2 (degree 3) or C4 (degree 5) spline. ``file`` is relative to the
+    scene file. ``frame: rig``: the poses are ``T_L0_L`` relative to
+    ``rig_pose``; ``frame: world``: they are ``T_W_L`` (``rig_pose`` unused).
+    Times are shifted so the first pose is at t = 0."""
+
+    file: str
+    frame: Literal["rig", "world"] = "rig"
+    degree: Literal[3, 5] = 3
+
+
+MOTION_KINDS = ("straight", "rotation", "random", "poses_file")
+
+
+class MotionSpec(Strict):
+    """The rig's motion, relative to the scene's ``rig_pose`` (= T_W_L0 at t = 0):
+    exactly one of ``straight``, ``rotation``, ``random``, ``poses_file``."""
+
+    straight: StraightMotion | None = None
+    rotation: RotationMotion | None = None
+    random: RandomMotion | None = None
+    poses_file: PosesFileMotion | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> "MotionSpec":
+        given = [k for k in MOTION_KINDS if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of {', '.join(repr(k) for k in MOTION_KINDS)}"
+                             + (f" (got {', '.join(given)})" if given else ""))
+        return self
+
+    @property
+    def kind(self) -> str:
+        """Which motion this is (one of :data:`MOTION_KINDS`)."""
+        return next(k for k in MOTION_KINDS if getattr(self, k) is not None)
+
+    @property
+    def params(self):
+        """The spec of the chosen kind."""
+        return getattr(self, self.kind)
+
+
+# -------------------------------------------------------------- navigation
+class NavRates(Strict):
+    """Sensor rates on one clock (Hz): the paper's Table I by default."""
+
+    camera: PosFloat = 100.0
+    scan: PosFloat = 40.0
+    imu: PosFloat = 400.0
+    dvl: PosFloat = 12.0
+    pressure: PosFloat = 60.0
+
+
+class ImuNoiseSpec(Strict):
+    """Continuous-time IMU noise densities (Kalibr names and units; defaults:
+    :class:`renderer.imu.ImuNoise`, the EuRoC ADIS16448 values)."""
+
+    gyro_noise_density: NonNegFloat = 1.6968e-4
+    accel_noise_density: NonNegFloat = 2.0e-3
+    gyro_random_walk: NonNegFloat = 1.9393e-5
+    accel_random_walk: NonNegFloat = 3.0e-3
+
+
+class DvlNoiseSpec(Strict):
+    """DVL bottom tracking (:mod:`renderer.dvl`): white velocity noise per
+    axis of D, a scale-factor error drawn once per run, the AHRS heading random
+    walk of its dead reckoning, and the Janus beam geometry for drop-outs
+    (all four beams must hit a surface at a slant range in [min, max]).
+    Defaults: Water Linked DVL A50 (22.5 deg beams, 0.05-50 m, 1 % long-term
+    accuracy) and Teledyne Pathfinder (0.2 cm/s); see :class:`renderer.dvl.DvlNoise`."""
+
+    velocity_sigma_m_s: NonNegFloat = 0.002
+    scale_factor_sigma: Annotated[float, Field(ge=0, le=0.2, allow_inf_nan=False)] = 0.005
+    heading_random_walk_rad_per_sqrt_s: NonNegFloat = 1.0e-3
+    beam_angle_deg: Annotated[float, Field(gt=0, lt=60, allow_inf_nan=False)] = 22.5
+    beam_azimuth_deg: Finite = 45.0
+    min_range_m: NonNegFloat = 0.05
+    max_range_m: PosFloat = 50.0
+
+    @model_validator(mode="after")
+    def _range(self) -> "DvlNoiseSpec":
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError(f"min_range_m ({self.min_range_m}) must be below max_range_m ({self.max_range_m})")
+        return self
+
+
+class PressureNoiseSpec(Strict):
+    """Pressure sensor: white noise and resolution, mbar (1 mbar = 100 Pa);
+    defaults: the paper's 0.2 mbar resolution (Table I), which is also the RMS
+    noise of a Blue Robotics Bar30 (MS5837-30BA) at its finest oversampling."""
+
+    sigma_mbar: NonNegFloat = 0.2
+    resolution_mbar: NonNegFloat = 0.2
+
+
+class NavigationSpec(Strict):
+    """Navigation sensors (IMU / DVL / pressure) along the motion, on one clock.
+
+    ``noise: false`` switches every noise term off (white noise, biases, scale
+    error, AHRS drift, pressure quantisation); geometric DVL drop-outs stay.
+    The pressure sensor's depth is ``surface_z_m - z`` (W is z-up);
+    ``water`` picks the density (:data:`recon.navdata.WATER_DENSITY_KG_M3`)."""
+
+    noise: bool = True
+    rates_hz: NavRates = NavRates()
+    imu: ImuNoiseSpec = ImuNoiseSpec()
+    dvl: DvlNoiseSpec = DvlNoiseSpec()
+    pressure: PressureNoiseSpec = PressureNoiseSpec()
+    water: Literal["fresh", "sea"] = "fresh"
+    surface_z_m: Finite = 0.0
+
+
 class SceneSpec(Strict):
-    """A scene: rig (inline or a file), water, targets, sequence, render, lights."""
+    """A scene: rig (inline or a file), water, targets, sequence, render, lights,
+    motion and navigation sensors."""
 
     name: str = "scene"
     seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
@@ -515,6 +713,9 @@ class SceneSpec(Strict):
     sequence: SequenceSpec
     render: RenderSpec = RenderSpec()
     lights: tuple[PointLight, ...] = ()
+    motion: MotionSpec | None = None
+    """The rig's motion from ``rig_pose`` (None: the rig stays at ``rig_pose``)."""
+    navigation: NavigationSpec = NavigationSpec()
 
     @field_validator("sequence")
     @classmethod
