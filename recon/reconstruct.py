@@ -59,13 +59,37 @@ def reconstruct_frame(img_left: np.ndarray, img_right: np.ndarray, rig: StereoRi
     axis = stripe_axis(rig)
     cl_l = extract_centreline(img_left, params.method, params.centreline, axis=axis)
     cl_r = extract_centreline(img_right, params.method, params.centreline, axis=axis)
+    return scan_from_centrelines(rig, cl_l.uv, cl_r.uv, params, frame=frame, timestamp_s=timestamp_s)
+
+
+def scan_from_centrelines(rig: StereoRig, uv_left, uv_right,
+                          params: ReconstructionParams = ReconstructionParams(), frame: int = 0,
+                          timestamp_s: float = 0.0) -> Scan:
+    """Match and triangulate centreline points of both cameras: the part of
+    :func:`reconstruct_frame` after the extraction (stereo matching under
+    refraction, Eq. 9 triangulation, gap filter).
+
+    Parameters
+    ----------
+    uv_left, uv_right : (N, 2) and (M, 2) centreline pixels of the left and
+        right image (one per scan line, as :func:`recon.centreline.extract_centreline`
+        or :mod:`renderer.fast_scan` give them); objects with a ``uv``
+        attribute are accepted.
+    rig, params, frame, timestamp_s : as for :func:`reconstruct_frame`.
+
+    Returns
+    -------
+    Scan with points in L; empty when either side has no point or nothing matches.
+    """
+    uv_l = np.asarray(getattr(uv_left, "uv", uv_left), dtype=float).reshape(-1, 2)
+    uv_r = np.asarray(getattr(uv_right, "uv", uv_right), dtype=float).reshape(-1, 2)
     cam_l = camera_model(rig.left, params.model)
     cam_r = camera_model(rig.right, params.model)
     empty = Scan(points_L=np.zeros((0, 3)), timestamp_s=timestamp_s, uv_L=np.zeros((0, 2)),
                  uv_R=np.zeros((0, 2)), gap_m=np.zeros(0), frame=frame)
-    if len(cl_l) == 0 or len(cl_r) == 0:
+    if len(uv_l) == 0 or len(uv_r) == 0:
         return empty
-    m = match_stripe(cam_l, cam_r, rig.T_L_R, cl_l.uv, cl_r.uv, depth_range_m=params.depth_range_m,
+    m = match_stripe(cam_l, cam_r, rig.T_L_R, uv_l, uv_r, depth_range_m=params.depth_range_m,
                      samples=params.samples)
     if len(m.uv_L) == 0:
         return empty

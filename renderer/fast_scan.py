@@ -1,0 +1,313 @@
+"""Fast geometric laser scans: the stripe's centreline in both cameras without rendering.
+
+For a rig pose ``T_W_L`` and a mechanical mirror angle, the laser sheet's fan
+rays (the laser sits in the water, outside the housings) are cast onto the
+scene meshes (:class:`renderer.groundtruth.SceneRaycaster`); the lit points
+are projected into both cameras with the exact flat-port model
+(:meth:`recon.refraction.RefractiveCamera.project`). Like the centreline
+extractor (:mod:`recon.centreline`), the result has one point per *scan line*
+(image row for a near-vertical stripe, column for a near-horizontal one): the
+lit point whose exact image lies on that line.
+
+How a line's point is found (exact for the mesh, float64):
+
+1. ``n_rays`` fan rays are cast; consecutive lit samples whose images
+   straddle an integer line give a bracket in the fan angle ``phi``.
+2. On the plane of the hit triangle (of the first, else of the second
+   sample, else of the triangle a ray at the interpolated angle hits), the
+   laser ray at ``phi`` meets the plane in closed form; ``phi`` is solved by
+   Illinois regula falsi until the image lies on the line (< 1e-9 px). The
+   solution must lie inside that triangle, else the bracket is dropped (the
+   stripe jumps there: a depth edge).
+3. The laser ray at the solved angle must reach the point first (no
+   occluder), and the point must be visible from the camera through its port
+   (:func:`renderer.groundtruth._visible_pixels`, the ground truth's own
+   visibility test: the camera's water ray must hit that point first).
+4. Several visible points on one line (two surfaces): the one nearest to the
+   camera is kept (the extractor keeps the brightest peak; with distance
+   falloff that is usually the nearer one).
+
+Noise (optional): Gaussian, ``sigma_px`` 1-sigma, added to the coordinate
+*along* the scan line (``u`` for rows), independently per camera and line,
+as the extractor's centroid error is.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bsl.errors import BslError
+from bsl.rng import as_generator
+from recon.rig import StereoRig
+from recon.se3 import check_transform, invert_transform, transform_points
+from renderer.groundtruth import SceneRaycaster, _visible_pixels
+
+AXES = ("rows", "columns")
+_CONVERGED_PX = 1e-9
+_ITERATIONS = 12
+_INSIDE_TOL = 1e-9
+
+
+class FastScanError(BslError):
+    """A fast scan was asked for with impossible settings."""
+
+
+@dataclass(frozen=True, eq=False)
+class CentrelineObs:
+    """One camera's centreline of one scan: ``N`` points, sorted by ``line``.
+
+    Attributes
+    ----------
+    uv : (N, 2) observed pixels (``uv_true`` plus the centreline noise), px.
+    uv_true : (N, 2) exact projections of ``points_W`` through the port, px.
+    points_W : (N, 3) true lit surface points, W, m.
+    fan_angle : (N,) angle of the laser ray in the fan, rad.
+    target : (N,) index of the lit target (scene order).
+    line : (N,) integer scan line (row for ``axis='rows'``).
+    """
+
+    uv: np.ndarray
+    uv_true: np.ndarray
+    points_W: np.ndarray
+    fan_angle: np.ndarray
+    target: np.ndarray
+    line: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.line.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class FastScan:
+    """Both cameras' centrelines of one laser line at one instant.
+
+    ``T_W_L`` (4, 4) the rig pose, ``mirror_angle_rad`` the mechanical galvo
+    angle, ``axis`` the scan direction, ``left``/``right`` the observations."""
+
+    T_W_L: np.ndarray
+    mirror_angle_rad: float
+    axis: str
+    left: CentrelineObs
+    right: CentrelineObs
+
+    def points_L(self, camera: str = "left") -> np.ndarray:
+        """(N, 3) true points of ``camera``'s observations in L, m."""
+        obs = self.left if camera == "left" else self.right
+        return transform_points(invert_transform(self.T_W_L), obs.points_W)
+
+
+def _empty_obs() -> CentrelineObs:
+    z = np.zeros((0, 2))
+    return CentrelineObs(z, z.copy(), np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64),
+                         np.zeros(0, dtype=np.int64))
+
+
+class FastScanner:
+    """Fast scans of one rig in one (static) scene.
+
+    Parameters
+    ----------
+    rig : the measurement model (cameras, ``T_L_R``, laser).
+    caster : the scene's meshes in W.
+    axis : 'rows' (near-vertical stripe: one point per image row) or 'columns'.
+    n_rays : fan rays cast per scan (default: twice the longer image side, so
+        consecutive samples are under a line apart on ordinary surfaces).
+    """
+
+    def __init__(self, rig: StereoRig, caster: SceneRaycaster, axis: str = "rows", n_rays: int | None = None):
+        if axis not in AXES:
+            raise FastScanError(f"axis: expected one of {AXES}, got {axis!r}")
+        if n_rays is None:
+            n_rays = 2 * max(max(c.width, c.height) for c in (rig.left, rig.right))
+        if isinstance(n_rays, bool) or not isinstance(n_rays, (int, np.integer)) or n_rays < 2:
+            raise FastScanError(f"n_rays: expected an integer >= 2, got {n_rays!r}")
+        self.rig, self.caster, self.axis, self.n_rays = rig, caster, axis, int(n_rays)
+        self._ax = 1 if axis == "rows" else 0
+        self._phi, self._d_S = rig.laser.fan_directions(self.n_rays)
+        if caster.mesh is not None:
+            tri = np.asarray(caster.mesh.triangles, float)
+            self._a = tri[:, 0]
+            self._e1, self._e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+            n = np.cross(self._e1, self._e2)
+            self._n = n / np.linalg.norm(n, axis=1, keepdims=True)
+            d00 = np.einsum("ij,ij->i", self._e1, self._e1)
+            d01 = np.einsum("ij,ij->i", self._e1, self._e2)
+            d11 = np.einsum("ij,ij->i", self._e2, self._e2)
+            self._gram = (d00, d01, d11, d00 * d11 - d01 * d01)
+
+    # ------------------------------------------------------------------ helpers
+    def _cast_faces(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """First-hit face per ray (-1: miss)."""
+        return np.asarray(self.caster.mesh.ray.intersects_first(o, d), dtype=np.int64)
+
+    def _inside(self, P: np.ndarray, f: np.ndarray) -> np.ndarray:
+        v = P - self._a[f]
+        d00, d01, d11, den = (g[f] for g in self._gram)
+        d20 = np.einsum("ij,ij->i", v, self._e1[f])
+        d21 = np.einsum("ij,ij->i", v, self._e2[f])
+        b1 = (d11 * d20 - d01 * d21) / den
+        b2 = (d00 * d21 - d01 * d20) / den
+        return (b1 >= -_INSIDE_TOL) & (b2 >= -_INSIDE_TOL) & (b1 + b2 <= 1.0 + _INSIDE_TOL)
+
+    def _solve(self, cam, R_C_W, t_C_W, o_W, R_W_S, f, phi_a, phi_b, line):
+        """Fan angle in [phi_a, phi_b] whose ray meets the plane of face ``f``
+        at a point imaged on ``line``. Returns (phi, P_W, ok)."""
+        n, a = self._n[f], self._a[f]
+        off = np.einsum("ij,ij->i", n, a - o_W)
+
+        def point(phi, i=slice(None)):
+            d = np.stack([np.zeros_like(phi), np.sin(phi), np.cos(phi)], axis=1) @ R_W_S.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = off[i] / np.einsum("ij,ij->i", n[i], d)
+            P = o_W[i] + t[:, None] * d
+            with np.errstate(invalid="ignore"):
+                s = cam.project(P @ R_C_W.T + t_C_W)[:, self._ax]
+            return P, np.where(t > 0, s - line[i], np.nan)
+
+        Pa, fa = point(phi_a)
+        Pb, fb = point(phi_b)
+        a_, b_ = phi_a.copy(), phi_b.copy()
+        with np.errstate(invalid="ignore"):
+            live = np.isfinite(fa) & np.isfinite(fb) & (fa * fb <= 0)
+        phi = np.where(np.abs(fa) <= np.abs(fb), a_, b_)
+        P = np.where((np.abs(fa) <= np.abs(fb))[:, None], Pa, Pb)
+        fc = np.minimum(np.abs(fa), np.abs(fb))
+        side = np.zeros(len(f))
+        for _ in range(_ITERATIONS):
+            todo = live & ~(np.abs(fc) < _CONVERGED_PX)
+            if not todo.any():
+                break
+            i = np.flatnonzero(todo)
+            den = fb[i] - fa[i]
+            c = np.where(den != 0, b_[i] - fb[i] * (b_[i] - a_[i]) / np.where(den != 0, den, 1.0),
+                         0.5 * (a_[i] + b_[i]))
+            Pc, fci = point(c, i)
+            phi[i], P[i], fc[i] = c, Pc, fci
+            left = fa[i] * fci < 0  # root in [a, c]
+            # Illinois: halve the function value at the end that stays twice in a row
+            b_[i] = np.where(left, c, b_[i])
+            fb[i] = np.where(left, fci, fb[i])
+            a_[i] = np.where(left, a_[i], c)
+            fa[i] = np.where(left, fa[i], fci)
+            stay_a = left & (side[i] == 1)
+            stay_b = ~left & (side[i] == -1)
+            fa[i] = np.where(stay_a, fa[i] / 2, fa[i])
+            fb[i] = np.where(stay_b, fb[i] / 2, fb[i])
+            side[i] = np.where(left, 1, -1)
+            live[i] &= np.isfinite(fci)
+        ok = live & (np.abs(fc) < _CONVERGED_PX)
+        ok[ok] &= self._inside(P[ok], f[ok])
+        return phi, P, ok
+
+    def _camera(self, name, T_W_L, T_W_S, P_W, face, phi, sigma_px, rng) -> CentrelineObs:
+        rig = self.rig
+        cam = rig.camera(name)
+        T_W_C = T_W_L @ rig.T_L_C(name)
+        T_C_W = invert_transform(T_W_C)
+        R_C_W, t_C_W = T_C_W[:3, :3], T_C_W[:3, 3]
+        o_W, R_W_S = T_W_S[:3, 3], T_W_S[:3, :3]
+        with np.errstate(invalid="ignore"):
+            s = cam.project(P_W @ R_C_W.T + t_C_W)[:, self._ax]
+        k = np.flatnonzero((face[:-1] >= 0) & (face[1:] >= 0) & np.isfinite(s[:-1]) & np.isfinite(s[1:]))
+        lo, hi = np.minimum(s[k], s[k + 1]), np.maximum(s[k], s[k + 1])
+        first, last = np.floor(lo) + 1, np.floor(hi)
+        count = np.maximum(last - first + 1, 0).astype(np.int64)
+        kk = np.repeat(k, count)
+        line = np.repeat(first, count) + (np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count))
+        m = len(kk)
+        if m == 0:
+            return _empty_obs()
+        phi_a, phi_b = phi[kk], phi[kk + 1]
+        o = np.broadcast_to(o_W, (m, 3))
+        sol_phi, sol_P, sol_f = np.full(m, np.nan), np.full((m, 3), np.nan), np.full(m, -1)
+        todo = np.arange(m)
+        for attempt in range(3):
+            if todo.size == 0:
+                break
+            if attempt < 2:
+                f = face[kk[todo] + attempt]
+                if attempt == 1:  # only where the second sample lies on another face
+                    keep = f != face[kk[todo]]
+                    todo, f = todo[keep], f[keep]
+            else:  # a third face between the samples: the one hit at the interpolated angle
+                p = 0.5 * (phi_a[todo] + phi_b[todo])
+                d = np.stack([np.zeros_like(p), np.sin(p), np.cos(p)], axis=1) @ R_W_S.T
+                f = self._cast_faces(o[todo].copy(), d)
+                keep = f >= 0
+                todo, f = todo[keep], f[keep]
+            if todo.size == 0:
+                break
+            ph, P, ok = self._solve(cam, R_C_W, t_C_W, o[todo], R_W_S, f, phi_a[todo], phi_b[todo], line[todo])
+            done = todo[ok]
+            sol_phi[done], sol_P[done], sol_f[done] = ph[ok], P[ok], f[ok]
+            todo = todo[~ok]
+        good = np.flatnonzero(sol_f >= 0)
+        if good.size == 0:
+            return _empty_obs()
+        # the laser ray must reach the point first
+        p = sol_phi[good]
+        d = np.stack([np.zeros_like(p), np.sin(p), np.cos(p)], axis=1) @ R_W_S.T
+        t, _, _ = self.caster.cast(o[good].copy(), d)
+        reach = np.linalg.norm(sol_P[good] - o_W, axis=1)
+        good = good[np.isfinite(t) & (np.abs(t - reach) < 1e-6)]
+        uv = _visible_pixels(cam, T_W_C, sol_P[good], self.caster)
+        vis = np.isfinite(uv).all(axis=1)
+        good, uv = good[vis], uv[vis]
+        if good.size == 0:
+            return _empty_obs()
+        # one point per line: the nearest to the camera
+        dist = np.linalg.norm(sol_P[good] - T_W_C[:3, 3], axis=1)
+        order = np.lexsort((dist, line[good]))
+        lines = line[good][order]
+        first_of_line = np.r_[True, lines[1:] != lines[:-1]]
+        sel = order[first_of_line]
+        g = good[sel]
+        uv = uv[sel]
+        uv[:, self._ax] = line[g]  # exactly on the line (the solve left < 1e-9 px)
+        uv_obs = uv.copy()
+        if sigma_px > 0:
+            uv_obs[:, 1 - self._ax] += sigma_px * rng.standard_normal(len(g))
+        tgt = self.caster.face_target[sol_f[g]] if self.caster.n_targets > 1 else np.zeros(len(g), dtype=np.int64)
+        return CentrelineObs(uv=uv_obs, uv_true=uv, points_W=sol_P[g], fan_angle=sol_phi[g],
+                             target=np.asarray(tgt, dtype=np.int64), line=line[g].astype(np.int64))
+
+    # ------------------------------------------------------------------ public
+    def scan(self, T_W_L: np.ndarray, mirror_angle_rad: float, sigma_px: float = 0.0, seed=0) -> FastScan:
+        """Centreline observations of both cameras for one rig pose and mirror angle.
+
+        Parameters
+        ----------
+        T_W_L : (4, 4) rig pose (left camera in W).
+        mirror_angle_rad : mechanical galvo angle, rad.
+        sigma_px : 1-sigma Gaussian centreline noise along the scan line, px (0: exact).
+        seed : seed or numpy Generator of the noise (:func:`bsl.rng.as_generator`).
+
+        Returns
+        -------
+        FastScan
+        """
+        T_W_L = check_transform(T_W_L, "T_W_L")
+        sigma_px = float(sigma_px)
+        if not (np.isfinite(sigma_px) and sigma_px >= 0):
+            raise FastScanError(f"sigma_px: expected a finite number >= 0 (pixels), got {sigma_px!r}")
+        rng = as_generator(seed) if sigma_px > 0 else None
+        T_W_S = T_W_L @ self.rig.laser.T_L_sheet(float(mirror_angle_rad))
+        if self.caster.mesh is None:
+            return FastScan(T_W_L, float(mirror_angle_rad), self.axis, _empty_obs(), _empty_obs())
+        o = np.broadcast_to(T_W_S[:3, 3], (self.n_rays, 3)).copy()
+        d = self._d_S @ T_W_S[:3, :3].T
+        face = self._cast_faces(o, d)
+        hit = face >= 0
+        P = np.full((self.n_rays, 3), np.nan)
+        f = face[hit]
+        th = np.einsum("ij,ij->i", self._n[f], self._a[f] - o[hit]) / np.einsum("ij,ij->i", self._n[f], d[hit])
+        P[hit] = o[hit] + th[:, None] * d[hit]
+        obs = {name: self._camera(name, T_W_L, T_W_S, P, face, self._phi, sigma_px, rng) for name in ("left", "right")}
+        return FastScan(T_W_L, float(mirror_angle_rad), self.axis, obs["left"], obs["right"])
+
+
+def fast_scan(rig: StereoRig, T_W_L: np.ndarray, mirror_angle_rad: float, caster: SceneRaycaster,
+              sigma_px: float = 0.0, seed=0, axis: str = "rows", n_rays: int | None = None) -> FastScan:
+    """One fast scan (see :class:`FastScanner`; build one scanner for many scans)."""
+    return FastScanner(rig, caster, axis, n_rays).scan(T_W_L, mirror_angle_rad, sigma_px, seed)
