@@ -3,6 +3,13 @@
 Only this module (with :mod:`renderer.variant`) imports mitsuba. Per frame only
 the projector pose and the vertices of a moving board change: both are
 updated through ``mi.traverse`` (no re-parsing, no recompilation).
+
+A moving rig is rendered by moving the world instead (:meth:`MitsubaStereo.set_meshes`):
+the cameras, ports, projector and lights stay where the scene description put
+them (the rig at ``rig_pose``) and every target's vertices are moved by
+``T_W_L0 @ inv(T_W_L(t))``. That is exact: the water is a homogeneous infinite
+medium and the ambient light a constant, so neither notices the change of
+frame; one update per frame rebuilds the acceleration structure once.
 """
 from __future__ import annotations
 
@@ -84,6 +91,18 @@ class MitsubaStereo:
         if dr.width(self.params[key]) != v.size:
             raise ValueError(f"{shape_id}: expected {dr.width(self.params[key]) // 3} vertices, got {v.shape}")
         self.params[key] = dr.ravel(self.mi.TensorXf(v))
+        self.params.update()
+
+    def set_meshes(self, vertices_mm: dict) -> None:
+        """Move several meshes in one update: ``{shape_id: (N, 3) vertices (scene units)}``."""
+        import drjit as dr
+
+        for shape_id, vertices in vertices_mm.items():
+            key = f"{shape_id}.vertex_positions"
+            v = np.asarray(vertices, np.float32)
+            if dr.width(self.params[key]) != v.size:
+                raise ValueError(f"{shape_id}: expected {dr.width(self.params[key]) // 3} vertices, got {v.shape}")
+            self.params[key] = dr.ravel(self.mi.TensorXf(v))
         self.params.update()
 
     def render(self, camera: str, spp: int, seed: int) -> np.ndarray:

@@ -17,11 +17,22 @@ Layout (DESIGN.md)::
                              with a moving board (sequence.board_poses): T_L_B (4,4), corner_ids (N,),
                                corners_L (N,3), corners_uv_left / corners_uv_right (N,2) exact pixels
                                through the ports (NaN: outside the image, hidden, or the printed face
-                               looks away from that camera)
-    poses_gt.tum             T_W_L per frame (static rig): t tx ty tz qx qy qz qw
+                               looks away from that camera);
+                             with a moving rig: T_W_L (4,4), the rig pose of that frame (every other
+                               array of the frame is computed at that pose)
+    poses_gt.tum             T_W_L per frame: t tx ty tz qx qy qz qw (one distinct pose per frame
+                             when the rig moves)
+    imu.csv, dvl.csv, pressure.csv, ...
+                             with a moving rig, when renderer.nav_sensors is available: the
+                             navigation streams of the scene's ``navigation`` section
 
-The rig is static in this version: point maps are written once, and only
-when every target is static (a moving board leaves them out).
+A moving rig comes from the scene's ``motion`` section
+(:func:`recon.motion.trajectory_from_spec`) or from a ``trajectory``
+argument (a :class:`recon.trajectory.Trajectory` or (F, 4, 4) poses). Mitsuba
+moves the world, not the rig (:meth:`renderer.mitsuba_scene.MitsubaStereo.set_meshes`).
+Point maps are written once, and only when the rig and every target are
+static (a moving board or rig leaves them out: :func:`renderer.groundtruth.point_map`
+at ``T_W_L`` of a frame gives them).
 """
 from __future__ import annotations
 
@@ -34,8 +45,10 @@ from pathlib import Path
 
 import numpy as np
 
+from bsl.errors import BslError
 from recon.tum import tum_text
 from recon.rig import StereoRig
+from recon.se3 import check_transform, invert_transform, transform_points
 from renderer.dataset import DatasetWriter, encode_exr, encode_npz, encode_png16
 from renderer.groundtruth import (HousingError, SceneRaycaster, check_housings, check_lights, point_map,
                                   true_board_corners, true_stripe)
@@ -47,6 +60,10 @@ from scenes.loader import dump_scene
 from scenes.schema import SceneSpec, SensorSpec
 
 CAMERAS = ("left", "right")
+
+
+class MotionSetupError(BslError):
+    """A rig motion that the frames cannot follow (outside its time span, wrong shape, with a moving board)."""
 
 
 def sensor_model(spec: SensorSpec, wavelength_m: float, resolution_scale: float = 1.0) -> SensorModel:
@@ -117,7 +134,37 @@ class Prepared:
     """(F, 4, 4) poses of the moving board."""
     resamplers: dict = field(default_factory=dict)
     """Per camera with lens distortion: ideal film -> distorted image (renderer.distortion)."""
+    T_W_L_frames: np.ndarray | None = None
+    """(F, 4, 4) rig pose per frame when the rig moves (None: static at ``T_W_L``)."""
+    trajectory: object | None = None
+    """The :class:`recon.trajectory.Trajectory` the poses come from (None: static, or poses given)."""
+    meshes: list | None = None
+    """Target meshes in W (metres), scene order: what a moving rig's frames move."""
     _frame_caster: tuple = field(default=(None, None), init=False, repr=False)
+    _nav: dict | None = field(default=None, init=False, repr=False)
+
+    @property
+    def moving(self) -> bool:
+        """True when the rig moves."""
+        return self.T_W_L_frames is not None
+
+    def pose(self, i: int) -> np.ndarray:
+        """(4, 4) rig pose ``T_W_L`` at frame ``i``."""
+        return self.T_W_L if self.T_W_L_frames is None else self.T_W_L_frames[i]
+
+    def poses(self) -> np.ndarray:
+        """(F, 4, 4) rig pose per frame."""
+        if self.T_W_L_frames is not None:
+            return self.T_W_L_frames
+        return np.repeat(self.T_W_L[None], len(self.times), axis=0)
+
+    def world_vertices_mm(self, i: int) -> dict:
+        """``{shape id: (N, 3) vertices}`` of every target in Mitsuba's frame at frame ``i``
+        (scene units): the world moved by ``T_W_L0 @ inv(T_W_L(t_i))`` so that the
+        rig, fixed at ``T_W_L0`` in the scene description, sees it as from ``T_W_L(t_i)``."""
+        M = self.T_W_L @ invert_transform(self.pose(i))
+        return {target_id(k): transform_points(M, np.asarray(m.vertices, float)) * MM_PER_M
+                for k, m in enumerate(self.meshes)}
 
     def caster_at(self, i: int) -> SceneRaycaster:
         """Ray caster of the scene at frame ``i`` (built per frame when a board moves)."""
@@ -133,14 +180,50 @@ class Prepared:
         return np.asarray(m.vertices, float) * MM_PER_M
 
 
-def prepare(scene: SceneSpec) -> Prepared:
+def frame_poses(scene: SceneSpec, times_s: np.ndarray, trajectory=None, base_dir=None):
+    """Rig poses at ``times_s`` (F,): ``(T_W_L (F, 4, 4) or None when static, Trajectory or None)``.
+
+    ``trajectory``: a :class:`recon.trajectory.Trajectory`, or (F, 4, 4) poses
+    (one per time); None: the scene's ``motion`` section, if any."""
+    times_s = np.asarray(times_s, float)
+    if trajectory is None:
+        motion = getattr(scene, "motion", None)
+        if motion is None:
+            return None, None
+        from recon.motion import trajectory_from_spec
+
+        trajectory = trajectory_from_spec(motion, scene.rig_pose.as_matrix(), base_dir)
+    if hasattr(trajectory, "pose") and hasattr(trajectory, "t_end_s"):
+        lo, hi = trajectory.t_start_s, trajectory.t_end_s
+        tol = 1e-9 * max(1.0, abs(lo), abs(hi))
+        if times_s.size and (times_s.min() < lo - tol or times_s.max() > hi + tol):
+            raise MotionSetupError(f"frames span [{times_s.min():.6g}, {times_s.max():.6g}] s but the motion is "
+                                   f"defined on [{lo:.6g}, {hi:.6g}] s: shorten the sequence or lengthen the motion")
+        T = np.asarray(trajectory.pose(np.clip(times_s, lo, hi)), float).reshape(-1, 4, 4)
+        return T, trajectory
+    T = np.asarray(trajectory, float)
+    if T.shape != (len(times_s), 4, 4):
+        raise MotionSetupError(f"trajectory: expected a Trajectory or ({len(times_s)}, 4, 4) poses T_W_L "
+                               f"(one per frame), got shape {T.shape}")
+    for i in range(len(T)):
+        T[i] = check_transform(T[i], f"trajectory[{i}]")
+    return T, None
+
+
+def prepare(scene: SceneSpec, trajectory=None, base_dir=None) -> Prepared:
     """Validate geometry and build the scene description (no mitsuba, no files).
 
     A moving board is checked against the housings at every pose; the scene
-    description holds it at its first pose."""
+    description holds it at its first pose. A moving rig (``trajectory``, or
+    the scene's ``motion``: see :func:`frame_poses`) is checked against the
+    housings at every frame; the scene description holds the rig at ``rig_pose``."""
     rs = scene.render
     rig = render_rig(scene)
     T_W_L = scene.rig_pose.as_matrix()
+    T_frames, traj = frame_poses(scene, scene.sequence.times_s(), trajectory, base_dir)
+    if T_frames is not None and scene.moving_board() is not None:
+        raise MotionSetupError("a moving rig (motion) with a moving board (sequence.board_poses) is not supported; "
+                               "give the board poses relative to a static rig")
     if scene.water is not None and scene.lights:
         check_lights(rig, [light.position_m for light in scene.lights])
     board = scene.moving_board()
@@ -148,6 +231,12 @@ def prepare(scene: SceneSpec) -> Prepared:
     meshes = scene_meshes(scene, 0, T_W_B=T_W_B)
     caster = SceneRaycaster(meshes)
     check_housings(rig, T_W_L, caster, names=[t.name for t in scene.targets])
+    if T_frames is not None:
+        for i, T in enumerate(T_frames):
+            try:
+                check_housings(rig, T, caster, names=[t.name for t in scene.targets])
+            except HousingError as e:
+                raise HousingError(f"{e} at frame {i} (t = {scene.sequence.times_s()[i]:.4f} s) of the motion") from None
     if board is not None:
         target = scene.targets[board]
         label = target.name or f"targets.{board}"
@@ -170,13 +259,55 @@ def prepare(scene: SceneSpec) -> Prepared:
                                                 cam.width, cam.height, supersample=2)
     return Prepared(scene, rig, caster, build_scene_dict(scene, 0.0, rig=rig, meshes=meshes), sensors,
                     scene.sequence.mirror_angles_rad(), scene.sequence.times_s(), T_W_L,
-                    board=board, T_W_B=T_W_B, resamplers=resamplers)
+                    board=board, T_W_B=T_W_B, resamplers=resamplers, T_W_L_frames=T_frames, trajectory=traj,
+                    meshes=meshes)
 
 
 def static_files(prep: Prepared) -> tuple[str, ...]:
     """Files written once per dataset (point maps only when all targets are static)."""
     out = ("scene.yaml", "cameras.json", "poses_gt.tum")
+    if prep.moving:
+        return out + tuple(nav_files(prep))
     return out if prep.board is not None else out + ("gt/pointmap_left.npy", "gt/pointmap_right.npy")
+
+
+def _nav_module():
+    try:
+        from renderer import nav_sensors
+    except ImportError:
+        return None
+    return nav_sensors if hasattr(nav_sensors, "synthesize_nav") and hasattr(nav_sensors, "write_nav_streams") else None
+
+
+def nav_streams(prep: Prepared, seed: int | None = None):
+    """The navigation streams of a moving rig (``renderer.nav_sensors.synthesize_nav``),
+    or None without a trajectory or without that module."""
+    mod = _nav_module()
+    if mod is None or prep.trajectory is None:
+        return None
+    return mod.synthesize_nav(prep.scene, prep.trajectory, prep.caster, prep.scene.seed if seed is None else seed)
+
+
+def _nav_bytes(prep: Prepared) -> dict:
+    """``{relpath: bytes}`` of the navigation files of a moving rig (empty without them)."""
+    streams = nav_streams(prep)
+    if streams is None:
+        return {}
+    import tempfile
+
+    mod = _nav_module()
+    with tempfile.TemporaryDirectory() as tmp:
+        mod.write_nav_streams(tmp, streams, prep.times, prep.poses())
+        return {p.relative_to(tmp).as_posix(): p.read_bytes() for p in sorted(Path(tmp).rglob("*")) if p.is_file()}
+
+
+def nav_files(prep: Prepared) -> list[str]:
+    """Relative paths of the navigation files a moving rig's dataset holds."""
+    if prep.trajectory is None or _nav_module() is None:
+        return []
+    if prep._nav is None:
+        prep._nav = _nav_bytes(prep)
+    return sorted(prep._nav)
 
 
 @dataclass
@@ -193,8 +324,12 @@ class RenderStats:
     per_frame: list = field(default_factory=list)
 
 
-def render_dataset(scene: SceneSpec, out, progress: bool = True) -> RenderStats:
+def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None, base_dir=None) -> RenderStats:
     """Render every frame of ``scene`` into ``out``; resumes a partial run.
+
+    ``trajectory`` (a :class:`recon.trajectory.Trajectory` or (F, 4, 4)
+    poses ``T_W_L``) moves the rig instead of the scene's ``motion``;
+    ``base_dir`` resolves a relative ``motion.poses_file``.
 
     Raises a :class:`bsl.errors.BslError` subclass (and writes nothing) for
     bad geometry or an ``out`` folder that holds another dataset.
@@ -203,23 +338,30 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True) -> RenderStats:
     from renderer.variant import choose_variant
 
     t0 = time.perf_counter()
-    prep = prepare(scene)
+    prep = prepare(scene, trajectory, base_dir)
     rs = scene.render
     variant = choose_variant(rs.variant)
     header = {"scene": scene.model_dump(mode="json"), "seed": scene.seed, "versions": versions(variant)}
+    if trajectory is not None:  # poses not in the scene file: a resumed run must get the same ones
+        import hashlib
+
+        header["trajectory_sha256"] = hashlib.sha256(np.ascontiguousarray(prep.poses()).tobytes()).hexdigest()
     writer = DatasetWriter(out, header)  # raises before anything is created
     stats = RenderStats(out=Path(out), variant=variant)
     todo = [i for i in range(len(prep.angles)) if not writer.frame_done(i)]
     stats.frames_skipped = len(prep.angles) - len(todo)
     static_needed = not all(writer.file_done(p) for p in static_files(prep))
     if static_needed:
-        tum = tum_text(prep.times, np.repeat(prep.T_W_L[None], len(prep.times), axis=0))
+        tum = tum_text(prep.times, prep.poses())
         static = {
             "scene.yaml": dump_scene(scene).encode(),
             "cameras.json": json.dumps(cameras_json(prep.rig), indent=1).encode(),
             "poses_gt.tum": tum.encode(),
         }
-        if prep.board is None:
+        if prep.moving:
+            nav_files(prep)
+            static.update(prep._nav)
+        elif prep.board is None:
             for n in CAMERAS:
                 pm = point_map(prep.rig.camera(n), prep.T_W_L @ prep.rig.T_L_C(n), prep.caster)
                 static[f"gt/pointmap_{n}.npy"] = _npy(pm)
@@ -252,6 +394,8 @@ def render_frame(stereo, prep: Prepared, i: int) -> tuple[dict, float, float]:
         stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, angle))
     if prep.board is not None:
         stereo.set_vertices(target_id(prep.board), prep.board_vertices_mm(i))
+    if prep.moving and prep.meshes:
+        stereo.set_meshes(prep.world_vertices_mm(i))
     key = DatasetWriter.frame_key(i)
     files, t_render = {}, 0.0
     for c, name in enumerate(CAMERAS):
@@ -272,16 +416,19 @@ def frame_truth(prep: Prepared, i: int) -> dict:
     """The arrays of ``gt/<frame>.npz`` (see the module docstring)."""
     angle = float(prep.angles[i])
     caster = prep.caster_at(i)
+    T_W_L = prep.pose(i)
     gt = {}
     if prep.scene.render.laser:
-        st = true_stripe(prep.rig, prep.T_W_L, angle, caster)
+        st = true_stripe(prep.rig, T_W_L, angle, caster)
         n, off = prep.rig.laser.sheet_plane(angle)
         gt.update(points_L=st.points_L, uv_left=st.uv_left, uv_right=st.uv_right, fan_angle=st.fan_angle,
                   target=st.target, T_L_sheet=prep.rig.laser.T_L_sheet(angle), sheet_plane=np.array([*n, off]))
     if prep.board is not None:
         corners_B = prep.scene.targets[prep.board].board().corners_B()
-        bt = true_board_corners(prep.rig, prep.T_W_L, prep.T_W_B[i], corners_B, caster)
+        bt = true_board_corners(prep.rig, T_W_L, prep.T_W_B[i], corners_B, caster)
         gt.update(T_L_B=bt.T_L_B, corner_ids=bt.corner_ids, corners_L=bt.corners_L,
                   corners_uv_left=bt.uv_left, corners_uv_right=bt.uv_right)
+    if prep.moving:
+        gt.update(T_W_L=np.array(T_W_L))
     gt.update(mirror_angle_rad=np.array(angle), time_s=np.array(prep.times[i]))
     return gt
