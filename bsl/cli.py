@@ -165,6 +165,77 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def _write_json(path: Path, data) -> Path:
+    import json
+
+    from bsl.atomic import atomic_write_bytes
+
+    atomic_write_bytes(path, (json.dumps(data, indent=2) + "\n").encode())
+    return path
+
+
+def cmd_eval_trajectory(args) -> int:
+    from eval.trajectory import TrajectoryEvalError, evaluate_tum_files, relative_pose_error
+
+    if len(args.files) < 2:
+        raise TrajectoryEvalError("bsl eval trajectory needs EST.tum [EST.tum ...] GT.tum (the truth last)")
+    *estimates, truth = [Path(f) for f in args.files]
+    stems = [p.stem for p in estimates]
+    names = stems if len(set(stems)) == len(stems) else [str(p) for p in estimates]
+    results, rpes = {}, {}
+    for name, path in zip(names, estimates):
+        results[name] = e = evaluate_tum_files(path, truth, align=args.align, match=args.match, max_dt_s=args.max_dt)
+        if args.rpe_delta is not None:
+            try:
+                rpes[name] = relative_pose_error(e, args.rpe_delta, args.rpe_unit)
+            except TrajectoryEvalError as err:
+                raise TrajectoryEvalError(f"{path}: {err}") from None
+    for name, path in zip(names, estimates):
+        print(f"{path} against {truth}:")
+        print(results[name].table())
+        if name in rpes:
+            print(rpes[name].summary())
+    if args.out:
+        from eval.trajectory_plots import write_trajectory_plots
+        from recon.tum import write_tum
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        report = {"truth": str(truth), "estimates": {}}
+        for name, path in zip(names, estimates):
+            e = results[name]
+            tag = name if len(names) > 1 else "est"
+            write_tum(out / f"{tag}_aligned.tum", e.t_s, e.T_W_est, frames=f"T_W_B, {path.name}, alignment {args.align}")
+            write_tum(out / f"{tag}_truth.tum", e.t_s, e.T_W_true, frames=f"T_W_B, {truth.name} at {path.name}'s times")
+            report["estimates"][name] = {"file": str(path), **e.as_dict(),
+                                         **({"rpe": rpes[name].as_dict()} if name in rpes else {})}
+        _write_json(out / "trajectory_errors.json", report)
+        plots = write_trajectory_plots(out, results)
+        print(f"written: {(out / 'trajectory_errors.json').resolve()}, {plots['xy'].name}, {plots['errors'].name}, "
+              f"*_aligned.tum / *_truth.tum (evo_ape tum <truth> <aligned> gives the same APE)")
+    return 0
+
+
+def cmd_eval_map(args) -> int:
+    from eval.map_metrics import evaluate_map, read_map_points
+    from scenes.loader import load_scene
+
+    points = read_map_points(args.map)
+    reference = read_map_points(args.reference) if args.reference else None
+    scene = load_scene(args.scene)
+    ev = evaluate_map(points, scene, target=args.target, reference_points=reference, icp_method=args.icp,
+                      max_edge_m=None if args.max_edge_mm is None else args.max_edge_mm * 1e-3)
+    print(f"{args.map} in {args.scene}" + (f", reference {args.reference}" if args.reference else "") + ":")
+    print(ev.table())
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        path = _write_json(out / "map_metrics.json", {"map": str(args.map), "scene": str(args.scene),
+                                                     "reference": args.reference, **ev.as_dict()})
+        print(f"written: {path.resolve()}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bsl", description="Underwater binocular structured-light workbench")
     sub = p.add_subparsers(dest="command", required=True)
@@ -208,6 +279,27 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--method", choices=["gray_centroid", "steger"], default="gray_centroid")
     ep.add_argument("-q", "--quiet", action="store_true")
     ep.set_defaults(func=cmd_eval_planes)
+    et = evsub.add_parser("trajectory", help="per-axis RMSE / MAE of estimated trajectories against the truth "
+                                             "(Tables VII / VIII), TUM files")
+    et.add_argument("files", nargs="+", metavar="TUM", help="EST.tum [EST.tum ...] GT.tum: estimates, the truth last")
+    et.add_argument("--align", choices=["none", "se3", "sim3"], default="none",
+                    help="none (default: both in W, estimate started from the true pose) or an Umeyama fit")
+    et.add_argument("--match", choices=["interpolate", "nearest"], default="interpolate",
+                    help="truth interpolated at the estimate's times (default) or the nearest truth time")
+    et.add_argument("--max-dt", type=float, default=0.01, help="--match nearest: largest time difference [s]")
+    et.add_argument("--rpe-delta", type=float, help="also the relative pose error over this delta")
+    et.add_argument("--rpe-unit", choices=["m", "s", "frames"], default="m", help="unit of --rpe-delta")
+    et.add_argument("--out", help="folder for trajectory_errors.json, plots and the matched TUM files")
+    et.set_defaults(func=cmd_eval_trajectory)
+    em = evsub.add_parser("map", help="mapped point cloud against the true scene (Tables V / VI)")
+    em.add_argument("map", help="mapped points, PLY in W")
+    em.add_argument("scene", help="scene YAML with the true targets")
+    em.add_argument("--reference", help="reference cloud (PLY in W, e.g. a static scan) for area and ICP RMSE")
+    em.add_argument("--target", help="evaluate against this target only (the points nearest to it)")
+    em.add_argument("--icp", choices=["GICP", "ICP", "PLANE_ICP"], default="GICP", help="registration for --reference")
+    em.add_argument("--max-edge-mm", type=float, help="area: longest triangle edge kept (default 3x the median)")
+    em.add_argument("--out", help="folder for map_metrics.json")
+    em.set_defaults(func=cmd_eval_map)
     return p
 
 

@@ -290,8 +290,8 @@ def icp_errors(map_points, reference_points, method: str = "GICP", downsample_m:
     Registration: ``small_gicp.align`` (target = reference, source = map),
     ``method`` ``"GICP"`` (default), ``"PLANE_ICP"`` or ``"ICP"`` (point to
     point, the paper's word; on a wavy 0.1 m patch moved by 2.3 deg / 7 mm it
-    stalled 0.4 deg / 0.9 mm from the truth where GICP got within 0.002 deg /
-    5 um, so it is not the default), on voxel-downsampled copies (``downsample_m``; default 1 %
+    stalled 0.4-0.5 deg / 0.9-1.2 mm from the truth where GICP got within
+    0.002 deg / 5 um, so it is not the default), on voxel-downsampled copies (``downsample_m``; default 1 %
     of the reference's bounding-box diagonal) with correspondences up to
     ``max_correspondence_m`` (default 10 x ``downsample_m``), from
     ``init_T_ref_map`` (default identity: both clouds are in W).

@@ -242,3 +242,31 @@ def test_bad_input_errors():
         trajectory_errors(t, line, t, line, align="se3")
     with pytest.raises(TrajectoryEvalError, match="no pose pair"):
         relative_pose_error(trajectory_errors(t, wavy(t), t, wavy(t)), 100.0, "m")
+
+
+# --------------------------------------------------------------------------- plots
+
+
+def test_plots_show_the_data_and_are_png(tmp_path):
+    import matplotlib.image
+
+    from eval.trajectory_plots import figure_axis_errors, figure_paths_xy, save_figure, write_trajectory_plots
+
+    t = np.arange(0, 10, 0.1)
+    errs = {"a": trajectory_errors(t, noisy_estimate(t, 1), t, wavy(t)),
+            "b": trajectory_errors(t, noisy_estimate(t, 2), t, wavy(t))}
+    fig = figure_axis_errors(errs)
+    for i, ax in enumerate(fig.axes[:3]):  # X, Y, Z panels: one line per estimate (after the zero line)
+        lines = ax.get_lines()[1:]
+        assert [ln.get_label().split()[0] for ln in lines] == ["a", "b"]
+        np.testing.assert_allclose(lines[1].get_ydata(), errs["b"].error_W_m[:, i])
+    fig_xy = figure_paths_xy(wavy(t)[:, :3, 3], {"a": errs["a"].T_W_est[:, :3, 3]})
+    np.testing.assert_allclose(fig_xy.axes[0].get_lines()[1].get_xydata(), errs["a"].T_W_est[:, :2, 3])
+    path = save_figure(fig_xy, tmp_path / "xy.png")
+    img = matplotlib.image.imread(path)
+    assert img.ndim == 3 and img.shape[0] > 300 and img[..., :3].std() > 0.01  # drawn, not blank
+    written = write_trajectory_plots(tmp_path / "plots", errs)
+    assert sorted(p.name for p in written.values()) == ["trajectory_errors.png", "trajectory_xy.png"]
+    assert not list((tmp_path / "plots").glob(".*.tmp"))  # atomic writes leave no temporary files
+    with pytest.raises(ValueError, match="N, 3"):
+        figure_paths_xy(np.zeros((0, 3)), {})
