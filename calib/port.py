@@ -409,3 +409,348 @@ def board_pose_errors(est: PortCalibration, T_C_B_true) -> dict:
     tr = [1e3 * np.linalg.norm(a[:3, 3] - b[:3, 3]) for a, b in zip(est.board_poses, T)]
     return {"rotation_deg": float(max(rot)), "translation_mm": float(max(tr))}
 
+
+
+def port_board_poses(board: Board, K, width: int, height: int, port: FlatPort, count: int, seed, *,
+                     T_L_C=None, distance_range_m=(0.2, 0.6), tilt_range_deg=(10.0, 45.0),
+                     min_visible: float = 0.4, margin_px: float = 10.0, min_clearance_m: float = 0.08,
+                     lights_m=None) -> np.ndarray:
+    """Seeded board poses for the underwater stage: close, partly visible
+    views whose corners reach the image corners, where the port bends most.
+
+    The port distance shows only in the off-axis, depth-dependent part of the
+    refraction (module docstring), so unlike
+    :func:`scenes.boards.random_board_poses` (whole board in view) the board
+    centre is placed at a uniformly random pixel of the *whole* image at a
+    uniformly random distance, tilted by a uniform angle about a random
+    in-plane axis and spun by up to 22.5 deg, and a pose is kept when at least
+    ``min_visible`` of its inner corners project (exact refraction) at least
+    ``margin_px`` inside the image.
+
+    Parameters
+    ----------
+    board : the board.
+    K : (3, 3) intrinsics of the camera C the views are planned for.
+    width, height : its image size, px.
+    port : its flat port (in C).
+    count : poses to return.
+    seed : int or numpy Generator.
+    T_L_C : (4, 4) camera C in the left camera frame (default identity: C = L).
+    distance_range_m : range of the board centre's depth in C, m.
+    tilt_range_deg : range of the tilt against the fronto-parallel pose, deg.
+    min_visible : fraction of the inner corners that must be seen.
+    margin_px : distance of a seen corner from the image border, px.
+    min_clearance_m : every board corner at least this far in front of C (clear of the port housing).
+    lights_m : optional (M, 3) points in L (point lights) that must lie in front of the printed face.
+
+    Returns
+    -------
+    (count, 4, 4) ``T_L_B``.
+
+    Raises
+    ------
+    ValueError
+        If no such pose is found in ``1000 * count`` tries.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from bsl.rng import as_generator
+    from recon.se3 import invert_transform
+
+    K = check_intrinsic_matrix(K)
+    if not 0.0 < min_visible <= 1.0:
+        raise ValueError(f"min_visible must be in (0, 1], got {min_visible}")
+    lo, hi = (float(x) for x in distance_range_m)
+    if not 0.0 < lo < hi:
+        raise ValueError(f"distance_range_m must be [min, max] with 0 < min < max, got {list(distance_range_m)}")
+    T_L_C = np.eye(4) if T_L_C is None else np.asarray(T_L_C, dtype=np.float64)
+    T_C_L = invert_transform(T_L_C)
+    lights_C = None if lights_m is None else np.asarray(lights_m, float).reshape(-1, 3) @ T_C_L[:3, :3].T + T_C_L[:3, 3]
+    rng = as_generator(seed)
+    cam = RefractiveCamera(K, port, width, height)
+    C = board.corners_B()
+    W, H = board.size_m
+    outline = np.array([[0, 0, 0], [W, 0, 0], [W, H, 0], [0, H, 0]], float)
+    f = K[0, 0] * port.n_water
+    out, tries = [], 0
+    while len(out) < count:
+        tries += 1
+        if tries > 1000 * count:
+            raise ValueError("port_board_poses: cannot place the board; relax min_visible or the distance range")
+        z = rng.uniform(lo, hi)
+        u, v = rng.uniform(0.0, width), rng.uniform(0.0, height)
+        c = np.array([(u - K[0, 2]) / f * z, (v - K[1, 2]) / f * z, z])
+        axis = np.r_[rng.normal(size=2), 0.0]
+        axis /= np.linalg.norm(axis)
+        tilt = np.radians(rng.uniform(*tilt_range_deg))
+        spin = rng.uniform(-np.pi / 8, np.pi / 8)
+        R = Rotation.from_rotvec(axis * tilt).as_matrix() @ Rotation.from_rotvec([0.0, 0.0, spin]).as_matrix()
+        t = c - R @ np.array([W / 2, H / 2, 0.0])
+        if np.min(outline @ R.T[:, 2] + t[2]) < min_clearance_m:
+            continue
+        if lights_C is not None and np.any((lights_C - t) @ R[:, 2] >= 0.0):  # printed face looks along -z_B
+            continue
+        uv = cam.project(C @ R.T + t)
+        seen = np.all(np.isfinite(uv), axis=1)
+        seen &= (uv[:, 0] >= margin_px) & (uv[:, 0] <= width - 1 - margin_px)
+        seen &= (uv[:, 1] >= margin_px) & (uv[:, 1] <= height - 1 - margin_px)
+        if seen.sum() < min_visible * len(C):
+            continue
+        T_C_B = np.eye(4)
+        T_C_B[:3, :3], T_C_B[:3, 3] = R, t
+        out.append(T_L_C @ T_C_B)
+    return np.array(out)
+
+
+INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2")
+_JOINT_STEPS = (1e-3, 1e-3, 1e-3, 1e-3, 1e-6, 1e-6) + _STEPS  # fx, fy, cx, cy (px), k1, k2, then d, a, b, n_w
+
+
+@dataclass(frozen=True, eq=False)
+class JointPortCalibration:
+    """Result of :func:`calibrate_port_joint` for one camera.
+
+    port : the estimated :class:`FlatPort`.
+    K : (3, 3) refined intrinsics, px.
+    dist : (5,) or longer OpenCV distortion, ``k1``, ``k2`` refined (the rest as given).
+    board_poses : (Vw, 4, 4) ``T_C_B`` of the used water views.
+    air_poses : (Va, 4, 4) ``T_C_B`` of the used air views.
+    rms_px : RMS reprojection error length over all corners, air and water.
+    rms_air_px, rms_water_px : the same per medium.
+    n_views, n_air_views : water / air views used.
+    std : 1-sigma at the fitted noise of ``distance_mm``, ``normal_deg``,
+        ``n_water`` and the intrinsics (``fx`` ... ``k2``; px, unitless).
+    correlation : correlation of the free global parameters, in the order of ``fitted``.
+    fitted : names of the free global parameters.
+    first : the fixed-intrinsics :class:`PortCalibration` it started from.
+    nfev, status, message : scipy's.
+    """
+
+    port: FlatPort
+    K: np.ndarray
+    dist: np.ndarray
+    board_poses: np.ndarray
+    air_poses: np.ndarray
+    rms_px: float
+    rms_air_px: float
+    rms_water_px: float
+    n_views: int
+    n_air_views: int
+    std: dict
+    correlation: np.ndarray
+    fitted: tuple[str, ...]
+    first: PortCalibration
+    nfev: int
+    status: int
+    message: str
+
+    def __post_init__(self):
+        for name in ("K", "dist", "board_poses", "air_poses", "correlation"):
+            a = np.array(getattr(self, name), dtype=np.float64)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    def summary(self) -> str:
+        p, K = self.port, self.K
+        tilt = np.degrees(np.arccos(np.clip(p.normal[2], -1, 1)))
+        return (f"port (joint with intrinsics): d {p.distance_m * 1e3:.3f} +- {self.std['distance_mm']:.3f} mm, "
+                f"normal tilt {tilt:.3f} deg, n_water {p.n_water:.5f}; f=({K[0, 0]:.2f}, {K[1, 1]:.2f}) "
+                f"c=({K[0, 2]:.2f}, {K[1, 2]:.2f}) k1 {self.dist[0]:.2e} k2 {self.dist[1]:.2e}; "
+                f"{self.n_views} water + {self.n_air_views} air views, rms {self.rms_water_px:.3f} / "
+                f"{self.rms_air_px:.3f} px")
+
+
+def calibrate_port_joint(K, dist, air_views, air_board: Board, water_views, water_board: Board, thickness_m: float,
+                         n_glass: float, n_air: float = 1.0, *, init: FlatPort | None = None,
+                         fit_normal: bool = True, fit_n_water: bool = True, min_corners: int = MIN_CORNERS,
+                         max_nfev: int = 100, max_std: dict | None = None) -> JointPortCalibration:
+    """One camera's port *and* intrinsics from its air and water board views together.
+
+    With the air intrinsics fixed, any error of theirs maps into the port
+    distance, and strongly: on the bundled scenes ``d`` moves by ~1.9 mm per
+    1e-3 of ``k1`` and by ~1 mm per px of principal point or focal length,
+    because the depth-dependent bending that reveals ``d`` is close to a
+    radial distortion (measured figures in docs/notes.md). Here the air stage
+    is only the start: ``fx, fy, cx, cy, k1, k2`` are estimated again from
+    the air views (pinhole + distortion) and the water views (the same lens
+    behind the port) at once, with the port and every board pose, so that the
+    water views also inform the lens (as a joint air-water bundle
+    adjustment; ref. [26] of the paper calibrates intrinsics and refraction
+    together). Other distortion terms stay as given. Residuals are in the
+    observed (distorted) pixels; Jacobian and solver as in
+    :func:`calibrate_port`, which gives the start (port and water poses,
+    air intrinsics fixed); air poses start from ``cv2.solvePnP``.
+
+    Parameters
+    ----------
+    K : (3, 3) air-stage intrinsics (start).
+    dist : air-stage OpenCV distortion (start; None = none).
+    air_views : per air view a :class:`Detection` or an ``(N_air_board, 2)`` array (NaN = not seen).
+    air_board : the board of the air views.
+    water_views : per water view, the same for ``water_board``.
+    water_board : the board of the water views.
+    thickness_m, n_glass, n_air : the known glass and air.
+    init, fit_normal, fit_n_water, min_corners, max_std : as :func:`calibrate_port`.
+    max_nfev : most function evaluations of the joint optimisation.
+
+    Returns
+    -------
+    JointPortCalibration
+
+    Raises
+    ------
+    CalibrationError
+        No usable view, fewer than 3 air views, or the port not observable.
+    """
+    import cv2
+    from scipy.optimize import least_squares
+
+    from recon.camera import PinholeCamera
+
+    K = check_intrinsic_matrix(K)
+    D0 = np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64).reshape(-1).copy()
+    if D0.size < 4:
+        raise CalibrationError(f"calibrate_port_joint: dist needs >= 4 OpenCV coefficients, got {D0.size}")
+    first = calibrate_port(K, dist, water_views, water_board, thickness_m, n_glass, n_air, init=init,
+                           fit_normal=fit_normal, fit_n_water=fit_n_water, min_corners=min_corners, max_std=max_std)
+    wv, wids, wuvs = _observations(water_views, water_board, min_corners)
+    av, aids, auvs = _observations(air_views, air_board, min_corners)
+    if len(av) < 3:
+        raise CalibrationError(f"calibrate_port_joint: {len(av)} air view(s) with >= {min_corners} corners; need >= 3")
+    Vw, Va = len(wv), len(av)
+    Pw = np.concatenate([water_board.corners_B()[i] for i in wids])
+    Pa = np.concatenate([air_board.corners_B()[i] for i in aids])
+    obs_w, obs_a = np.concatenate(wuvs), np.concatenate(auvs)
+    sw, sa = np.array([len(i) for i in wids]), np.array([len(i) for i in aids])
+    view_w, view_a = np.repeat(np.arange(Vw), sw), np.repeat(np.arange(Va), sa)
+    nw_res = obs_w.size
+
+    fitted = list(INTRINSIC_NAMES) + ["distance_m"] + (["normal_a", "normal_b"] if fit_normal else []) + (
+        ["n_water"] if fit_n_water else [])
+    p0 = first.port
+    n0 = p0.normal_vector
+    glob0 = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2], D0[0], D0[1],
+                      p0.distance_m, n0[0] / n0[2], n0[1] / n0[2], p0.n_water])
+    free = np.array([True] * 7 + [fit_normal, fit_normal, fit_n_water])
+    gi = np.flatnonzero(free)
+    ng = len(gi)
+
+    def models(g):
+        Kg = np.array([[g[0], 0.0, g[2]], [0.0, g[1], g[3]], [0.0, 0.0, 1.0]])
+        D = D0.copy()
+        D[:2] = g[4:6]
+        port = FlatPort(_normal_from_slopes(g[7], g[8]), g[6], thickness_m, n_air, n_glass, g[9])
+        return RefractiveCamera(Kg, port, 2, 2, tuple(D)), PinholeCamera(Kg, 2, 2, tuple(D))
+
+    def rotations(poses):
+        return np.array([cv2.Rodrigues(p[:3])[0] for p in poses])
+
+    def residual(g, pw, pa, Rw=None, Ra=None):
+        try:
+            cw, ca = models(g)
+        except ValueError:
+            return np.full(nw_res + obs_a.size, 1e4)
+        Rw = rotations(pw) if Rw is None else Rw
+        Ra = rotations(pa) if Ra is None else Ra
+        rw = (cw.project(np.einsum("nij,nj->ni", Rw[view_w], Pw) + pw[view_w, 3:]) - obs_w).ravel()
+        ra = (ca.project(np.einsum("nij,nj->ni", Ra[view_a], Pa) + pa[view_a, 3:]) - obs_a).ravel()
+        r = np.r_[rw, ra]
+        r[~np.isfinite(r)] = 1e4
+        return r
+
+    pw0 = np.array([np.r_[cv2.Rodrigues(T[:3, :3])[0].ravel(), T[:3, 3]] for T in first.board_poses])
+    if tuple(first.diagnostics.views) != tuple(wv):
+        raise CalibrationError("calibrate_port_joint: internal view mismatch")  # same selection rule
+    pa0 = np.zeros((Va, 6))
+    for v in range(Va):
+        ok, rv, tv = cv2.solvePnP(air_board.corners_B()[aids[v]], auvs[v], K, D0, flags=cv2.SOLVEPNP_ITERATIVE)
+        if not ok:
+            raise CalibrationError(f"calibrate_port_joint: air view {av[v]}: solvePnP failed; check the detections")
+        pa0[v] = np.r_[rv.ravel(), tv.ravel()]
+
+    def unpack(x):
+        g = glob0.copy()
+        g[gi] = x[:ng]
+        return g, x[ng:ng + 6 * Vw].reshape(Vw, 6), x[ng + 6 * Vw:].reshape(Va, 6)
+
+    def fun(x):
+        return residual(*unpack(x))
+
+    rows_w = np.arange(nw_res)
+    rows_a = nw_res + np.arange(obs_a.size)
+    cols_w = ng + 6 * view_w.repeat(2)
+    cols_a = ng + 6 * Vw + 6 * view_a.repeat(2)
+
+    def jac(x):
+        g, pw, pa = unpack(x)
+        Rw, Ra = rotations(pw), rotations(pa)
+        J = np.zeros((nw_res + obs_a.size, x.size))
+        for k, j in enumerate(gi):
+            h = _JOINT_STEPS[j]
+            gp, gm = g.copy(), g.copy()
+            gp[j] += h
+            gm[j] -= h
+            J[:, k] = (residual(gp, pw, pa, Rw, Ra) - residual(gm, pw, pa, Rw, Ra)) / (2 * h)
+        for k in range(6):
+            h = _POSE_STEPS[k]
+            pwp, pwm, pap, pam = pw.copy(), pw.copy(), pa.copy(), pa.copy()
+            pwp[:, k] += h
+            pwm[:, k] -= h
+            pap[:, k] += h
+            pam[:, k] -= h
+            keep = k >= 3
+            col = (residual(g, pwp, pap, Rw if keep else None, Ra if keep else None)
+                   - residual(g, pwm, pam, Rw if keep else None, Ra if keep else None)) / (2 * h)
+            J[rows_w, cols_w + k] = col[:nw_res]
+            J[rows_a, cols_a + k] = col[nw_res:]
+        return J
+
+    x0 = np.r_[glob0[gi], pw0.ravel(), pa0.ravel()]
+    gscale = np.array([1.0, 1.0, 1.0, 1.0, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3])[gi]
+    x_scale = np.r_[gscale, np.full(6 * (Vw + Va), 1e-3)]
+    sol = least_squares(fun, x0, jac=jac, method="lm", x_scale=x_scale, xtol=1e-12, ftol=1e-12, gtol=1e-10,
+                        max_nfev=max_nfev)
+    g, pw, pa = unpack(sol.x)
+    cw, _ = models(g)
+    e2 = np.sum(sol.fun.reshape(-1, 2) ** 2, axis=1)
+    nw_c = nw_res // 2
+    rms = float(np.sqrt(np.mean(e2)))
+    rms_w, rms_a = float(np.sqrt(np.mean(e2[:nw_c]))), float(np.sqrt(np.mean(e2[nw_c:])))
+
+    # uncertainty of the global parameters at the fitted noise (poses eliminated through the full normal matrix)
+    J = jac(sol.x)
+    dof = max(sol.fun.size - sol.x.size, 1)
+    sigma = float(np.sqrt(np.sum(sol.fun ** 2) / dof))
+    with np.errstate(all="ignore"):
+        try:
+            cov = np.linalg.inv(J.T @ J)[:ng, :ng]
+        except np.linalg.LinAlgError:
+            cov = np.full((ng, ng), np.inf)
+    var = np.zeros(10)
+    var[gi] = np.maximum(np.diag(cov), 0.0) if np.all(np.isfinite(cov)) else np.inf
+    kk = 1.0 + g[7] ** 2 + g[8] ** 2
+    std = {name: float(np.sqrt(var[i]) * sigma) for i, name in enumerate(INTRINSIC_NAMES)}
+    std["distance_mm"] = float(np.sqrt(var[6]) * sigma * 1e3)
+    if fit_normal:
+        std["normal_deg"] = float(np.degrees(np.sqrt(var[7] + var[8]) / kk) * sigma)
+    if fit_n_water:
+        std["n_water"] = float(np.sqrt(var[9]) * sigma)
+    limits = dict(MAX_STD, **(max_std or {}))
+    floor = max(sigma, NOISE_FLOOR_PX) / max(sigma, 1e-300)
+    bad = [f"{k} 1-sigma {std[k] * floor:.3g} > {limits[k]:g}" for k in limits if k in std
+           if not std[k] * floor <= limits[k]]
+    if bad:
+        raise CalibrationError(f"port not observable jointly with the intrinsics from {Vw} water and {Va} air views "
+                               f"({', '.join(bad)}); use more boards, closer, reaching the image corners")
+    with np.errstate(all="ignore"):
+        d = np.sqrt(np.diag(cov))
+        corr = cov / np.outer(d, d)
+    D = D0.copy()
+    D[:2] = g[4:6]
+    return JointPortCalibration(
+        port=cw.port, K=cw.K, dist=D,
+        board_poses=np.array([T_from_opencv_rt(p[:3], p[3:]) for p in pw]),
+        air_poses=np.array([T_from_opencv_rt(p[:3], p[3:]) for p in pa]),
+        rms_px=rms, rms_air_px=rms_a, rms_water_px=rms_w, n_views=Vw, n_air_views=Va, std=std,
+        correlation=corr, fitted=tuple(fitted), first=first, nfev=int(sol.nfev), status=int(sol.status),
+        message=str(sol.message))

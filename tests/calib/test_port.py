@@ -162,3 +162,148 @@ def test_result_is_frozen(case):
     with pytest.raises(ValueError):
         est.board_poses[0, 0, 0] = 2.0
     assert "port: d" in est.summary()
+
+
+# ------------------------------------------------------------- view design: close, partial boards
+DENSE = Board("charuco", (12, 9), 0.025, 0.019)  # the underwater scene's board, 88 corners
+LIGHTS = np.array([[-0.30, 0.0, 0.05], [0.4373, 0.0, 0.05]])
+
+
+def test_port_board_poses_are_seeded_partial_close_and_lit():
+    from calib.port import port_board_poses
+
+    T = port_board_poses(DENSE, K, W, H, BUNDLED, 12, 3, lights_m=LIGHTS)
+    np.testing.assert_array_equal(T, port_board_poses(DENSE, K, W, H, BUNDLED, 12, 3, lights_m=LIGHTS))
+    assert T.shape == (12, 4, 4) and not np.allclose(T, port_board_poses(DENSE, K, W, H, BUNDLED, 12, 4))
+    cam = RefractiveCamera(K, BUNDLED, W, H)
+    C = DENSE.corners_B()
+    seen, reach = [], np.zeros(4)
+    corners_img = np.array([[0, 0], [W - 1, 0], [0, H - 1], [W - 1, H - 1]], float)
+    for Ti in T:
+        R, t = Ti[:3, :3], Ti[:3, 3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        uv = cam.project(C @ R.T + t)
+        ok = cam.in_image(uv) & (uv[:, 0] >= 10) & (uv[:, 0] <= W - 11) & (uv[:, 1] >= 10) & (uv[:, 1] <= H - 11)
+        seen.append(ok.mean())
+        reach = np.maximum(reach, [np.sum(np.linalg.norm(uv[ok] - c, axis=1) < 250) for c in corners_img])
+        centre = R @ np.array([0.15, 0.1125, 0.0]) + t
+        assert 0.2 <= centre[2] <= 0.6
+        W_, H_ = DENSE.size_m
+        outline = np.array([[0, 0, 0], [W_, 0, 0], [W_, H_, 0], [0, H_, 0]]) @ R.T + t
+        assert outline[:, 2].min() >= 0.08
+        assert np.all((LIGHTS - t) @ R[:, 2] < 0)  # both lights on the printed side (-z_B)
+    assert min(seen) >= 0.4 and min(seen) < 1.0  # partial views occur
+    assert np.all(reach > 0)  # every image corner is reached by some view
+
+
+def test_port_board_poses_for_the_right_camera():
+    from calib.port import port_board_poses
+
+    T_L_R = RIG.T_L_R
+    T = port_board_poses(DENSE, K, W, H, BUNDLED, 4, 0, T_L_C=T_L_R)
+    cam = RefractiveCamera(K, BUNDLED, W, H)
+    for Ti in T:
+        T_R_B = np.linalg.inv(T_L_R) @ Ti
+        assert cam.in_image(cam.project(transform_points(T_R_B, DENSE.corners_B()))).mean() >= 0.4
+
+
+def test_port_board_poses_bad_input():
+    from calib.port import port_board_poses
+
+    with pytest.raises(ValueError, match="min_visible"):
+        port_board_poses(DENSE, K, W, H, BUNDLED, 2, 0, min_visible=0.0)
+    with pytest.raises(ValueError, match="distance_range_m"):
+        port_board_poses(DENSE, K, W, H, BUNDLED, 2, 0, distance_range_m=(0.5, 0.2))
+    with pytest.raises(ValueError, match="cannot place the board"):
+        port_board_poses(DENSE, K, W, H, BUNDLED, 1, 0, distance_range_m=(0.01, 0.02))
+
+
+def test_close_partial_views_pin_the_distance_better_than_whole_boards():
+    """The same board and count: the distance's 1-sigma per px (from the fit's Jacobian) is
+    several times smaller with close, partial views reaching the image corners."""
+    from calib.port import port_board_poses
+
+    whole = random_board_poses(DENSE, K, W, H, 15, seed=0, distance_range_m=(0.35, 0.7), max_tilt_deg=40.0,
+                               n_water=BUNDLED.n_water)
+    close = port_board_poses(DENSE, K, W, H, BUNDLED, 15, 0)
+    s = {}
+    for name, poses in (("whole", whole), ("close", close)):
+        est = calibrate_port(K, None, observe(BUNDLED, poses, board=DENSE, noise=0.0), DENSE, 0.01, 1.52,
+                             init=INIT)
+        assert abs(port_errors(est, BUNDLED)["distance_mm"]) < 1e-3
+        s[name] = est.diagnostics.sensitivity["distance_mm"]
+    assert s["close"] < s["whole"] / 2.5
+
+
+# ------------------------------------------------------------- joint refinement of the intrinsics
+AIR_BOARD = Board("charuco", (8, 6), 0.04, 0.03)
+DIST = np.array([-0.05, 0.02, 0.0, 0.0, 0.0])
+
+
+def _joint_data(noise, seed):
+    from calib.port import port_board_poses
+    from recon.camera import PinholeCamera
+
+    rng = np.random.default_rng(seed)
+    Ta = random_board_poses(AIR_BOARD, K, W, H, 12, seed=seed, distance_range_m=(0.4, 0.9))
+    Tw = port_board_poses(DENSE, K, W, H, TILTED, 12, seed + 1)
+
+    def views(cam, board, Ts):
+        out = []
+        for T in Ts:
+            uv = cam.project(transform_points(T, board.corners_B()))
+            uv = uv + rng.normal(0.0, noise, uv.shape)
+            uv[~cam.in_image(uv)] = np.nan
+            out.append(uv)
+        return out
+
+    return (views(PinholeCamera(K, W, H, tuple(DIST)), AIR_BOARD, Ta),
+            views(RefractiveCamera(K, TILTED, W, H, tuple(DIST)), DENSE, Tw))
+
+
+def _wrong_air_intrinsics():
+    K0 = K.copy()
+    K0[0, 0] += 2.0
+    K0[1, 2] -= 1.0
+    return K0, DIST + np.array([2e-3, -3e-3, 0.0, 0.0, 0.0])
+
+
+def test_joint_fit_recovers_port_and_intrinsics_from_a_wrong_air_stage():
+    from calib.port import calibrate_port_joint
+
+    air, water = _joint_data(0.0, 0)
+    K0, D0 = _wrong_air_intrinsics()
+    est = calibrate_port_joint(K0, D0, air, AIR_BOARD, water, DENSE, 0.01, 1.52, init=INIT)
+    e = port_errors(est.port, TILTED)
+    assert abs(e["distance_mm"]) < 1e-4 and e["normal_deg"] < 1e-5 and abs(e["n_water"]) < 1e-7
+    np.testing.assert_allclose(est.K, K, atol=1e-6)
+    np.testing.assert_allclose(est.dist, DIST, atol=1e-9)
+    assert est.rms_water_px < 1e-6 and est.rms_air_px < 1e-6 and est.n_air_views == 12
+    # the fixed-intrinsics start was biased by the wrong lens, by far more than the target
+    assert abs(port_errors(est.first, TILTED)["distance_mm"]) > 0.3
+    assert "joint" in est.summary()
+
+
+def test_joint_fit_noisy_errors_within_its_uncertainty():
+    from calib.port import calibrate_port_joint
+
+    air, water = _joint_data(NOISE_PX, 5)
+    K0, D0 = _wrong_air_intrinsics()
+    est = calibrate_port_joint(K0, D0, air, AIR_BOARD, water, DENSE, 0.01, 1.52, init=INIT)
+    e, s = port_errors(est.port, TILTED), est.std
+    assert 0.06 <= est.rms_px <= 0.075
+    assert abs(e["distance_mm"]) <= 4 * s["distance_mm"] and e["normal_deg"] <= 4 * s["normal_deg"]
+    assert abs(e["n_water"]) <= 4 * s["n_water"]
+    for i, name in enumerate(("fx", "fy")):
+        assert abs(est.K[i, i] - K[i, i]) <= 4 * s[name]
+    assert abs(est.dist[0] - DIST[0]) <= 4 * s["k1"]
+    with pytest.raises(ValueError):
+        est.K[0, 0] = 1.0
+
+
+def test_joint_fit_needs_air_views():
+    from calib.port import calibrate_port_joint
+
+    air, water = _joint_data(0.0, 0)
+    with pytest.raises(CalibrationError, match="air view"):
+        calibrate_port_joint(K, None, air[:2], AIR_BOARD, water, DENSE, 0.01, 1.52, init=INIT)
