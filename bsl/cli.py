@@ -175,7 +175,7 @@ def _write_json(path: Path, data) -> Path:
 
 
 def cmd_eval_trajectory(args) -> int:
-    from eval.trajectory import TrajectoryEvalError, evaluate_tum_files, relative_pose_error
+    from eval.trajectory import TrajectoryEvalError, comparison_table, evaluate_tum_files, relative_pose_error
 
     if len(args.files) < 2:
         raise TrajectoryEvalError("bsl eval trajectory needs EST.tum [EST.tum ...] GT.tum (the truth last)")
@@ -195,6 +195,9 @@ def cmd_eval_trajectory(args) -> int:
         print(results[name].table())
         if name in rpes:
             print(rpes[name].summary())
+    if len(results) > 1:
+        print("per-axis errors (Tables VII / VIII):")
+        print(comparison_table(results))
     if args.out:
         from eval.trajectory_plots import write_trajectory_plots
         from recon.tum import write_tum
@@ -271,7 +274,8 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--views-air", type=int, help="study: board views in air (default: the scene's)")
     ca.add_argument("--views-water", type=int, help="study: board views in water (default: the scene's)")
     ca.set_defaults(func=cmd_calibrate)
-    ev = sub.add_parser("eval", help="evaluate a dataset against its ground truth")
+    ev = sub.add_parser("eval", help="evaluate against the ground truth: a dataset (planes), TUM trajectories, "
+                                     "a mapped cloud in its scene")
     evsub = ev.add_subparsers(dest="what", required=True)
     ep = evsub.add_parser("planes", help="plane fitting and angles (Tables III/IV), all camera models, report")
     ep.add_argument("dataset")

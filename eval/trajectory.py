@@ -53,6 +53,7 @@ __all__ = [
     "align_trajectory",
     "trajectory_errors",
     "relative_pose_error",
+    "comparison_table",
     "evaluate_tum_files",
 ]
 
@@ -378,6 +379,20 @@ def trajectory_errors(t_est, T_W_est, t_true, T_W_true, align: str = "none", mat
     a = align_trajectory(m, align)
     return TrajectoryErrors(m.t_s, a.apply(m.T_W_est), m.T_W_true, a, m.method, m.n_dropped)
 
+
+
+def comparison_table(errors: dict) -> str:
+    """Tables VII and VIII side by side: one row per estimate (name -> :class:`TrajectoryErrors`),
+    per-axis RMSE and MAE in metres."""
+    if not errors:
+        raise TrajectoryEvalError("comparison_table: no trajectories")
+    w = max(8, *(len(n) for n in errors))
+    lines = [f"{'':<{w}}  {'RMSE (m)':^26}  {'MAE (m)':^26}",
+             f"{'':<{w}}  {'X':>8} {'Y':>8} {'Z':>8}  {'X':>8} {'Y':>8} {'Z':>8}"]
+    for name, e in errors.items():
+        r, m = e.rmse_xyz_m, e.mae_xyz_m
+        lines.append(f"{name:<{w}}  {r[0]:8.4f} {r[1]:8.4f} {r[2]:8.4f}  {m[0]:8.4f} {m[1]:8.4f} {m[2]:8.4f}")
+    return "\n".join(lines)
 
 # --------------------------------------------------------------------------- relative errors
 

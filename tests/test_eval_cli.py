@@ -88,6 +88,9 @@ def test_trajectory_several_estimates_and_sim3(tmp_path, capsys):
     assert main(["eval", "trajectory", str(a), str(b), str(gt), "--align", "sim3", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert text.count("Sim(3) Umeyama") == 2
+    rows = {ln.split()[0]: [float(x) for x in ln.split()[1:]] for ln in text.splitlines()
+            if ln.startswith(("scaled ", "drift "))}
+    assert rows["scaled"] == pytest.approx([0.0] * 6, abs=1e-6) and len(rows["drift"]) == 6
     report = json.loads((out / "trajectory_errors.json").read_text())
     assert report["estimates"]["scaled"]["rmse_m"] < 1e-6  # a pure scale error is removed
     assert report["estimates"]["scaled"]["alignment"]["scale"] == pytest.approx(1 / 1.1, rel=1e-6)
@@ -110,6 +113,12 @@ def _no_overlap(tmp_path, est, gt):
     return [str(late), str(gt)], [str(late), "no time overlap"]
 
 
+def _empty(tmp_path, est, gt):
+    empty = tmp_path / "empty.tum"
+    empty.write_text("# nothing\n")
+    return [str(empty), str(gt)], [str(empty), "no poses"]
+
+
 def _one_file(tmp_path, est, gt):
     return [str(est)], ["needs EST.tum"]
 
@@ -126,7 +135,7 @@ def _collinear_se3(tmp_path, est, gt):
     return [str(line), str(line), "--align", "se3"], ["collinear"]
 
 
-@pytest.mark.parametrize("case", [_malformed, _missing, _no_overlap, _one_file, _rpe_too_long, _collinear_se3])
+@pytest.mark.parametrize("case", [_malformed, _missing, _empty, _no_overlap, _one_file, _rpe_too_long, _collinear_se3])
 def test_trajectory_bad_input(tmp_path, tum_pair, capsys, case):
     argv, fragments = case(tmp_path, *tum_pair)
     out = tmp_path / "out"
