@@ -1,0 +1,890 @@
+"""Camera-DVL extrinsic calibration ``T_L_D`` from matched relative motions (paper Sec. III-B).
+
+The BSL measures its own relative motion between two moments by registering
+local scan maps (GICP, :mod:`recon.registration`): ``A_i = T_{L_{i-1}}_{L_i}``.
+The DVL's dead reckoning (DR) measures the same motion in its frame:
+``B_i = T_{D_{i-1}}_{D_i}``. With the extrinsic ``X = T_L_D`` (D -> L; the
+paper's ``T_D^L``) the BSL motion seen from D is (paper Eq. 1)
+
+    ``B_hat_i = X^-1 A_i X``
+
+and the residual of pair ``i`` (Eq. 3; rotation first, then translation,
+both in ``D_{i-1}``) is
+
+    ``r_i = [log(R_B_i R_hat_i^T)^vee, p_B_i - p_hat_i]``  (rad, m).
+
+``X`` minimises ``sum_i rho(r_i^T Omega_i r_i)`` (Eq. 4, the factor graph of
+Fig. 3: one unary factor per pair on the single extrinsic node), with
+
+- ``Omega_i = Sigma_i^-1`` the information of the residual: the BSL motion's
+  covariance (GICP, ordering (omega, v), right perturbation in ``L_i``)
+  carried to D with the adjoint of ``X^-1`` and rotated by ``R_hat_i``, plus
+  the DR motion's covariance (a documented diagonal by default);
+- ``rho`` a robust loss on the whitened squared norm (Huber or Cauchy) solved
+  by iteratively re-weighted least squares (scipy ``least_squares``, LM, for
+  each weighted problem; the weights and ``Omega_i`` are refreshed from the
+  current ``X`` between solves).
+
+Optional unknowns: the time offset ``t_d`` of the DVL clock,
+``t_dvl = t_cam + t_d`` (the DR poses are interpolated at the shifted times:
+C2 cubic spline of positions and scipy's ``RotationSpline``), and a DVL
+velocity scale error ``k`` (``p_B`` measured = ``(1 + k)`` true).
+
+Initialisation (closed form hand-eye, ``A X = X B``): the rotation by Kabsch
+on the rotation vectors (``R_X beta_i = alpha_i``, Park and Martin 1994), the
+translation (and the scale) by linear least squares on
+``(R_A_i - I) t_X = R_X p_B_i - p_A_i``. With a time offset, that closed form
+is scanned over a grid of offsets and the best is refined jointly.
+
+Observability: rotation about at least two non-parallel axes is needed
+(about a single axis ``a`` the rotation of ``X`` about ``a`` and its
+translation along ``a`` are free); :func:`calibrate_camera_dvl` refuses
+motions whose second singular value of the stacked BSL rotation vectors is
+below :data:`MIN_SECOND_AXIS_ROTATION_RAD` (RMS per pair).
+
+Evaluation (Fig. 8): :func:`evaluate_extrinsic` maps the DR motions into the
+BSL frame with a given ``T_L_D`` (``X B_i X^-1``) and reports the position
+error against the GICP motions per pair ("one-pair error") and along the
+chained trajectory, mean and std.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.interpolate import make_interp_spline
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation, RotationSpline
+
+from bsl.rng import as_generator
+from calib.errors import CalibrationError
+from recon.navdata import DvlDeadReckoning
+from recon.registration import GicpParams, RegistrationError, prepare_cloud, register_prepared
+from recon.se3 import check_transform, invert_transform, rotation_about_axis
+from recon.trajectory import skew
+
+__all__ = [
+    "DEFAULT_BSL_SIGMA_ROTATION_RAD",
+    "DEFAULT_BSL_SIGMA_TRANSLATION_M",
+    "DEFAULT_DVL_SIGMA_ROTATION_RAD",
+    "DEFAULT_DVL_SIGMA_TRANSLATION_M",
+    "DvlCalibration",
+    "ExtrinsicEvaluation",
+    "LocalMap",
+    "MIN_PAIRS",
+    "MIN_SECOND_AXIS_ROTATION_RAD",
+    "RelativeMotions",
+    "bsl_motions_from_maps",
+    "calibrate_camera_dvl",
+    "dvl_relative_motions",
+    "evaluate_extrinsic",
+    "hand_eye",
+    "local_maps",
+    "perturbed_extrinsic",
+]
+
+MIN_PAIRS = 3
+"""Fewest matched motion pairs accepted (4 with the time offset or the scale as unknowns)."""
+
+MIN_SECOND_AXIS_ROTATION_RAD = math.radians(1.0)
+"""Smallest accepted second singular value of the stacked BSL rotation vectors, RMS per pair (rad)."""
+
+DEFAULT_BSL_SIGMA_ROTATION_RAD = math.radians(0.01)
+"""Default 1-sigma of a GICP relative rotation (per axis), rad, when no covariance is given."""
+
+DEFAULT_BSL_SIGMA_TRANSLATION_M = 2e-4
+"""Default 1-sigma of a GICP relative translation (per axis), m, when no covariance is given."""
+
+DEFAULT_DVL_SIGMA_ROTATION_RAD = 1.5e-3
+"""Default 1-sigma of a DR relative rotation (per axis), rad: AHRS drift over ~1 s (~0.09 deg)."""
+
+DEFAULT_DVL_SIGMA_TRANSLATION_M = 2e-3
+"""Default 1-sigma of a DR relative translation (per axis), m: 2 mm/s velocity noise and
+0.5 % scale over ~1 s and ~0.1 m."""
+
+
+# ----------------------------------------------------------------------------- small SO(3)/SE(3) helpers
+
+
+def _log_so3(R: np.ndarray) -> np.ndarray:
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    return Rotation.from_rotvec(w).as_matrix()
+
+
+def _inv_batch(T: np.ndarray) -> np.ndarray:
+    R = T[..., :3, :3]
+    out = np.zeros_like(T)
+    out[..., :3, :3] = np.swapaxes(R, -1, -2)
+    out[..., :3, 3] = -np.einsum("...ji,...j->...i", R, T[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def _adjoint(T: np.ndarray) -> np.ndarray:
+    """Adjoint (6, 6) of ``T`` for twists ordered (omega, v): ``T exp(xi) T^-1 = exp(Ad_T xi)``."""
+    R, t = T[:3, :3], T[:3, 3]
+    Ad = np.zeros((6, 6))
+    Ad[:3, :3] = R
+    Ad[3:, 3:] = R
+    Ad[3:, :3] = skew(t) @ R
+    return Ad
+
+
+def _transforms(name: str, T, n: int | None = None) -> np.ndarray:
+    T = np.array(T, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4) or (n is not None and T.shape[0] != n):
+        want = f"({'m' if n is None else n}, 4, 4)"
+        raise CalibrationError(f"{name}: expected transforms of shape {want}, got {T.shape}")
+    for i, Ti in enumerate(T):
+        try:
+            T[i] = check_transform(Ti, f"{name}[{i}]")
+        except ValueError as e:
+            raise CalibrationError(str(e)) from None
+    return T
+
+
+def _rotation_error_rad(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(_log_so3(R_a @ np.swapaxes(R_b, -1, -2)), axis=-1)
+
+
+# ----------------------------------------------------------------------------- inputs
+
+
+@dataclass(frozen=True, eq=False)
+class RelativeMotions:
+    """BSL relative motions between local maps (the ``A_i`` of the module docstring).
+
+    Attributes
+    ----------
+    t0_s, t1_s : (m,) reference times of the two maps of each pair, camera clock, s.
+    T_L0_L1 : (m, 4, 4) ``T_{L(t0)}_{L(t1)}`` (GICP ``T_target_source`` with the map at t0 as target).
+    covariance : (m, 6, 6) or None; covariance of the right perturbation
+        ``(omega [rad], v [m])`` of ``T_L0_L1`` in ``L(t1)`` (GICP ordering).
+    """
+
+    t0_s: np.ndarray
+    t1_s: np.ndarray
+    T_L0_L1: np.ndarray
+    covariance: np.ndarray | None = None
+
+    def __post_init__(self):
+        T = _transforms("T_L0_L1", self.T_L0_L1)
+        m = T.shape[0]
+        t0 = np.array(self.t0_s, dtype=np.float64)
+        t1 = np.array(self.t1_s, dtype=np.float64)
+        if t0.shape != (m,) or t1.shape != (m,):
+            raise CalibrationError(f"t0_s, t1_s: expected shape ({m},), got {t0.shape} and {t1.shape}")
+        if not (np.all(np.isfinite(t0)) and np.all(np.isfinite(t1))):
+            raise CalibrationError("t0_s, t1_s: non-finite times")
+        if np.any(t1 <= t0):
+            raise CalibrationError("t1_s must be later than t0_s for every pair")
+        for a in (t0, t1, T):
+            a.setflags(write=False)
+        object.__setattr__(self, "t0_s", t0)
+        object.__setattr__(self, "t1_s", t1)
+        object.__setattr__(self, "T_L0_L1", T)
+        if self.covariance is not None:
+            C = np.array(self.covariance, dtype=np.float64)
+            if C.shape != (m, 6, 6) or not np.all(np.isfinite(C)):
+                raise CalibrationError(f"covariance: expected finite (m={m}, 6, 6), got {C.shape}")
+            C = 0.5 * (C + np.swapaxes(C, -1, -2))
+            if np.any(np.linalg.eigvalsh(C)[:, 0] <= 0):
+                raise CalibrationError("covariance: every pair's 6x6 covariance must be positive definite")
+            C.setflags(write=False)
+            object.__setattr__(self, "covariance", C)
+
+    def __len__(self) -> int:
+        return int(self.T_L0_L1.shape[0])
+
+    def subset(self, index) -> "RelativeMotions":
+        """The pairs at ``index`` (an index array or boolean mask)."""
+        idx = np.arange(len(self))[index]
+        return RelativeMotions(self.t0_s[idx], self.t1_s[idx], self.T_L0_L1[idx],
+                               None if self.covariance is None else self.covariance[idx])
+
+
+class _DrInterpolator:
+    """C2 interpolation of DR poses ``T_D0_D(t)`` (DVL clock): cubic spline of
+    positions, scipy ``RotationSpline`` of rotations."""
+
+    def __init__(self, dr: DvlDeadReckoning):
+        if not isinstance(dr, DvlDeadReckoning):
+            raise CalibrationError(f"dvl: expected a DvlDeadReckoning or (m, 4, 4) motions, got {type(dr).__name__}")
+        if len(dr) < 4:
+            raise CalibrationError(f"dvl: dead reckoning has {len(dr)} poses; interpolation needs at least 4")
+        T = _transforms("dvl.T_D0_D", dr.T_D0_D)
+        self.t_s = np.asarray(dr.t_s, dtype=np.float64)
+        self._p = make_interp_spline(self.t_s, T[:, :3, 3], k=3)
+        self._R = RotationSpline(self.t_s, Rotation.from_matrix(T[:, :3, :3]))
+
+    def covers(self, t: np.ndarray) -> bool:
+        return bool(np.all(t >= self.t_s[0]) and np.all(t <= self.t_s[-1]))
+
+    def pose(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        T = np.zeros(t.shape + (4, 4))
+        T[..., :3, :3] = self._R(t.ravel()).as_matrix().reshape(t.shape + (3, 3))
+        T[..., :3, 3] = self._p(t)
+        T[..., 3, 3] = 1.0
+        return T
+
+    def relative(self, t0: np.ndarray, t1: np.ndarray, offset_s: float) -> np.ndarray:
+        return _inv_batch(self.pose(t0 + offset_s)) @ self.pose(t1 + offset_s)
+
+
+def dvl_relative_motions(dr: DvlDeadReckoning, t0_s, t1_s, time_offset_s: float = 0.0) -> np.ndarray:
+    """DR relative motions ``T_{D(t0)}_{D(t1)}`` (m, 4, 4) at camera times ``t0_s``, ``t1_s`` (m,).
+
+    The DR poses ``T_D0_D`` are interpolated (C2) at DVL times ``t + time_offset_s``
+    (``t_dvl = t_cam + t_d``). Raises :class:`CalibrationError` when a time falls
+    outside the DR span.
+    """
+    interp = _DrInterpolator(dr)
+    t0 = np.asarray(t0_s, dtype=np.float64)
+    t1 = np.asarray(t1_s, dtype=np.float64)
+    if not interp.covers(np.r_[t0, t1] + time_offset_s):
+        raise CalibrationError(f"dvl: dead reckoning [{interp.t_s[0]:.3f}, {interp.t_s[-1]:.3f}] s does not cover "
+                               f"the pair times shifted by {time_offset_s:+.4f} s")
+    return interp.relative(t0, t1, time_offset_s)
+
+
+# ----------------------------------------------------------------------------- local maps and GICP motions
+
+
+@dataclass(frozen=True, eq=False)
+class LocalMap:
+    """Scans accumulated over a short window into the L frame at one reference time.
+
+    Attributes
+    ----------
+    t_s : reference time (camera clock), s; the map is in ``L(t_s)``.
+    points_L : (N, 3) points in ``L(t_s)``, m.
+    t_start_s, t_end_s : the window, s.
+    n_scans : scans that fell in the window.
+    T_W_L_est : (4, 4) the pose estimate at ``t_s`` used to accumulate (W <- L).
+    """
+
+    t_s: float
+    points_L: np.ndarray
+    t_start_s: float
+    t_end_s: float
+    n_scans: int
+    T_W_L_est: np.ndarray
+
+
+def _pose_function(T_W_L_est) -> Callable[[np.ndarray], np.ndarray]:
+    if hasattr(T_W_L_est, "pose"):
+        return lambda t: np.asarray(T_W_L_est.pose(np.asarray(t, dtype=np.float64)), dtype=np.float64)
+    if callable(T_W_L_est):
+        return lambda t: np.asarray(T_W_L_est(np.asarray(t, dtype=np.float64)), dtype=np.float64)
+    raise CalibrationError("T_W_L_est: expected a Trajectory (with .pose(t)) or a callable t (N,) -> (N, 4, 4)")
+
+
+def local_maps(scans, T_W_L_est, windows) -> list[LocalMap]:
+    """Accumulate scans over short windows into maps in L at each window's reference time.
+
+    Parameters
+    ----------
+    scans : sequence of :class:`recon.scan.Scan`
+        Points in L at each scan's ``timestamp_s`` (camera clock).
+    T_W_L_est : Trajectory or callable
+        Pose estimate ``T_W_L(t)`` (``.pose(t)`` or ``f(t (N,)) -> (N, 4, 4)``):
+        the motion within a window (e.g. from IMU/DVL fusion or the truth in a
+        simulation); only its change over the window matters.
+    windows : array_like, (K, 2) or (K, 3)
+        ``(t_start_s, t_end_s[, t_ref_s])`` per map; scans with
+        ``t_start <= t < t_end`` are used; the reference time defaults to the
+        window's midpoint (the estimate's drift then spreads both ways).
+
+    Returns
+    -------
+    list of LocalMap
+        Map ``k`` holds ``T_{L(t_ref)}_W T_W_{L(t_j)} p_{L(t_j)}`` for its scans ``j``.
+
+    Raises
+    ------
+    CalibrationError
+        Bad windows, or a window without scans.
+    """
+    pose = _pose_function(T_W_L_est)
+    try:
+        W = np.asarray(windows, dtype=np.float64)
+    except ValueError:
+        raise CalibrationError("windows: expected rows of equal length (t_start, t_end[, t_ref])") from None
+    if W.ndim != 2 or W.shape[1] not in (2, 3) or not np.all(np.isfinite(W)):
+        raise CalibrationError(f"windows: expected finite (K, 2) or (K, 3) (t_start, t_end[, t_ref]), got {W.shape}")
+    if np.any(W[:, 1] <= W[:, 0]):
+        raise CalibrationError("windows: each t_end_s must be later than t_start_s")
+    t_ref = W[:, 2] if W.shape[1] == 3 else 0.5 * (W[:, 0] + W[:, 1])
+    scans = list(scans)
+    times = np.array([s.timestamp_s for s in scans], dtype=np.float64)
+    out = []
+    for k, (a, b) in enumerate(W[:, :2]):
+        sel = np.flatnonzero((times >= a) & (times < b))
+        if sel.size == 0:
+            raise CalibrationError(f"windows[{k}] [{a:.3f}, {b:.3f}) s holds no scans")
+        T_W_ref = pose(np.array([t_ref[k]]))[0]
+        T_ref_W = invert_transform(T_W_ref)
+        T_ref_j = T_ref_W[None] @ pose(times[sel])
+        parts = []
+        for T, j in zip(T_ref_j, sel):
+            P = scans[j].points_L
+            P = P[np.isfinite(P).all(axis=1)]
+            parts.append(P @ T[:3, :3].T + T[:3, 3])
+        out.append(LocalMap(t_s=float(t_ref[k]), points_L=np.concatenate(parts), t_start_s=float(a),
+                            t_end_s=float(b), n_scans=int(sel.size), T_W_L_est=T_W_ref))
+    return out
+
+
+def bsl_motions_from_maps(maps: Sequence[LocalMap], params: GicpParams = GicpParams(), *,
+                          point_sigma_m: float = 1e-3, init_T_L0_L1=None,
+                          on_failure: str = "raise") -> tuple[RelativeMotions, list[tuple[int, str]]]:
+    """GICP between consecutive local maps: ``A_i = T_{L(t_{i-1})}_{L(t_i)}``.
+
+    Parameters
+    ----------
+    maps : sequence of LocalMap (time order).
+    params : GicpParams.
+    point_sigma_m : noise of the downsampled map points along the surface normals, m;
+        scales the GICP Hessian into the covariance stored with each motion
+        (:meth:`recon.registration.GicpResult.covariance`).
+    init_T_L0_L1 : (m, 4, 4), optional
+        Initial guesses; default: from the maps' ``T_W_L_est``.
+    on_failure : {'raise', 'skip'}
+        A failed registration raises :class:`CalibrationError` naming the pair,
+        or the pair is left out and reported.
+
+    Returns
+    -------
+    (RelativeMotions, skipped)
+        ``skipped`` lists ``(pair index, reason)``.
+    """
+    if on_failure not in ("raise", "skip"):
+        raise CalibrationError(f"on_failure: expected 'raise' or 'skip', got {on_failure!r}")
+    maps = list(maps)
+    if len(maps) < 2:
+        raise CalibrationError(f"maps: need at least 2 local maps, got {len(maps)}")
+    m = len(maps) - 1
+    if init_T_L0_L1 is None:
+        init = np.array([invert_transform(maps[i].T_W_L_est) @ maps[i + 1].T_W_L_est for i in range(m)])
+    else:
+        init = _transforms("init_T_L0_L1", init_T_L0_L1, m)
+    prepared = []
+    for k, mp in enumerate(maps):
+        try:
+            fine = prepare_cloud(mp.points_L, params.downsampling_resolution_m, params.num_neighbors,
+                                 params.num_threads, f"maps[{k}]")
+            coarse = None if params.coarse_resolution_m is None else prepare_cloud(
+                mp.points_L, params.coarse_resolution_m, params.num_neighbors, params.num_threads, f"maps[{k}]")
+        except RegistrationError as e:
+            fine = coarse = None
+            prepared.append((None, None, str(e)))
+            continue
+        prepared.append((fine, coarse, None))
+    keep, T, C, skipped = [], [], [], []
+    for i in range(m):
+        (ft, ct, et), (fs, cs, es) = prepared[i], prepared[i + 1]
+        reason = et or es
+        if reason is None:
+            try:
+                r = register_prepared(ft, fs, init[i], params, coarse=None if ct is None else (ct, cs),
+                                      name=f"pair {i} (maps {i}->{i + 1})")
+            except RegistrationError as e:
+                reason = str(e)
+        if reason is not None:
+            if on_failure == "raise":
+                raise CalibrationError(f"GICP failed on pair {i} (maps at {maps[i].t_s:.3f} s and "
+                                       f"{maps[i + 1].t_s:.3f} s): {reason}")
+            skipped.append((i, reason))
+            continue
+        keep.append(i)
+        T.append(r.T_target_source)
+        C.append(r.covariance(point_sigma_m))
+    if not keep:
+        raise CalibrationError(f"GICP failed on every pair; first: {skipped[0][1]}")
+    t = np.array([mp.t_s for mp in maps])
+    idx = np.array(keep)
+    return RelativeMotions(t[idx], t[idx + 1], np.array(T), np.array(C)), skipped
+
+
+# ----------------------------------------------------------------------------- closed form
+
+
+def hand_eye(T_L0_L1, T_D0_D1, weights=None, estimate_scale: bool = False) -> tuple[np.ndarray, float]:
+    """Closed-form ``X = T_L_D`` from ``A_i X = X B_i`` (Park-Martin rotation, linear translation).
+
+    Parameters
+    ----------
+    T_L0_L1, T_D0_D1 : (m, 4, 4) matched BSL and DVL motions.
+    weights : (m,), optional, non-negative pair weights.
+    estimate_scale : also solve the DVL scale error ``k`` (``p_B = (1 + k) p_B_true``).
+
+    Returns
+    -------
+    (T_L_D (4, 4), k)  (``k = 0`` unless ``estimate_scale``).
+    """
+    A = np.asarray(T_L0_L1, dtype=np.float64)
+    B = np.asarray(T_D0_D1, dtype=np.float64)
+    m = A.shape[0]
+    w = np.ones(m) if weights is None else np.asarray(weights, dtype=np.float64)
+    alpha = _log_so3(A[:, :3, :3])
+    beta = _log_so3(B[:, :3, :3])
+    M = (w[:, None] * beta).T @ alpha  # sum w beta alpha^T
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R_X = Vt.T @ D @ U.T
+    sw = np.sqrt(w)[:, None, None]
+    lhs = (A[:, :3, :3] - np.eye(3)) * sw
+    RpB = np.einsum("ij,mj->mi", R_X, B[:, :3, 3])
+    if estimate_scale:  # (R_A - I) t - mu R_X p_B = -p_A, mu = 1 / (1 + k)
+        lhs = np.concatenate([lhs, -RpB[:, :, None] * sw], axis=2)
+        rhs = -A[:, :3, 3] * sw[:, :, 0]
+        sol = np.linalg.lstsq(lhs.reshape(-1, 4), rhs.ravel(), rcond=None)[0]
+        t, k = sol[:3], 1.0 / sol[3] - 1.0
+    else:
+        rhs = (RpB - A[:, :3, 3]) * sw[:, :, 0]
+        t, k = np.linalg.lstsq(lhs.reshape(-1, 3), rhs.ravel(), rcond=None)[0], 0.0
+    X = np.eye(4)
+    X[:3, :3] = R_X
+    X[:3, 3] = t
+    return X, float(k)
+
+
+# ----------------------------------------------------------------------------- residuals
+
+
+def _predicted(X: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """``B_hat_i = X^-1 A_i X`` (m, 4, 4)."""
+    return invert_transform(X)[None] @ A @ X[None]
+
+
+def _residuals(X: np.ndarray, A: np.ndarray, B: np.ndarray, k: float = 0.0) -> np.ndarray:
+    """Eq. 3 residuals (m, 6): rotation log (rad), translation difference (m), in D_{i-1}."""
+    Bh = _predicted(X, A)
+    r_rot = _log_so3(B[:, :3, :3] @ np.swapaxes(Bh[:, :3, :3], -1, -2))
+    r_t = B[:, :3, 3] - (1.0 + k) * Bh[:, :3, 3]
+    return np.concatenate([r_rot, r_t], axis=1)
+
+
+def _residual_covariance(X, A, cov_A, cov_B) -> np.ndarray:
+    """Sigma_i (m, 6, 6) of the Eq. 3 residual at ``X`` (module docstring)."""
+    Bh = _predicted(X, A)
+    Ad = _adjoint(invert_transform(X))
+    J = np.zeros((len(A), 6, 6))
+    J[:, :3, :3] = Bh[:, :3, :3]
+    J[:, 3:, 3:] = Bh[:, :3, :3]
+    J = J @ Ad[None]
+    return J @ cov_A @ np.swapaxes(J, -1, -2) + cov_B
+
+
+def _sqrt_information(S: np.ndarray) -> np.ndarray:
+    """Upper factors ``L^T`` (m, 6, 6) with ``L L^T = S^-1``: whitened ``e = L^T r``."""
+    Linv = np.linalg.cholesky(S)            # S = Linv Linv^T
+    return np.linalg.inv(Linv)              # (Linv^-1)^T (Linv^-1) = S^-1
+
+
+def _robust_weights(s: np.ndarray, loss: str, c: float) -> np.ndarray:
+    """IRLS weights ``rho'(s)`` of the whitened squared norms ``s`` (rho(s) ~ s near 0)."""
+    if loss == "linear":
+        return np.ones_like(s)
+    if loss == "huber":
+        return np.where(s <= c * c, 1.0, c / np.sqrt(np.maximum(s, 1e-300)))
+    return 1.0 / (1.0 + s / (c * c))  # cauchy
+
+
+def _robust_cost(s: np.ndarray, loss: str, c: float) -> float:
+    if loss == "linear":
+        return float(np.sum(s))
+    if loss == "huber":
+        return float(np.sum(np.where(s <= c * c, s, 2.0 * c * np.sqrt(s) - c * c)))
+    return float(np.sum(c * c * np.log1p(s / (c * c))))
+
+
+# ----------------------------------------------------------------------------- result
+
+
+@dataclass(frozen=True, eq=False)
+class DvlCalibration:
+    """Result of :func:`calibrate_camera_dvl`.
+
+    Attributes
+    ----------
+    T_L_D : (4, 4) DVL -> left camera.
+    time_offset_s : ``t_d`` in ``t_dvl = t_cam + t_d``, s (0 unless estimated or given).
+    scale_error : DVL scale error ``k`` (0 unless estimated).
+    T_L_D_init, time_offset_init_s : the closed-form initial values.
+    residuals : (m, 6) Eq. 3 residuals at the solution (rad, rad, rad, m, m, m) in ``D_{i-1}``.
+    whitened_norm : (m,) ``sqrt(r_i^T Omega_i r_i)``.
+    weights : (m,) final robust weights (1: inlier).
+    covariance : (p, p) covariance of the unknowns ``(phi [rad] (right perturbation of R_L_D),
+        t_L_D [m], [t_d s], [k])`` from the final weighted Gauss-Newton system.
+    excitation_rad : second singular value of the stacked BSL rotation vectors, RMS per pair.
+    iterations : IRLS re-weightings.
+    estimated : names of the unknowns.
+    """
+
+    T_L_D: np.ndarray
+    time_offset_s: float
+    scale_error: float
+    T_L_D_init: np.ndarray
+    time_offset_init_s: float
+    residuals: np.ndarray
+    whitened_norm: np.ndarray
+    weights: np.ndarray
+    covariance: np.ndarray
+    excitation_rad: float
+    iterations: int
+    estimated: tuple[str, ...] = field(default=("rotation", "translation"))
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.residuals.shape[0])
+
+    @property
+    def n_downweighted(self) -> int:
+        """Pairs the robust loss weighs below 0.5."""
+        return int(np.sum(self.weights < 0.5))
+
+    def residual_stats(self) -> dict[str, float]:
+        """RMS / median / max of the rotation (deg) and translation (mm) residual norms, and the
+        RMS whitened residual per degree of freedom (about 1 when the weights describe the noise)."""
+        rot = np.rad2deg(np.linalg.norm(self.residuals[:, :3], axis=1))
+        tr = 1e3 * np.linalg.norm(self.residuals[:, 3:], axis=1)
+        return {"rms_rotation_deg": float(np.sqrt(np.mean(rot**2))), "median_rotation_deg": float(np.median(rot)),
+                "max_rotation_deg": float(rot.max()), "rms_translation_mm": float(np.sqrt(np.mean(tr**2))),
+                "median_translation_mm": float(np.median(tr)), "max_translation_mm": float(tr.max()),
+                "rms_whitened_per_dof": float(np.sqrt(np.mean(self.whitened_norm**2) / 6.0))}
+
+    @property
+    def std_rotation_deg(self) -> np.ndarray:
+        """(3,) 1-sigma of the rotation of ``T_L_D`` (right perturbation), deg."""
+        return np.rad2deg(np.sqrt(np.diag(self.covariance)[:3]))
+
+    @property
+    def std_translation_mm(self) -> np.ndarray:
+        """(3,) 1-sigma of ``t_L_D``, mm."""
+        return 1e3 * np.sqrt(np.diag(self.covariance)[3:6])
+
+    def summary(self) -> str:
+        s = self.residual_stats()
+        lines = [f"T_L_D from {self.n_pairs} motion pairs ({self.n_downweighted} down-weighted), "
+                 f"excitation {np.rad2deg(self.excitation_rad):.2f} deg",
+                 f"residuals: rotation RMS {s['rms_rotation_deg']:.4f} deg (max {s['max_rotation_deg']:.4f}), "
+                 f"translation RMS {s['rms_translation_mm']:.3f} mm (max {s['max_translation_mm']:.3f}), "
+                 f"whitened RMS per dof {s['rms_whitened_per_dof']:.2f}",
+                 f"1-sigma: rotation {np.round(self.std_rotation_deg, 4).tolist()} deg, "
+                 f"translation {np.round(self.std_translation_mm, 3).tolist()} mm"]
+        if "time_offset" in self.estimated:
+            lines.append(f"time offset {self.time_offset_s * 1e3:+.3f} ms")
+        if "scale" in self.estimated:
+            lines.append(f"DVL scale error {self.scale_error * 100:+.3f} %")
+        return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- calibration
+
+
+def _excitation(A: np.ndarray) -> float:
+    alpha = _log_so3(A[:, :3, :3])
+    s = np.linalg.svd(alpha, compute_uv=False)
+    return float(s[1] / math.sqrt(len(A))) if len(s) > 1 else 0.0
+
+
+def _diag_cov(m: int, sigma_rot: float, sigma_t: float, name: str) -> np.ndarray:
+    for n, v in ((f"{name}_sigma_rotation_rad", sigma_rot), (f"{name}_sigma_translation_m", sigma_t)):
+        if not (math.isfinite(v) and v > 0):
+            raise CalibrationError(f"{n}: expected a finite value > 0, got {v!r}")
+    return np.broadcast_to(np.diag([sigma_rot**2] * 3 + [sigma_t**2] * 3), (m, 6, 6)).copy()
+
+
+def calibrate_camera_dvl(
+    bsl: RelativeMotions,
+    dvl,
+    *,
+    T_L_D_init=None,
+    estimate_time_offset: bool = False,
+    time_offset_s: float = 0.0,
+    max_time_offset_s: float = 0.2,
+    estimate_scale: bool = False,
+    dvl_covariance=None,
+    dvl_sigma_rotation_rad: float = DEFAULT_DVL_SIGMA_ROTATION_RAD,
+    dvl_sigma_translation_m: float = DEFAULT_DVL_SIGMA_TRANSLATION_M,
+    bsl_sigma_rotation_rad: float = DEFAULT_BSL_SIGMA_ROTATION_RAD,
+    bsl_sigma_translation_m: float = DEFAULT_BSL_SIGMA_TRANSLATION_M,
+    loss: str = "huber",
+    loss_scale: float = 3.5,
+    max_reweightings: int = 20,
+) -> DvlCalibration:
+    """Estimate ``T_L_D`` from matched BSL and DVL relative motions (paper Eq. 1-4).
+
+    Parameters
+    ----------
+    bsl : RelativeMotions
+        GICP motions ``A_i = T_{L(t0)}_{L(t1)}``; their ``covariance`` (if set)
+        weights the pairs, else the diagonal ``bsl_sigma_*``.
+    dvl : DvlDeadReckoning or array (m, 4, 4)
+        The DR output (poses ``T_D0_D`` on the DVL clock, interpolated at
+        ``t + t_d``), or the matched motions ``B_i = T_{D(t0)}_{D(t1)}`` directly
+        (then the time offset cannot be estimated).
+    T_L_D_init : (4, 4), optional
+        Initial guess; default: the closed-form hand-eye solution.
+    estimate_time_offset : bool
+        Solve ``t_d`` (needs a DvlDeadReckoning); the closed form is scanned over
+        ``[-max_time_offset_s, max_time_offset_s]`` first.
+    time_offset_s : float
+        ``t_d`` used when not estimated (and the scan's centre when estimated).
+    estimate_scale : bool
+        Solve a DVL scale error ``k``.
+    dvl_covariance : (m, 6, 6) or (6, 6), optional
+        Covariance of each DR motion in the residual's coordinates (rotation
+        as a left perturbation in ``D_{i-1}``, then translation); default: the
+        diagonal of ``dvl_sigma_rotation_rad`` and ``dvl_sigma_translation_m``.
+    loss : {'huber', 'cauchy', 'linear'}
+        Robust loss on the whitened squared residual norm; ``loss_scale`` is
+        its scale in sigmas (3.5: the 95 % point of chi-square with 6 dof).
+    max_reweightings : int
+        IRLS iterations.
+
+    Returns
+    -------
+    DvlCalibration
+
+    Raises
+    ------
+    CalibrationError
+        Too few pairs, motions without rotation about two non-parallel axes,
+        mismatched inputs, a DR span that does not cover the pairs.
+    """
+    if not isinstance(bsl, RelativeMotions):
+        raise CalibrationError(f"bsl: expected RelativeMotions, got {type(bsl).__name__}")
+    if loss not in ("huber", "cauchy", "linear"):
+        raise CalibrationError(f"loss: expected 'huber', 'cauchy' or 'linear', got {loss!r}")
+    if not (math.isfinite(loss_scale) and loss_scale > 0):
+        raise CalibrationError(f"loss_scale: expected a finite value > 0, got {loss_scale!r}")
+    m = len(bsl)
+    n_extra = int(estimate_time_offset) + int(estimate_scale)
+    need = MIN_PAIRS + (1 if n_extra else 0)
+    if isinstance(max_reweightings, bool) or not isinstance(max_reweightings, (int, np.integer)) \
+            or max_reweightings < 1:
+        raise CalibrationError(f"max_reweightings: expected an integer >= 1, got {max_reweightings!r}")
+    if m < need:
+        raise CalibrationError(f"{m} motion pairs; calibration needs at least {need} (more pairs, rotating about "
+                               f"different axes, give a better estimate)")
+    A = bsl.T_L0_L1
+    exc = _excitation(A)
+    if exc < MIN_SECOND_AXIS_ROTATION_RAD:
+        raise CalibrationError(
+            f"the motions rotate about one axis only (second singular value of the rotation vectors "
+            f"{math.degrees(exc):.3f} deg RMS < {math.degrees(MIN_SECOND_AXIS_ROTATION_RAD):g} deg): the extrinsic's "
+            f"translation along that axis is unobservable; rotate about at least two non-parallel axes")
+
+    if isinstance(dvl, DvlDeadReckoning):
+        interp = _DrInterpolator(dvl)
+        span = max_time_offset_s if estimate_time_offset else 0.0
+        if not (math.isfinite(max_time_offset_s) and max_time_offset_s >= 0):
+            raise CalibrationError(f"max_time_offset_s: expected a finite value >= 0, got {max_time_offset_s!r}")
+        times = np.r_[bsl.t0_s, bsl.t1_s] + time_offset_s
+        if not (interp.covers(times - span) and interp.covers(times + span)):
+            raise CalibrationError(
+                f"dvl: dead reckoning [{interp.t_s[0]:.3f}, {interp.t_s[-1]:.3f}] s does not cover the pairs "
+                f"[{bsl.t0_s.min():.3f}, {bsl.t1_s.max():.3f}] s shifted by {time_offset_s:+.3f} "
+                f"+- {span:.3f} s (drop the pairs at the ends or lower max_time_offset_s)")
+
+        def motions_B(td):
+            return interp.relative(bsl.t0_s, bsl.t1_s, td)
+    else:
+        if estimate_time_offset:
+            raise CalibrationError("estimate_time_offset needs the DVL dead reckoning (DvlDeadReckoning), "
+                                   "not pre-matched motions")
+        B_fixed = _transforms("dvl", dvl, m)
+
+        def motions_B(td):
+            return B_fixed
+
+    cov_A = (bsl.covariance if bsl.covariance is not None
+             else _diag_cov(m, bsl_sigma_rotation_rad, bsl_sigma_translation_m, "bsl"))
+    if dvl_covariance is None:
+        cov_B = _diag_cov(m, dvl_sigma_rotation_rad, dvl_sigma_translation_m, "dvl")
+    else:
+        cov_B = np.array(dvl_covariance, dtype=np.float64)
+        if cov_B.shape == (6, 6):
+            cov_B = np.broadcast_to(cov_B, (m, 6, 6)).copy()
+        if cov_B.shape != (m, 6, 6) or not np.all(np.isfinite(cov_B)):
+            raise CalibrationError(f"dvl_covariance: expected finite (6, 6) or ({m}, 6, 6), got {cov_B.shape}")
+
+    # --- initial values: closed form (scanned over the time offset)
+    def closed_form(td):
+        B = motions_B(td)
+        X, k = hand_eye(A, B, estimate_scale=estimate_scale)
+        S = _residual_covariance(X, A, cov_A, cov_B)
+        e = np.einsum("mij,mj->mi", _sqrt_information(S), _residuals(X, A, B, k))
+        return _robust_cost(np.sum(e**2, axis=1), loss, loss_scale), X, k
+
+    if estimate_time_offset:
+        dt_dr = float(np.median(np.diff(interp.t_s)))
+        n_grid = int(min(401, max(21, 2 * math.ceil(max_time_offset_s / (0.25 * dt_dr)) + 1)))
+        grid = time_offset_s + np.linspace(-max_time_offset_s, max_time_offset_s, n_grid)
+        costs = [closed_form(td)[0] for td in grid]
+        td0 = float(grid[int(np.argmin(costs))])
+    else:
+        td0 = float(time_offset_s)
+    _, X_cf, k0 = closed_form(td0)
+    if T_L_D_init is not None:
+        try:
+            X0 = check_transform(T_L_D_init, "T_L_D_init")
+        except ValueError as e:
+            raise CalibrationError(str(e)) from None
+    else:
+        X0 = X_cf
+
+    # --- joint refinement: x = (phi (3), t (3), [t_d], [k]); R = R0 Exp(phi)
+    R0 = X0[:3, :3].copy()
+    names = ["rotation", "translation"] + (["time_offset"] if estimate_time_offset else []) + \
+        (["scale"] if estimate_scale else [])
+
+    def unpack(x):
+        X = np.eye(4)
+        X[:3, :3] = R0 @ _exp_so3(x[:3])
+        X[:3, 3] = x[3:6]
+        i = 6
+        td = td0
+        if estimate_time_offset:
+            td = td0 + x[i]
+            i += 1
+        k = x[i] if estimate_scale else 0.0
+        return X, td, k
+
+    x = np.r_[np.zeros(3), X0[:3, 3], np.zeros(n_extra)]
+    if estimate_scale:
+        x[-1] = k0
+    lo = np.full(x.size, -np.inf)
+    hi = np.full(x.size, np.inf)
+    if estimate_time_offset:
+        lo[6] = -max_time_offset_s - (td0 - time_offset_s)
+        hi[6] = max_time_offset_s - (td0 - time_offset_s)
+    weights = np.ones(m)
+    it = 0
+    for it in range(1, max_reweightings + 1):
+        X, td, k = unpack(x)
+        B = motions_B(td)
+        Lt = _sqrt_information(_residual_covariance(X, A, cov_A, cov_B))
+        e = np.einsum("mij,mj->mi", Lt, _residuals(X, A, B, k))
+        weights = _robust_weights(np.sum(e**2, axis=1), loss, loss_scale)
+        sw = np.sqrt(weights)[:, None]
+
+        def fun(xx):
+            XX, tdd, kk = unpack(xx)
+            return (sw * np.einsum("mij,mj->mi", Lt, _residuals(XX, A, motions_B(tdd), kk))).ravel()
+
+        bounded = estimate_time_offset
+        sol = least_squares(fun, x, method="trf" if bounded else "lm", jac="3-point" if bounded else "2-point",
+                            bounds=(lo, hi) if bounded else (-np.inf, np.inf), x_scale="jac",
+                            xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200 * x.size)
+        step = np.abs(sol.x - x)
+        x = sol.x
+        if np.all(step[:6] < 1e-12) and (x.size == 6 or np.all(step[6:] < 1e-12)):
+            break
+        if loss == "linear" and it >= 2:
+            break
+    X, td, k = unpack(x)
+    B = motions_B(td)
+    r = _residuals(X, A, B, k)
+    Lt = _sqrt_information(_residual_covariance(X, A, cov_A, cov_B))
+    e = np.einsum("mij,mj->mi", Lt, r)
+    s = np.sum(e**2, axis=1)
+    weights = _robust_weights(s, loss, loss_scale)
+    J = sol.jac  # of the weighted whitened residuals at the solution
+    try:
+        cov = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov = np.full((x.size, x.size), np.inf)
+    X[3] = [0.0, 0.0, 0.0, 1.0]
+    return DvlCalibration(T_L_D=check_transform(X, "T_L_D"), time_offset_s=float(td), scale_error=float(k),
+                          T_L_D_init=X0, time_offset_init_s=td0, residuals=r, whitened_norm=np.sqrt(s),
+                          weights=weights, covariance=cov, excitation_rad=exc, iterations=it,
+                          estimated=tuple(names))
+
+
+# ----------------------------------------------------------------------------- evaluation (Fig. 8)
+
+
+@dataclass(frozen=True, eq=False)
+class ExtrinsicEvaluation:
+    """DR motions mapped into the BSL frame with one ``T_L_D``, against the GICP motions.
+
+    Attributes
+    ----------
+    pair_position_error_m : (m,) ``|p(A_i) - p(X B_i X^-1)|`` per pair (Fig. 8a), m.
+    pair_rotation_error_rad : (m,) rotation angle of ``R(A_i)^T R(X B_i X^-1)``, rad.
+    mean_position_error_m, std_position_error_m : over the pairs (Fig. 8b), m.
+    trajectory_position_error_m : (m + 1,) position error of the chained motions
+        ``T_L0_Lk`` (BSL chain vs ``X T_D0_Dk X^-1``) when the pairs form one
+        chain (``t0[i] == t1[i-1]``), else None; starts at 0.
+    """
+
+    pair_position_error_m: np.ndarray
+    pair_rotation_error_rad: np.ndarray
+    mean_position_error_m: float
+    std_position_error_m: float
+    trajectory_position_error_m: np.ndarray | None
+
+    @property
+    def mean_trajectory_error_m(self) -> float | None:
+        t = self.trajectory_position_error_m
+        return None if t is None else float(np.mean(t[1:]))
+
+
+def evaluate_extrinsic(T_L_D, bsl: RelativeMotions, dvl, time_offset_s: float = 0.0,
+                       scale_error: float = 0.0) -> ExtrinsicEvaluation:
+    """Fig. 8: position errors between the GICP motions and the DR motions transformed by ``T_L_D``.
+
+    Parameters
+    ----------
+    T_L_D : (4, 4) the extrinsic under test (calibrated, or a physical measurement).
+    bsl : RelativeMotions (held-out data: not the pairs it was calibrated on).
+    dvl : DvlDeadReckoning (interpolated at ``t + time_offset_s``) or matched motions (m, 4, 4).
+    scale_error : DVL scale error ``k`` to undo (``p_B / (1 + k)``).
+    """
+    try:
+        X = check_transform(T_L_D, "T_L_D")
+    except ValueError as e:
+        raise CalibrationError(str(e)) from None
+    if isinstance(dvl, DvlDeadReckoning):
+        B = dvl_relative_motions(dvl, bsl.t0_s, bsl.t1_s, time_offset_s)
+    else:
+        B = _transforms("dvl", dvl, len(bsl))
+    B = B.copy()
+    B[:, :3, 3] /= 1.0 + scale_error
+    A = bsl.T_L0_L1
+    A_hat = X[None] @ B @ invert_transform(X)[None]
+    pos = np.linalg.norm(A[:, :3, 3] - A_hat[:, :3, 3], axis=1)
+    rot = _rotation_error_rad(A[:, :3, :3], A_hat[:, :3, :3])
+    traj = None
+    if len(bsl) > 1 and np.allclose(bsl.t0_s[1:], bsl.t1_s[:-1], rtol=0, atol=1e-9):
+        Ta, Tb = np.eye(4), np.eye(4)
+        traj = [0.0]
+        for Ai, Bi in zip(A, A_hat):
+            Ta, Tb = Ta @ Ai, Tb @ Bi
+            traj.append(float(np.linalg.norm(Ta[:3, 3] - Tb[:3, 3])))
+        traj = np.array(traj)
+    return ExtrinsicEvaluation(pair_position_error_m=pos, pair_rotation_error_rad=rot,
+                               mean_position_error_m=float(pos.mean()), std_position_error_m=float(pos.std()),
+                               trajectory_position_error_m=traj)
+
+
+def perturbed_extrinsic(T_L_D, translation_m: float = 0.01, rotation_deg: float = 2.0, seed=0) -> np.ndarray:
+    """A 'physical measurement' of ``T_L_D``: the truth moved by exactly ``translation_m``
+    and turned by exactly ``rotation_deg`` (about a random axis; random direction), (4, 4)."""
+    rng = as_generator(seed)
+    X = check_transform(T_L_D, "T_L_D")
+    axis = rng.normal(size=3)
+    d = rng.normal(size=3)
+    out = X.copy()
+    out[:3, :3] = X[:3, :3] @ rotation_about_axis(axis, math.radians(rotation_deg))
+    out[:3, 3] = X[:3, 3] + translation_m * d / np.linalg.norm(d)
+    return out
