@@ -129,8 +129,9 @@ def interpolate_poses(t_s, T_W_B, t_query) -> np.ndarray:
     R0 = Rotation.from_matrix(T[k, :3, :3])
     rel = (R0.inv() * Rotation.from_matrix(T[k + 1, :3, :3])).as_rotvec()
     R = (R0 * Rotation.from_rotvec(a[:, None] * rel)).as_matrix()
-    exact = a == 0.0
-    R[exact] = T[k[exact], :3, :3]
+    at_k, at_k1 = a == 0.0, a == 1.0
+    R[at_k] = T[k[at_k], :3, :3]
+    R[at_k1] = T[k[at_k1] + 1, :3, :3]
     out[:, :3, :3] = R
     return out
 
@@ -163,7 +164,10 @@ def match_trajectories(t_est, T_W_est, t_true, T_W_true, method: str = "interpol
 
     method ``"interpolate"``: the truth interpolated (:func:`interpolate_poses`)
     at every estimated time inside the truth's span. ``"nearest"``: the truth
-    pose nearest in time, if within ``max_dt_s`` (s). Raises
+    pose nearest in time, if within ``max_dt_s`` (s); every estimated pose
+    keeps its own time and several may share one truth pose (``evo`` instead
+    thins the longer of the two trajectories; the same pairs when the
+    estimate is the sparser one, the usual case). Raises
     TrajectoryEvalError when no pose pairs up (no time overlap).
     """
     te, Te = _check_trajectory(t_est, T_W_est, "estimate")

@@ -88,7 +88,7 @@ def test_interpolation_is_exact_for_constant_velocity_screw_motion():
     q = np.array([0.0, 0.13, 0.5, 1.77, 2.0])
     got = interpolate_poses(knots, motion(knots), q)
     np.testing.assert_allclose(got, motion(q), atol=1e-12)
-    assert np.array_equal(interpolate_poses(knots, motion(knots), knots[[1, 3]]), motion(knots)[[1, 3]])
+    assert np.array_equal(interpolate_poses(knots, motion(knots), knots), motion(knots))  # knots: bit for bit
 
 
 def test_interpolation_matches_evo():
