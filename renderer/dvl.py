@@ -116,7 +116,8 @@ class DvlBeams:
         if not math.isfinite(self.beam_azimuth_deg):
             raise ValueError(f"DvlBeams.beam_azimuth_deg={self.beam_azimuth_deg!r}: must be finite")
         if not self.min_range_m < self.max_range_m:
-            raise ValueError(f"DvlBeams: min_range_m ({self.min_range_m}) must be below max_range_m ({self.max_range_m})")
+            raise ValueError(f"DvlBeams: min_range_m ({self.min_range_m}) must be below "
+                             f"max_range_m ({self.max_range_m})")
 
     def directions_D(self) -> np.ndarray:
         """(4, 3) unit beam directions in D."""

@@ -1,0 +1,149 @@
+"""All navigation sensors on one clock (renderer.nav_sensors): timestamps,
+noise-free streams against independent truths on the pool scene, seeds and
+independent sub-streams, files that the recon readers read back."""
+
+import math
+
+import numpy as np
+import pytest
+
+from recon.motion import trajectory_from_spec
+from recon.navdata import read_dvl_csv, read_imu_csv, read_pressure_csv
+from recon.se3 import invert_transform
+from recon.tum import read_tum
+from renderer.imu import GRAVITY_W
+from renderer.nav_sensors import (SENSORS, dvl_noise_from_spec, imu_noise_from_spec, pressure_noise_from_spec,
+                                  sensor_times, synthesize_nav, write_nav_streams)
+from scenes.loader import PACKAGE_DIR, load_scene
+
+
+@pytest.fixture(scope="module")
+def pool():
+    scene = load_scene(PACKAGE_DIR / "motion_pool.yaml")
+    return scene, trajectory_from_spec(scene.motion, scene.rig_pose.as_matrix(), PACKAGE_DIR)
+
+
+def _quiet(scene, **nav):
+    return scene.model_copy(update={"navigation": scene.navigation.model_copy(update={"noise": False, **nav})})
+
+
+def test_sensor_times_one_clock_at_the_papers_rates(pool):
+    scene, _ = pool
+    t = sensor_times(0.0, 2.0, scene.navigation.rates_hz)
+    assert set(t) == set(SENSORS)
+    counts = {k: v.size for k, v in t.items()}
+    assert counts == {"camera": 201, "scan": 81, "imu": 801, "dvl": 25, "pressure": 121}
+    for name, rate in (("camera", 100), ("scan", 40), ("imu", 400), ("dvl", 12), ("pressure", 60)):
+        assert t[name][0] == 0.0
+        np.testing.assert_allclose(np.diff(t[name]), 1.0 / rate, rtol=1e-9)
+    # every scan time is a camera time and an IMU time (one clock)
+    ticks = {k: np.round(v * 1200).astype(int) for k, v in t.items()}  # 1200 Hz: a multiple of every rate
+    for k, v in t.items():
+        np.testing.assert_allclose(ticks[k] / 1200, v, atol=1e-12)
+    # camera frames and scans fall exactly on IMU samples (400 Hz is a multiple of both rates)
+    assert np.isin(ticks["camera"], ticks["imu"]).all() and np.isin(ticks["scan"], ticks["imu"]).all()
+    t2 = sensor_times(1.0, 1.5, {"dvl": 12.0})
+    np.testing.assert_allclose(t2["dvl"], 1.0 + np.arange(7) / 12.0)
+    with pytest.raises(ValueError, match="sonar"):
+        sensor_times(0.0, 1.0, {"sonar": 5.0})
+
+
+def test_noise_free_streams_match_independent_truths(pool):
+    scene, tr = pool
+    nav = synthesize_nav(_quiet(scene), tr)
+    rig = scene.rig
+    # pressure: Pascal's law at the sensor (the DVL's origin), by hand from the pose
+    t_p = nav.pressure.t_s
+    z = (tr.pose(t_p) @ rig.T_L_D.as_matrix())[:, 2, 3]
+    np.testing.assert_allclose(nav.pressure.pressure_pa, 101325.0 + 997.0 * 9.81 * (1.4 - z), rtol=1e-13)
+    # DVL: finite differences of the DVL's world position, in D; the pool floor is in range throughout
+    t_d = nav.dvl.t_s[1:-1]
+    T_L_D = rig.T_L_D.as_matrix()
+    h = 1e-5
+    p = lambda tt: (tr.pose(tt) @ T_L_D)[:, :3, 3]  # noqa: E731
+    v_W = (p(t_d + h) - p(t_d - h)) / (2 * h)
+    R_W_D = (tr.pose(t_d) @ T_L_D)[:, :3, :3]
+    assert nav.dvl.valid.all()
+    np.testing.assert_allclose(nav.dvl.velocity_D_m_s[1:-1], np.einsum("nji,nj->ni", R_W_D, v_W), atol=1e-8)
+    # DR: the true relative pose of D
+    T_W_D = tr.pose(nav.dvl_dr.t_s) @ T_L_D
+    np.testing.assert_allclose(nav.dvl_dr.T_D0_D, invert_transform(T_W_D[0]) @ T_W_D, atol=1e-12)
+    # IMU at rest during the first hold: gyro 0, accelerometer -gravity in I
+    rest = nav.imu.t_s < 0.9
+    R_W_I = (tr.pose(0.0) @ rig.T_L_I.as_matrix())[:3, :3]
+    np.testing.assert_allclose(nav.imu.gyro_rad_s[rest], 0.0, atol=1e-15)
+    np.testing.assert_allclose(nav.imu.accel_m_s2[rest], np.tile(-R_W_I.T @ GRAVITY_W, (rest.sum(), 1)), atol=1e-12)
+    assert abs(np.linalg.norm(nav.imu.accel_m_s2[0]) - 9.81) < 1e-12
+
+
+def test_dropouts_come_from_the_scene_geometry(pool):
+    scene, tr = pool
+    short = _quiet(scene, dvl=scene.navigation.dvl.model_copy(update={"max_range_m": 0.8}))
+    nav = synthesize_nav(short, tr)  # altitude 0.78 -> 0.68 m; outer beams need 0.78 / cos(22.5) = 0.84 m
+    assert not nav.dvl.valid[0] and nav.dvl.valid[-1]
+    assert 0 < nav.dvl.valid.sum() < len(nav.dvl)
+
+
+def test_seeds_and_independent_sub_streams(pool):
+    scene, tr = pool
+    a = synthesize_nav(scene, tr, seed=3)
+    b = synthesize_nav(scene, tr, seed=3)
+    c = synthesize_nav(scene, tr, seed=4)
+    for x, y in ((a.imu.accel_m_s2, b.imu.accel_m_s2), (a.dvl.velocity_D_m_s, b.dvl.velocity_D_m_s),
+                 (a.pressure.pressure_pa, b.pressure.pressure_pa), (a.dvl_dr.T_D0_D, b.dvl_dr.T_D0_D)):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a.imu.accel_m_s2, c.imu.accel_m_s2)
+    assert not np.array_equal(a.dvl.velocity_D_m_s, c.dvl.velocity_D_m_s)
+    # changing the DVL's noise changes neither the IMU's nor the pressure sensor's noise
+    louder = scene.navigation.dvl.model_copy(update={"velocity_sigma_m_s": 0.05})
+    d = synthesize_nav(scene.model_copy(update={"navigation": scene.navigation.model_copy(update={"dvl": louder})}),
+                       tr, seed=3)
+    np.testing.assert_array_equal(d.imu.accel_m_s2, a.imu.accel_m_s2)
+    np.testing.assert_array_equal(d.pressure.pressure_pa, a.pressure.pressure_pa)
+    assert not np.array_equal(d.dvl.velocity_D_m_s, a.dvl.velocity_D_m_s)
+    # default noise is there: DVL within a few sigma of the truth, pressure in 0.2 mbar steps
+    quiet = synthesize_nav(_quiet(scene), tr)
+    res = a.dvl.velocity_D_m_s - quiet.dvl.velocity_D_m_s
+    assert 0 < np.abs(res).max() < 0.02
+    np.testing.assert_allclose(a.pressure.pressure_pa / 20.0, np.round(a.pressure.pressure_pa / 20.0), atol=1e-9)
+
+
+def test_noise_switch_maps_the_spec(pool):
+    scene, _ = pool
+    nav = scene.navigation
+    assert imu_noise_from_spec(nav).gyro_noise_density == nav.imu.gyro_noise_density
+    assert dvl_noise_from_spec(nav).velocity_sigma_m_s == nav.dvl.velocity_sigma_m_s
+    p = pressure_noise_from_spec(nav)
+    assert math.isclose(p.resolution_pa, 20.0) and math.isclose(p.sigma_pa, 20.0)
+    off = nav.model_copy(update={"noise": False})
+    assert imu_noise_from_spec(off) is None and dvl_noise_from_spec(off) is None
+    assert pressure_noise_from_spec(off) is None
+
+
+def test_rig_without_imu_or_dvl(pool):
+    scene, tr = pool
+    bare = scene.model_copy(update={"rig": scene.rig.model_copy(update={"T_L_I": None, "T_L_D": None})})
+    nav = synthesize_nav(_quiet(bare), tr)
+    assert nav.imu is None and nav.dvl is None and nav.dvl_dr is None
+    z = tr.pose(nav.pressure.t_s)[:, 2, 3]  # the sensor at L's origin without a DVL
+    np.testing.assert_allclose(nav.pressure.pressure_pa, 101325.0 + 997.0 * 9.81 * (1.4 - z), rtol=1e-13)
+
+
+def test_write_nav_streams_round_trip(pool, tmp_path):
+    scene, tr = pool
+    nav = synthesize_nav(scene, tr)
+    t_cam = sensor_times(tr.t_start_s, tr.t_end_s, scene.navigation.rates_hz)["camera"]
+    out = write_nav_streams(tmp_path / "ds", nav, t_cam, tr.pose(t_cam))
+    assert set(out) == {"imu.csv", "dvl.csv", "dvl_dr.tum", "pressure.csv", "poses_gt.tum"}
+    imu = read_imu_csv(out["imu.csv"])
+    np.testing.assert_array_equal(imu.accel_m_s2, nav.imu.accel_m_s2)
+    np.testing.assert_allclose(imu.t_s, nav.imu.t_s, atol=1e-9)
+    dvl = read_dvl_csv(out["dvl.csv"])
+    np.testing.assert_array_equal(dvl.valid, nav.dvl.valid)
+    np.testing.assert_array_equal(dvl.velocity_D_m_s, nav.dvl.velocity_D_m_s)
+    np.testing.assert_array_equal(read_pressure_csv(out["pressure.csv"]).pressure_pa, nav.pressure.pressure_pa)
+    t_dr, T_dr = read_tum(out["dvl_dr.tum"])
+    np.testing.assert_allclose(T_dr, nav.dvl_dr.T_D0_D, atol=1e-8)
+    t_gt, T_gt = read_tum(out["poses_gt.tum"])
+    np.testing.assert_allclose(T_gt, tr.pose(t_cam), atol=1e-8)
+    assert "T_D0_D" in out["dvl_dr.tum"].read_text().splitlines()[0]
