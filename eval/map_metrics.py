@@ -251,34 +251,35 @@ class IcpResult:
                 "alignment_translation_m": self.translation_m, "alignment_rotation_deg": self.rotation_deg}
 
 
-_MM = 1000.0
-"""small_gicp runs in millimetres (its fixed convergence test, translation step < 1e-3, is then 1 um)."""
-
-
 def _register(ref, src, init, method: str, ds: float, mc: float, max_iterations: int) -> tuple[np.ndarray, bool, int]:
-    """``T_ref_src`` by small_gicp, restarted from its own result until a call moves it by less than
-    1e-6 rad and 1e-6 mm (small_gicp also stops each call once a step is below 0.1 deg, too coarse
-    for the slow final steps of point-to-point ICP). Returns (T (4, 4) in metres, converged, iterations)."""
+    """``T_ref_src`` by ``small_gicp.align`` on clouds prepared by :func:`recon.registration.prepare_cloud`,
+    restarted from its own result until one call moves it by less than 1e-6 rad and 1e-9 m. (small_gicp
+    ends each call once a step is below 0.1 deg and 1 mm, too coarse for millimetre-sized errors and for the
+    slow final steps of point-to-point ICP.) Returns (T (4, 4), converged, total iterations)."""
     import small_gicp
+    from scipy.spatial.transform import Rotation
 
-    target, tree = small_gicp.preprocess_points(ref * _MM, downsampling_resolution=ds * _MM, num_threads=1)
-    source, _ = small_gicp.preprocess_points(src * _MM, downsampling_resolution=ds * _MM, num_threads=1)
+    from recon.registration import RegistrationError, prepare_cloud
+
+    try:
+        target = prepare_cloud(ref, ds, name="reference points")
+        source = prepare_cloud(src, ds, name="map points")
+    except RegistrationError as e:
+        raise MapEvalError(str(e)) from None
     T = np.array(init, dtype=np.float64)
-    T[:3, 3] *= _MM
     total, converged = 0, False
     while total < max_iterations:
-        res = small_gicp.align(target, source, tree, init_T_target_source=T, registration_type=method,
-                               max_correspondence_distance=mc * _MM, num_threads=1,
+        res = small_gicp.align(target.cloud, source.cloud, target.tree, init_T_target_source=T,
+                               registration_type=method, max_correspondence_distance=mc, num_threads=1,
                                max_iterations=max_iterations - total)
         T_new = np.asarray(res.T_target_source, dtype=np.float64)
         total += max(int(res.iterations), 1)
         step = np.linalg.inv(T) @ T_new
         T = T_new
-        angle = math.acos(min(1.0, max(-1.0, (np.trace(step[:3, :3]) - 1.0) / 2.0)))
-        if angle < 1e-6 and np.linalg.norm(step[:3, 3]) < 1e-6:
+        if np.linalg.norm(Rotation.from_matrix(step[:3, :3]).as_rotvec()) < 1e-6 and np.linalg.norm(step[:3, 3]) < 1e-9:
             converged = True
             break
-    T[:3, 3] /= _MM
+    T[3] = [0.0, 0.0, 0.0, 1.0]
     return T, converged, total
 
 
@@ -291,8 +292,10 @@ def icp_errors(map_points, reference_points, method: str = "GICP", downsample_m:
     ``method`` ``"GICP"`` (default), ``"PLANE_ICP"`` or ``"ICP"`` (point to
     point, the paper's word; on a wavy 0.1 m patch moved by 2.3 deg / 7 mm it
     stalled 0.4-0.5 deg / 0.9-1.2 mm from the truth where GICP got within
-    0.002 deg / 5 um, so it is not the default), on voxel-downsampled copies (``downsample_m``; default 1 %
-    of the reference's bounding-box diagonal) with correspondences up to
+    0.002 deg / 5 um, so it is not the default), on voxel-downsampled copies
+    with 20-neighbour covariances (:func:`recon.registration.prepare_cloud`;
+    ``downsample_m``, default 1 % of the reference's bounding-box diagonal),
+    iterated to convergence (1e-6 rad, 1e-9 m), with correspondences up to
     ``max_correspondence_m`` (default 10 x ``downsample_m``), from
     ``init_T_ref_map`` (default identity: both clouds are in W).
 
