@@ -302,9 +302,10 @@ def icp_errors(map_points, reference_points, method: str = "GICP", downsample_m:
     Errors: every *full-resolution* map point is moved by the result and its
     distance to the nearest reference point (scipy cKDTree) is taken; RMSE,
     mean and max are over all map points. That is a point-to-point distance:
-    for a reference sampled at spacing h it adds about ``h / sqrt(6)`` RMS
-    (h / 2.4) to a perfect map (uniform grid), so the reference should be
-    denser than the errors of interest.
+    a reference sampled on a grid of spacing h adds about ``h / sqrt(6)``
+    (h / 2.4) RMS in quadrature (the lateral offset to the nearest sample;
+    see the tests), so the reference should be denser than the errors of
+    interest.
     """
     from scipy.spatial import cKDTree
 
