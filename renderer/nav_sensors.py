@@ -145,6 +145,10 @@ def synthesize_nav(scene_spec, trajectory: Trajectory, caster=None, seed: int | 
     rngs = sensor_generators(seed)
     if times is None:
         times = sensor_times(trajectory.t_start_s, trajectory.t_end_s, nav.rates_hz)
+    need = ["pressure"] + (["imu"] if rig.T_L_I is not None else []) + (["dvl"] if rig.T_L_D is not None else [])
+    missing = [k for k in need if k not in times]
+    if missing:
+        raise ValueError(f"times: missing {', '.join(missing)} (give every stream of this rig, see sensor_times)")
 
     imu = None
     if rig.T_L_I is not None:

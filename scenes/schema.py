@@ -629,6 +629,15 @@ class MotionSpec(Strict):
         """The spec of the chosen kind."""
         return getattr(self, self.kind)
 
+    def duration_s(self) -> float | None:
+        """Length of the motion, s (holds included); None for ``poses_file`` (known once the file is read)."""
+        p = self.params
+        if isinstance(p, _Timed):
+            return p.duration_s + 2.0 * p.hold_s
+        if isinstance(p, RandomMotion):
+            return p.duration_s
+        return None
+
 
 # -------------------------------------------------------------- navigation
 class NavRates(Strict):
@@ -716,6 +725,19 @@ class SceneSpec(Strict):
     motion: MotionSpec | None = None
     """The rig's motion from ``rig_pose`` (None: the rig stays at ``rig_pose``)."""
     navigation: NavigationSpec = NavigationSpec()
+
+    @field_validator("motion")
+    @classmethod
+    def _frames_within_motion(cls, motion: MotionSpec | None, info: ValidationInfo) -> MotionSpec | None:
+        seq = info.data.get("sequence")
+        if motion is None or seq is None or seq.board_poses is not None:
+            return motion
+        T = motion.duration_s()
+        t_last = float(seq.times_s()[-1])
+        if T is not None and t_last > T + 1e-9:
+            raise ValueError(f"the motion lasts {T:g} s but the sequence's {seq.n_frames()} frames run to "
+                             f"{t_last:g} s; lengthen the motion or use fewer frames")
+        return motion
 
     @field_validator("sequence")
     @classmethod

@@ -129,6 +129,16 @@ def test_rig_without_imu_or_dvl(pool):
     np.testing.assert_allclose(nav.pressure.pressure_pa, 101325.0 + 997.0 * 9.81 * (1.4 - z), rtol=1e-13)
 
 
+def test_given_times_are_used(pool):
+    scene, tr = pool
+    times = {"imu": np.linspace(0, 8, 101), "dvl": np.array([1.0, 2.0, 3.0]), "pressure": np.array([0.5, 7.5])}
+    nav = synthesize_nav(_quiet(scene), tr, times=times)
+    for k in times:
+        np.testing.assert_array_equal(getattr(nav, k).t_s, times[k])
+    with pytest.raises(ValueError, match="missing dvl"):
+        synthesize_nav(scene, tr, times={"imu": times["imu"], "pressure": times["pressure"]})
+
+
 def test_write_nav_streams_round_trip(pool, tmp_path):
     scene, tr = pool
     nav = synthesize_nav(scene, tr)

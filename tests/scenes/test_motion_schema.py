@@ -77,6 +77,19 @@ def test_navigation_errors_name_the_key(nav, where, what):
     assert str(e.value).startswith(f"s.yaml: {where}: ") and what in str(e.value)
 
 
+def test_frames_must_fit_in_the_motion():
+    seq = {"sine": {"amplitude_deg": 5.0, "frequency_hz": 10.0, "frame_rate_hz": 100.0}, "frames": 301}
+    straight = {"straight": {"displacement_m": [0, 0, 1], "duration_s": 2.0, "hold_s": 0.5}}
+    msg = r"s.yaml: motion: the motion lasts 2.98 s but the sequence's 301 frames run to 3 s"
+    with pytest.raises(SceneError, match=msg):
+        scene_from_dict({**BASE, "sequence": seq, "motion": {"straight": {**straight["straight"], "hold_s": 0.49}}},
+                        "s.yaml")
+    ok = scene_from_dict({**BASE, "sequence": seq, "motion": straight}, "s.yaml")  # last frame at 3.00 s
+    assert ok.motion.duration_s() == 3.0
+    assert scene_from_dict({**BASE, "motion": {"random": {"duration_s": 4.0}}}).motion.duration_s() == 4.0
+    assert scene_from_dict({**BASE, "motion": {"poses_file": {"file": "x.tum"}}}).motion.duration_s() is None
+
+
 def test_pressure_sensor_pose_defaults_to_the_dvl():
     rig = load_scene(PACKAGE_DIR / "tank_planes.yaml").rig
     np.testing.assert_array_equal(rig.pressure_sensor_pose(), rig.T_L_D.as_matrix())
