@@ -181,7 +181,13 @@ def cmd_eval_trajectory(args) -> int:
         raise TrajectoryEvalError("bsl eval trajectory needs EST.tum [EST.tum ...] GT.tum (the truth last)")
     *estimates, truth = [Path(f) for f in args.files]
     stems = [p.stem for p in estimates]
-    names = stems if len(set(stems)) == len(stems) else [str(p) for p in estimates]
+    unique = len(set(stems)) == len(stems)
+    names = stems if unique else [str(p) for p in estimates]
+    if len(stems) == 1:
+        prefixes = ["est"]
+    else:  # file-name prefixes of the written TUM files
+        prefixes = stems if unique else [f"est{i + 1}" for i in range(len(stems))]
+    tags = dict(zip(names, prefixes))
     results, rpes = {}, {}
     for name, path in zip(names, estimates):
         results[name] = e = evaluate_tum_files(path, truth, align=args.align, match=args.match, max_dt_s=args.max_dt)
@@ -207,10 +213,10 @@ def cmd_eval_trajectory(args) -> int:
         report = {"truth": str(truth), "estimates": {}}
         for name, path in zip(names, estimates):
             e = results[name]
-            tag = name if len(names) > 1 else "est"
+            tag = tags[name]
             write_tum(out / f"{tag}_aligned.tum", e.t_s, e.T_W_est, frames=f"T_W_B, {path.name}, alignment {args.align}")
             write_tum(out / f"{tag}_truth.tum", e.t_s, e.T_W_true, frames=f"T_W_B, {truth.name} at {path.name}'s times")
-            report["estimates"][name] = {"file": str(path), **e.as_dict(),
+            report["estimates"][name] = {"file": str(path), "tum_prefix": tag, **e.as_dict(),
                                          **({"rpe": rpes[name].as_dict()} if name in rpes else {})}
         _write_json(out / "trajectory_errors.json", report)
         plots = write_trajectory_plots(out, results)

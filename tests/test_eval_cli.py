@@ -97,6 +97,21 @@ def test_trajectory_several_estimates_and_sim3(tmp_path, capsys):
     assert (out / "scaled_aligned.tum").exists() and (out / "drift_truth.tum").exists()
 
 
+def test_trajectory_estimates_with_one_file_name(tmp_path, capsys):
+    t = np.arange(0, 5, 0.1)
+    gt = write_tum(tmp_path / "gt.tum", t, truth(t))
+    paths = []
+    for k, d in enumerate(("a", "b")):
+        (tmp_path / d).mkdir()
+        paths.append(write_tum(tmp_path / d / "fusion.tum", t, estimate(t, (0.01 * (k + 1), 0.0, 0.0))))
+    out = tmp_path / "out"
+    assert main(["eval", "trajectory", *map(str, paths), str(gt), "--out", str(out)]) == 0
+    report = json.loads((out / "trajectory_errors.json").read_text())["estimates"]
+    assert [report[str(p)]["tum_prefix"] for p in paths] == ["est1", "est2"]
+    assert (out / "est1_aligned.tum").exists() and (out / "est2_truth.tum").exists()
+    assert report[str(paths[1])]["rmse_xyz_m"][0] == pytest.approx(2 * report[str(paths[0])]["rmse_xyz_m"][0], rel=1e-6)
+
+
 def _malformed(tmp_path, est, gt):
     bad = tmp_path / "bad.tum"
     bad.write_text("# t tx ty tz qx qy qz qw\n0.0 1 2 3 0 0 0\n")
