@@ -206,9 +206,12 @@ class FusionConfig:
     gyro_random_walk (rad/s^2/sqrt(Hz)), accel_random_walk (m/s^3/sqrt(Hz)) :
         IMU noise assumed by the EKF (defaults: the simulator's ADIS16448 /
         EuRoC values, ``renderer.imu.ImuNoise``).
-    dvl_sigma_m_s : DVL white noise per axis, m/s.
-    pressure_sigma_pa : pressure noise, Pa (default: a 0.2 mbar quantiser,
-        ``20 / sqrt(12)`` Pa, plus 5 Pa white).
+    dvl_sigma_m_s : DVL noise per axis, m/s (default: the simulator's 2 mm/s white
+        noise, ``renderer.dvl.DvlNoise``, widened to 3 mm/s for its unmodelled
+        0.5 % scale error).
+    pressure_sigma_pa : pressure noise, Pa (default: the simulator's 20 Pa white
+        noise and 0.2 mbar = 20 Pa resolution, ``renderer.pressure.PressureNoise``:
+        ``hypot(20, 20 / sqrt(12))``).
     sigma_position_m, sigma_velocity_m_s, sigma_rotation_rad, sigma_bias_gyro_rad_s,
     sigma_bias_accel_m_s2 : initial standard deviations of the EKF (per axis).
     cov_nodes_per_epoch : quadrature nodes for the process noise of one epoch.
@@ -224,8 +227,8 @@ class FusionConfig:
     accel_noise_density: float = 2.0e-3
     gyro_random_walk: float = 1.9393e-5
     accel_random_walk: float = 3.0e-3
-    dvl_sigma_m_s: float = 0.01
-    pressure_sigma_pa: float = math.hypot(20.0 / math.sqrt(12.0), 5.0)
+    dvl_sigma_m_s: float = 0.003
+    pressure_sigma_pa: float = math.hypot(20.0, 20.0 / math.sqrt(12.0))
     sigma_position_m: float = 1e-3
     sigma_velocity_m_s: float = 0.01
     sigma_rotation_rad: float = math.radians(0.5)
