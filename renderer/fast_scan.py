@@ -16,7 +16,7 @@ How a line's point is found (exact for the mesh, float64):
 2. On the plane of the hit triangle (of the first, else of the second
    sample, else of the triangle a ray at the interpolated angle hits), the
    laser ray at ``phi`` meets the plane in closed form; ``phi`` is solved by
-   Illinois regula falsi until the image lies on the line (< 1e-9 px). The
+   Illinois regula falsi until the image lies on the line (< 1e-7 px). The
    solution must lie inside that triangle, else the bracket is dropped (the
    stripe jumps there: a depth edge).
 3. The laser ray at the solved angle must reach the point first (no
@@ -44,7 +44,7 @@ from recon.se3 import check_transform, invert_transform, transform_points
 from renderer.groundtruth import SceneRaycaster, _visible_pixels
 
 AXES = ("rows", "columns")
-_CONVERGED_PX = 1e-9
+_CONVERGED_PX = 1e-7
 _ITERATIONS = 12
 _INSIDE_TOL = 1e-9
 
@@ -150,9 +150,10 @@ class FastScanner:
         b2 = (d00 * d21 - d01 * d20) / den
         return (b1 >= -_INSIDE_TOL) & (b2 >= -_INSIDE_TOL) & (b1 + b2 <= 1.0 + _INSIDE_TOL)
 
-    def _solve(self, cam, R_C_W, t_C_W, o_W, R_W_S, f, phi_a, phi_b, line):
+    def _solve(self, cam, R_C_W, t_C_W, o_W, R_W_S, f, phi_a, phi_b, line, ends=None):
         """Fan angle in [phi_a, phi_b] whose ray meets the plane of face ``f``
-        at a point imaged on ``line``. Returns (phi, P_W, ok)."""
+        at a point imaged on ``line``; ``ends`` = (Pa, fa, Pb, fb) when the
+        bracket's ends are already known on that plane. Returns (phi, P_W, ok)."""
         n, a = self._n[f], self._a[f]
         off = np.einsum("ij,ij->i", n, a - o_W)
 
@@ -165,8 +166,11 @@ class FastScanner:
                 s = cam.project(P @ R_C_W.T + t_C_W)[:, self._ax]
             return P, np.where(t > 0, s - line[i], np.nan)
 
-        Pa, fa = point(phi_a)
-        Pb, fb = point(phi_b)
+        if ends is None:
+            Pa, fa = point(phi_a)
+            Pb, fb = point(phi_b)
+        else:
+            Pa, fa, Pb, fb = (x.copy() for x in ends)
         a_, b_ = phi_a.copy(), phi_b.copy()
         with np.errstate(invalid="ignore"):
             live = np.isfinite(fa) & np.isfinite(fb) & (fa * fb <= 0)
@@ -238,7 +242,29 @@ class FastScanner:
                 todo, f = todo[keep], f[keep]
             if todo.size == 0:
                 break
-            ph, P, ok = self._solve(cam, R_C_W, t_C_W, o[todo], R_W_S, f, phi_a[todo], phi_b[todo], line[todo])
+            ends = None
+            if attempt == 0:  # both samples on face f: the ends are the cast samples themselves
+                same = face[kk[todo] + 1] == f
+                if same.all():
+                    j = kk[todo]
+                    ends = (P_W[j], s[j] - line[todo], P_W[j + 1], s[j + 1] - line[todo])
+                else:
+                    ph = np.full(todo.size, np.nan)
+                    P = np.full((todo.size, 3), np.nan)
+                    ok = np.zeros(todo.size, bool)
+                    for sub, e in ((same, True), (~same, False)):
+                        t_sub, j = todo[sub], kk[todo[sub]]
+                        if t_sub.size == 0:
+                            continue
+                        en = (P_W[j], s[j] - line[t_sub], P_W[j + 1], s[j + 1] - line[t_sub]) if e else None
+                        ph[sub], P[sub], ok[sub] = self._solve(cam, R_C_W, t_C_W, o[t_sub], R_W_S, f[sub],
+                                                               phi_a[t_sub], phi_b[t_sub], line[t_sub], en)
+                    done = todo[ok]
+                    sol_phi[done], sol_P[done], sol_f[done] = ph[ok], P[ok], f[ok]
+                    todo = todo[~ok]
+                    continue
+            ph, P, ok = self._solve(cam, R_C_W, t_C_W, o[todo], R_W_S, f, phi_a[todo], phi_b[todo], line[todo],
+                                    ends)
             done = todo[ok]
             sol_phi[done], sol_P[done], sol_f[done] = ph[ok], P[ok], f[ok]
             todo = todo[~ok]
@@ -264,7 +290,7 @@ class FastScanner:
         sel = order[first_of_line]
         g = good[sel]
         uv = uv[sel]
-        uv[:, self._ax] = line[g]  # exactly on the line (the solve left < 1e-9 px)
+        uv[:, self._ax] = line[g]  # exactly on the line (the solve left < 1e-7 px, < 1e-9 m)
         uv_obs = uv.copy()
         if sigma_px > 0:
             uv_obs[:, 1 - self._ax] += sigma_px * rng.standard_normal(len(g))

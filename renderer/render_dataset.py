@@ -385,10 +385,11 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None
     return stats
 
 
-def render_frame(stereo, prep: Prepared, i: int) -> tuple[dict, float, float]:
-    """Render frame ``i``: returns (files {relpath: bytes}, render seconds, other seconds)."""
+def render_images(stereo, prep: Prepared, i: int) -> tuple[dict, float]:
+    """Render frame ``i`` in memory: ``({camera: (raw DN (H, W) uint16, radiance (H, W) float32)}, render seconds)``.
+
+    Sets the projector (and a moving board's or a moving rig's meshes) first."""
     scene, rs = prep.scene, prep.scene.render
-    t0 = time.perf_counter()
     angle = float(prep.angles[i])
     if rs.laser:
         stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, angle))
@@ -396,17 +397,26 @@ def render_frame(stereo, prep: Prepared, i: int) -> tuple[dict, float, float]:
         stereo.set_vertices(target_id(prep.board), prep.board_vertices_mm(i))
     if prep.moving and prep.meshes:
         stereo.set_meshes(prep.world_vertices_mm(i))
-    key = DatasetWriter.frame_key(i)
-    files, t_render = {}, 0.0
+    out, t_render = {}, 0.0
     for c, name in enumerate(CAMERAS):
         t1 = time.perf_counter()
         radiance = stereo.render(name, rs.spp, render_seed(scene.seed, i, c))
         t_render += time.perf_counter() - t1
         if name in prep.resamplers:
             radiance = prep.resamplers[name](radiance)
-        dn = prep.sensors[name].expose(radiance, noise_rng(scene.seed, i, c), noise=rs.noise)
+        out[name] = (prep.sensors[name].expose(radiance, noise_rng(scene.seed, i, c), noise=rs.noise), radiance)
+    return out, t_render
+
+
+def render_frame(stereo, prep: Prepared, i: int) -> tuple[dict, float, float]:
+    """Render frame ``i``: returns (files {relpath: bytes}, render seconds, other seconds)."""
+    t0 = time.perf_counter()
+    images, t_render = render_images(stereo, prep, i)
+    key = DatasetWriter.frame_key(i)
+    files = {}
+    for name, (dn, radiance) in images.items():
         files[f"{name}/{key}.png"] = encode_png16(dn)
-        if rs.exr:
+        if prep.scene.render.exr:
             files[f"{name}/{key}.exr"] = encode_exr(radiance)
     files[f"gt/{key}.npz"] = encode_npz(**frame_truth(prep, i))
     return files, t_render, time.perf_counter() - t0 - t_render

@@ -206,3 +206,38 @@ def test_bad_input(tank):
         fast_scan(rig, np.eye(4), 1.0, caster)
     empty = fast_scan(rig, np.eye(4), 0.0, SceneRaycaster([]))
     assert len(empty.left) == 0 and len(scan_from_centrelines(rig, empty.left, empty.right)) == 0
+
+
+@pytest.mark.render
+def test_fast_scan_agrees_with_a_rendered_frame():
+    """Same moved pose and mirror angle, 320x256, 16 spp, clear water, sensor noise:
+    the rendered path (centreline extraction + the same matching/triangulation)
+    and the fast scan agree to the rendered path's accuracy (~0.05 px centrelines)."""
+    from renderer.mitsuba_scene import MitsubaStereo
+    from renderer.render_dataset import prepare, render_images
+
+    s = plane_scene(0.8, scale=0.25, spp=16, angles=(3.0,))
+    raw = s.model_dump(mode="json")
+    raw["targets"][0]["pose"] = {"position_m": [0.07, 0.0, 0.8], "rotation_deg": [15.0, -20.0, 0.0]}
+    s = scene_from_dict(raw)
+    T_W_L = _pose()
+    prep = prepare(s, trajectory=T_W_L[None])
+    images, _ = render_images(MitsubaStereo(prep.scene_dict, s.render.variant, s.render.threads), prep, 0)
+    rendered = reconstruct_frame(images["left"][0], images["right"][0], prep.rig)
+    fs = fast_scan(prep.rig, T_W_L, prep.angles[0], prep.caster)
+    fast = scan_from_centrelines(prep.rig, fs.left, fs.right)
+    # centrelines: rendered vs exact, per row
+    from recon.centreline import extract_centreline
+
+    for name, obs in (("left", fs.left), ("right", fs.right)):
+        cl = extract_centreline(images[name][0], axis="rows")
+        common, i, j = np.intersect1d(cl.uv[:, 1].astype(int), obs.line, return_indices=True)
+        du = cl.uv[i, 0] - obs.uv_true[j, 0]
+        assert len(common) > 0.9 * len(obs) and np.median(np.abs(du)) < 0.08, (name, np.median(np.abs(du)))
+    # points: per left row
+    common, i, j = np.intersect1d(rendered.uv_L[:, 1].astype(int), fast.uv_L[:, 1].astype(int), return_indices=True)
+    assert len(common) > 0.9 * len(fast)
+    d = np.linalg.norm(rendered.points_L[i] - fast.points_L[j], axis=1)
+    # 0.05 px of disparity at 0.8 m: z^2 / (f b) * 0.05 = 0.64 / (312 * 0.137) * 0.05 = 0.75 mm
+    assert np.median(d) < 1.5e-3 and np.percentile(d, 90) < 4e-3, (np.median(d), np.percentile(d, 90))
+    assert _surface_distance(prep.caster, transform_points(T_W_L, fast.points_L)).max() < 1e-6
