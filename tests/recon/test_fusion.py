@@ -115,6 +115,38 @@ def test_strapdown_constant_rate_and_force_against_closed_form():
     np.testing.assert_allclose(np.array(err) / np.array(err2), 4.0, rtol=0.05)
 
 
+def test_strapdown_rotation_is_fourth_order_with_the_coning_term():
+    # a rate linear in time with a turning direction (coning): the sampled rate is exactly linear
+    # between samples, so the only error is the integrator's; fourth order: half the step, 1/16 the error
+    w0, w1 = np.array([0.8, -0.3, 0.2]), np.array([-0.5, 0.9, 0.4])
+
+    def R_end(n):
+        t = np.linspace(0.0, 2.0, n + 1)
+        w = w0 + np.outer(t, w1)
+        return strapdown(t, w, np.zeros_like(w), np.eye(3), np.zeros(3), np.zeros(3))[0][-1]
+
+    ref = R_end(4096)
+    err = [np.linalg.norm(Rotation.from_matrix(R_end(n) @ ref.T).as_rotvec()) for n in (64, 128)]
+    assert err[0] / err[1] > 12.0, err
+    assert err[0] < 1e-7
+
+
+def test_mf_mapping_takes_position_from_the_dvl_velocity():
+    """Within the first EKF epoch (no update yet) an unknown accelerometer bias drives the HF
+    mapping off; once DVL reports arrive the MF position follows the DVL velocity instead."""
+    traj = _trajectory(4, 2.0)
+    streams = _streams(traj, 2.0, bias_accel=(0.4, -0.3, 0.2))
+    q = np.arange(0.0, 0.25, 1.0 / 40.0)
+    late = q > 2.0 / 12.0  # after the second DVL report
+    err = {}
+    for mode in ("imu_only", "fusion"):
+        res = fuse(streams, EXT, _initial(traj), q, FusionConfig(mode=mode))
+        err[mode] = _errors(res.T_W_L, traj.pose(q))[0]
+    np.testing.assert_allclose(err["fusion"][q < 1.0 / 12.0], err["imu_only"][q < 1.0 / 12.0], atol=1e-9)
+    assert err["imu_only"][late].min() > 5e-3
+    assert np.all(err["fusion"][late] < 0.2 * err["imu_only"][late]), err
+
+
 def test_error_state_transition_matches_finite_differences():
     from recon.fusion import _cumulative_jacobians, _phi
     traj = _trajectory(3, 1.0)
