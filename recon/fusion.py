@@ -29,9 +29,10 @@ estimator's full-rate states for plots. Modes (:data:`MODES`):
     Low-rate DR as in the paper's refs [18]-[20]: a pose only at each valid
     DVL report (12 Hz), position of D integrated from the DVL velocities
     rotated to W with the gyro-integrated attitude (4th-order Adams-Moulton
-    quadrature over the last four reports, lower order at the start); a
-    query between reports takes the last DR pose (which is what makes those
-    maps sparse and distorted).
+    quadrature over the last four reports, lower order at the start; the
+    gyro keeps the initial bias estimate, nothing is re-estimated); a query
+    between reports takes the last DR pose (which is what makes those maps
+    sparse and distorted). Drop-outs (invalid reports) are skipped.
 
 Integration (HF, gyro attitude): the IMU samples are taken as linear in
 time between samples. Per step of length ``h``: ``R_{k+1} = R_k Exp(theta)``
@@ -47,7 +48,10 @@ The DVL lever arm is exact: ``v_D = R_D_I (R_I_W v_W(I) + w_I x t_I_D)``.
 Causality: the pose at a query time ``t`` uses the IMU samples up to the
 first one at or after ``t`` (a latency of at most one IMU period, to
 interpolate), DVL and pressure data stamped ``<= t`` and EKF anchors of
-epochs that ended at or before ``t``.
+epochs that ended at or before ``t``: epochs start at the initial time (whose
+state is the first anchor) and end every ``1 / ekf_rate_hz``; a query in
+``[t_a, t_e)`` is mapped from the anchor at ``t_a``. All streams must be on
+one clock (any IMU time offset already removed).
 
 EKF (``"fusion"``, ``"fusion_no_pressure"``)
 -------------------------------------------
@@ -536,7 +540,7 @@ class _Context:
         if ext.T_L_D is not None:
             T_I_D = self.T_I_L @ ext.T_L_D
             self.R_I_D, self.t_I_D = T_I_D[:3, :3], T_I_D[:3, 3]
-            self.T_L_D, self.T_D_L = ext.T_L_D, invert_transform(ext.T_L_D)
+            self.T_L_D = ext.T_L_D
         if ext.T_L_P is not None:
             self.t_I_P = (self.T_I_L @ ext.T_L_P)[:3, 3]
         # initial state of the IMU origin
