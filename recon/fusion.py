@@ -255,9 +255,11 @@ class FusionConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise FusionError(f"FusionConfig.{name}={v!r}: expected a finite number")
             if (name in positive and v <= 0) or (name in non_negative and v < 0):
-                raise FusionError(f"FusionConfig.{name}={v!r}: expected a value {'> 0' if name in positive else '>= 0'}")
+                bound = "> 0" if name in positive else ">= 0"
+                raise FusionError(f"FusionConfig.{name}={v!r}: expected a value {bound}")
         if int(self.cov_nodes_per_epoch) != self.cov_nodes_per_epoch or self.cov_nodes_per_epoch < 2:
-            raise FusionError(f"FusionConfig.cov_nodes_per_epoch={self.cov_nodes_per_epoch!r}: expected an integer >= 2")
+            raise FusionError(f"FusionConfig.cov_nodes_per_epoch={self.cov_nodes_per_epoch!r}: "
+                              "expected an integer >= 2")
 
 
 @dataclass(frozen=True, eq=False)

@@ -298,8 +298,9 @@ def test_ekf_is_consistent_and_finds_constant_biases():
         T_W_I = st.T_W_L @ T_L_I
         v_I = st.velocity_world + np.einsum("nij,nj->ni", st.T_W_L[:, :3, :3],
                                             np.cross(st.angular_velocity_body, T_L_I[:3, 3]))
+        R_err = T_W_I[:, :3, :3] @ np.swapaxes(res.epoch_T_W_I[:, :3, :3], 1, 2)  # R = Exp(dtheta) R^
         e = np.hstack([T_W_I[:, :3, 3] - res.epoch_T_W_I[:, :3, 3], v_I - res.epoch_velocity_W_I_m_s,
-                       Rotation.from_matrix(T_W_I[:, :3, :3] @ np.swapaxes(res.epoch_T_W_I[:, :3, :3], 1, 2)).as_rotvec(),
+                       Rotation.from_matrix(R_err).as_rotvec(),
                        bg - res.epoch_bias_gyro_rad_s, ba - res.epoch_bias_accel_m_s2])
         nees.append(np.einsum("ni,ni->n", e, np.linalg.solve(res.epoch_covariance, e[..., None])[..., 0]))
         sig = np.sqrt(np.diag(res.epoch_covariance[-1]))
