@@ -298,7 +298,9 @@ def _nav_bytes(prep: Prepared) -> dict:
     mod = _nav_module()
     with tempfile.TemporaryDirectory() as tmp:
         mod.write_nav_streams(tmp, streams, prep.times, prep.poses())
-        return {p.relative_to(tmp).as_posix(): p.read_bytes() for p in sorted(Path(tmp).rglob("*")) if p.is_file()}
+        files = {p.relative_to(tmp).as_posix(): p.read_bytes() for p in sorted(Path(tmp).rglob("*")) if p.is_file()}
+    files.pop("poses_gt.tum", None)  # the dataset writes its own (the same poses, at the frame times)
+    return files
 
 
 def nav_files(prep: Prepared) -> list[str]:

@@ -67,9 +67,11 @@ def test_bad_motion():
     s = _scene()
     with pytest.raises(MotionSetupError, match=r"\(2, 4, 4\)"):
         prepare(s, trajectory=np.eye(4))
-    short = _scene(motion={"straight": {"displacement_m": [0.0, 0.0, 0.1], "duration_s": 0.005}})
+    from recon.motion import StraightTrajectory
+
+    short = StraightTrajectory(np.eye(4), [0.0, 0.0, 0.1], duration_s=0.005)
     with pytest.raises(MotionSetupError, match="motion is defined on"):
-        prepare(short)
+        prepare(s, trajectory=short)
     into = np.stack([np.eye(4), np.eye(4)])
     into[1, 2, 3] = 0.78  # the plane 2 cm in front of the camera: inside the housing
     with pytest.raises(HousingError, match="frame 1"):
@@ -122,6 +124,16 @@ def test_moving_dataset(tmp_path):
     m = read_manifest(out)
     assert verify_dataset(out) == [] and m["complete"]
     assert not any("pointmap" in f for f in m["files"])  # the rig moves: no static point maps
+    try:
+        import renderer.nav_sensors  # noqa: F401
+    except ImportError:
+        pass
+    else:  # navigation streams along the same motion
+        from recon.navdata import read_imu_csv
+
+        assert {"imu.csv", "dvl.csv", "pressure.csv"} <= set(m["files"])
+        imu = read_imu_csv(out / "imu.csv")
+        assert imu.t_s[0] >= 0.0 and imu.t_s[-1] <= 0.04 + 1e-9 and len(imu.t_s) >= 15  # 400 Hz over the motion
     t, T = read_tum(out / "poses_gt.tum")
     np.testing.assert_allclose(t, [0.0, 0.01, 0.02])
     prep = prepare(s)
