@@ -1,0 +1,364 @@
+"""Target-area cruising (paper Sec. V-C, VI-E1) and the guidance that joins it
+with obstacle avoidance, plus the mission file that goes beside a pool scene.
+
+The vehicle moves to circular target areas one after another on its *fused
+estimate*: a target counts as reached when the estimated position is inside
+its circle (radius 0.15 m in Sec. VI-E1). While Algorithm 1 reports an
+obstacle, the desired candidate position ``p_d`` (level frame H of the pose
+the decision was taken at) replaces the target as the set point until the
+next decision says the way is clear. The heading faces the current target,
+so the forward-looking scanner keeps the way ahead in view.
+
+A closed loop calls, at fixed rates::
+
+    scans -> LocalMap.add            (nav.obstacle; each scan with its estimated pose)
+    fused estimate -> decide(...)    (nav.obstacle, e.g. 4 Hz, target in H from Guidance.target_in_level_frame)
+    Guidance.update(t, est, decision) -> set point (position, heading)
+    PositionController / VelocityController -> Vehicle.command, Vehicle.advance (nav.vehicle)
+
+Mission files (``*.mission.yaml``, beside the scene; the scene schema has no
+place for target areas or a start pose): see :class:`MissionSpec`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from bsl.errors import BslError
+from nav.obstacle import Decision
+
+__all__ = [
+    "Arrival",
+    "CruiseError",
+    "Guidance",
+    "MissionSpec",
+    "TargetArea",
+    "TargetCruise",
+    "load_mission",
+    "true_arrivals",
+]
+
+
+class CruiseError(BslError):
+    """Bad targets, cruise settings or mission file."""
+
+
+@dataclass(frozen=True)
+class TargetArea:
+    """A circular target area in W's xy-plane: centre (2,) m, radius m."""
+
+    centre_xy: tuple[float, float]
+    radius_m: float
+
+    def __post_init__(self):
+        c = np.asarray(self.centre_xy, dtype=np.float64)
+        if c.shape != (2,) or not np.all(np.isfinite(c)):
+            raise CruiseError(f"TargetArea.centre_xy: expected a finite (x, y), got {self.centre_xy!r}")
+        if not (math.isfinite(self.radius_m) and self.radius_m > 0):
+            raise CruiseError(f"TargetArea.radius_m: expected a finite value > 0, got {self.radius_m!r}")
+        object.__setattr__(self, "centre_xy", (float(c[0]), float(c[1])))
+
+    def contains(self, xy) -> bool:
+        """Whether the point (2,) (or (3,), z ignored) lies inside the circle (boundary included)."""
+        p = np.asarray(xy, dtype=np.float64)[:2]
+        return bool(np.hypot(p[0] - self.centre_xy[0], p[1] - self.centre_xy[1]) <= self.radius_m)
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """One target's outcome: ``index`` into the mission's targets, ``t_s``
+    (arrival or give-up time), ``reached`` (False: its timeout expired)."""
+
+    index: int
+    t_s: float
+    reached: bool
+
+
+def _order(targets: list[TargetArea], order: str, start_xy) -> list[int]:
+    if order == "given":
+        return list(range(len(targets)))
+    if order == "nearest":
+        if start_xy is None:
+            raise CruiseError("order 'nearest' needs start_xy (the start position)")
+        left, out = list(range(len(targets))), []
+        here = np.asarray(start_xy, dtype=np.float64)[:2]
+        while left:
+            k = min(left, key=lambda i: (np.hypot(*(np.asarray(targets[i].centre_xy) - here)), i))
+            out.append(k)
+            left.remove(k)
+            here = np.asarray(targets[k].centre_xy)
+        return out
+    raise CruiseError(f"order: expected 'given' or 'nearest', got {order!r}")
+
+
+class TargetCruise:
+    """Visit target areas in order on the position estimate.
+
+    Parameters
+    ----------
+    targets : sequence of TargetArea
+    z_m : float, the depth set point (W's z of the vehicle), m.
+    order : ``"given"`` (as listed) or ``"nearest"`` (greedy nearest-next from ``start_xy``).
+    start_xy : (2,), needed for ``"nearest"``.
+    target_timeout_s : float or None; a target not reached within this time
+        after it became current is given up (``Arrival.reached = False``).
+    timeout_s : float or None; the whole mission stops after this time.
+    t0_s : float, mission start time.
+    """
+
+    def __init__(self, targets, z_m: float, *, order: str = "given", start_xy=None,
+                 target_timeout_s: float | None = None, timeout_s: float | None = None, t0_s: float = 0.0):
+        self.targets = list(targets)
+        if not self.targets:
+            raise CruiseError("targets: expected at least one target area")
+        if not all(isinstance(t, TargetArea) for t in self.targets):
+            raise CruiseError("targets: expected TargetArea objects")
+        for name, v in (("target_timeout_s", target_timeout_s), ("timeout_s", timeout_s)):
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise CruiseError(f"{name}: expected a finite value > 0 or None, got {v!r}")
+        if not math.isfinite(z_m):
+            raise CruiseError(f"z_m: expected a finite depth set point, got {z_m!r}")
+        self.z_m = float(z_m)
+        self.sequence = _order(self.targets, order, start_xy)
+        self.target_timeout_s, self.timeout_s = target_timeout_s, timeout_s
+        self.t0_s = float(t0_s)
+        self._k = 0
+        self._since = self.t0_s
+        self.arrivals: list[Arrival] = []
+        self.timed_out = False
+
+    @property
+    def done(self) -> bool:
+        """All targets handled, or the mission timed out."""
+        return self.timed_out or self._k >= len(self.sequence)
+
+    @property
+    def current(self) -> int | None:
+        """Index (into ``targets``) of the current target, or None when done."""
+        return None if self.done else self.sequence[self._k]
+
+    def update(self, t_s: float, position_est_W) -> int | None:
+        """Advance on the estimate at ``t_s``; returns the current target index (None when done)."""
+        p = np.asarray(position_est_W, dtype=np.float64)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise CruiseError(f"position_est_W: expected a finite (3,) position, got {p!r}")
+        if self.done:
+            return None
+        if self.timeout_s is not None and t_s - self.t0_s > self.timeout_s:
+            self.timed_out = True
+            return None
+        while not self.done:
+            i = self.sequence[self._k]
+            if self.targets[i].contains(p):
+                self.arrivals.append(Arrival(i, float(t_s), True))
+            elif self.target_timeout_s is not None and t_s - self._since > self.target_timeout_s:
+                self.arrivals.append(Arrival(i, float(t_s), False))
+            else:
+                break
+            self._k += 1
+            self._since = float(t_s)
+        return self.current
+
+    def setpoint(self) -> np.ndarray | None:
+        """(3,) set point in W: the current target's centre at depth ``z_m``; None when done."""
+        i = self.current
+        return None if i is None else np.array([*self.targets[i].centre_xy, self.z_m])
+
+
+@dataclass
+class Guidance:
+    """Cruise plus avoidance: the set point the position loop follows.
+
+    ``update`` takes the time, the estimated pose and, when one was taken, a
+    new :class:`nav.obstacle.Decision` (made at that same estimated pose).
+    An ``"avoid"`` decision fixes the set point at ``p_d`` (turned into W by
+    the estimate) until a later decision that is not ``"avoid"``. The heading
+    set point faces the current target (None, hold, once it is reached
+    within ``face_min_m``).
+    """
+
+    cruise: TargetCruise
+    face_min_m: float = 0.05
+    avoid_setpoint_W: np.ndarray | None = None
+    decisions: list = field(default_factory=list)
+
+    def target_in_level_frame(self, position_est_W, yaw_est_rad: float) -> np.ndarray | None:
+        """The current target's centre in the level frame H of the estimate (2,), for :func:`nav.obstacle.decide`."""
+        sp = self.cruise.setpoint()
+        if sp is None:
+            return None
+        d = sp[:2] - np.asarray(position_est_W, dtype=np.float64)[:2]
+        c, s = math.cos(yaw_est_rad), math.sin(yaw_est_rad)
+        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+
+    def update(self, t_s: float, position_est_W, yaw_est_rad: float,
+               decision: Decision | None = None) -> tuple[np.ndarray | None, float | None]:
+        """(position set point (3,) in W or None when the mission is over, heading set point or None)."""
+        p = np.asarray(position_est_W, dtype=np.float64)
+        self.cruise.update(t_s, p)
+        target = self.cruise.setpoint()
+        if target is None:
+            self.avoid_setpoint_W = None
+            return None, None
+        if decision is not None:
+            self.decisions.append((float(t_s), decision))
+            if decision.obstacle:
+                c, s = math.cos(yaw_est_rad), math.sin(yaw_est_rad)
+                dx, dy = decision.p_d
+                self.avoid_setpoint_W = np.array([p[0] + c * dx - s * dy, p[1] + s * dx + c * dy, self.cruise.z_m])
+            else:
+                self.avoid_setpoint_W = None
+        d = target[:2] - p[:2]
+        yaw_set = math.atan2(d[1], d[0]) if np.hypot(*d) > self.face_min_m else None
+        sp = target if self.avoid_setpoint_W is None else self.avoid_setpoint_W
+        return sp.copy(), yaw_set
+
+
+def true_arrivals(t_s, position_W, targets, sequence=None) -> list[float | None]:
+    """When the *true* path first entered each target, visiting them in
+    ``sequence`` (default: as listed): a target counts only after the
+    previous one was entered. Returns one time (s) or None per entry of
+    ``sequence``. ``position_W`` (N, 2) or (N, 3)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    P = np.asarray(position_W, dtype=np.float64)
+    if P.ndim != 2 or P.shape[0] != t.size or P.shape[1] not in (2, 3):
+        raise CruiseError(f"position_W: expected (N, 2) or (N, 3) with N = {t.size}, got {P.shape}")
+    seq = list(range(len(targets))) if sequence is None else list(sequence)
+    out, k0 = [], 0
+    for i in seq:
+        c, r = np.asarray(targets[i].centre_xy), targets[i].radius_m
+        inside = np.nonzero(np.hypot(P[k0:, 0] - c[0], P[k0:, 1] - c[1]) <= r)[0]
+        if inside.size == 0:
+            out.extend([None] * (len(seq) - len(out)))
+            break
+        k0 += int(inside[0])
+        out.append(float(t[k0]))
+    return out
+
+
+# ----------------------------------------------------------------------------- mission files
+
+_Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+_Fin = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class StartSpec(_Strict):
+    """Start pose of the vehicle frame V: position in W (m), heading (deg from W's x, counter-clockwise)."""
+
+    position_m: tuple[_Fin, _Fin, _Fin]
+    yaw_deg: _Fin = 0.0
+
+
+class TargetsSpec(_Strict):
+    """Circular target areas in W's xy-plane, one radius for all."""
+
+    radius_m: _Pos = 0.15
+    centres_m: tuple[tuple[_Fin, _Fin], ...]
+
+    @field_validator("centres_m")
+    @classmethod
+    def _some(cls, v):
+        if len(v) == 0:
+            raise ValueError("expected at least one target centre")
+        return v
+
+
+class RandomLayoutSpec(_Strict):
+    """Seeded random box obstacles (:func:`nav.layout.random_box_layout`):
+    ``count`` boxes standing on the floor along the route start -> targets
+    (centres up to ``corridor_m`` to either side), sides drawn in
+    ``size_range_m``, height ``height_m``, kept ``keep_clear_m`` from the
+    start and every target, ``gap_m`` apart (the vehicle fits between them)
+    and ``wall_margin_m`` inside the walls."""
+
+    count: Annotated[int, Field(ge=1, le=50)] = 3
+    seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
+    size_range_m: tuple[_Pos, _Pos] = (0.3, 0.5)
+    height_m: _Pos = 0.8
+    keep_clear_m: _Pos = 0.8
+    gap_m: _Pos = 0.8
+    wall_margin_m: _Pos = 0.6
+    corridor_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.5
+
+    @field_validator("size_range_m")
+    @classmethod
+    def _range(cls, v):
+        if v[0] > v[1]:
+            raise ValueError(f"expected [min, max] with min <= max, got {list(v)}")
+        return v
+
+
+class MissionSpec(_Strict):
+    """A mission beside a pool scene (``*.mission.yaml``).
+
+    ``scene``: the scene file (relative to the mission file); ``start``: the
+    vehicle's start pose (the scene's ``rig_pose`` must equal
+    ``T_W_V(start) T_V_L``); ``cruise_z_m``: depth set point (W's z, default
+    the start's); ``targets``: the target areas; ``order``; timeouts (s);
+    ``speed_m_s``: horizontal speed limit of the position loop;
+    ``random_layout``: optional seeded obstacles replacing the scene's boxes.
+    """
+
+    scene: str
+    start: StartSpec
+    cruise_z_m: _Fin | None = None
+    targets: TargetsSpec
+    order: Literal["given", "nearest"] = "given"
+    target_timeout_s: _Pos | None = None
+    timeout_s: _Pos = 600.0
+    speed_m_s: _Pos = 0.1
+    random_layout: RandomLayoutSpec | None = None
+
+    def target_areas(self) -> list[TargetArea]:
+        return [TargetArea(tuple(c), self.targets.radius_m) for c in self.targets.centres_m]
+
+    def start_yaw_rad(self) -> float:
+        return math.radians(self.start.yaw_deg)
+
+    def z_m(self) -> float:
+        return self.start.position_m[2] if self.cruise_z_m is None else self.cruise_z_m
+
+    def cruise(self, t0_s: float = 0.0) -> TargetCruise:
+        """A :class:`TargetCruise` for this mission."""
+        return TargetCruise(self.target_areas(), self.z_m(), order=self.order, start_xy=self.start.position_m[:2],
+                            target_timeout_s=self.target_timeout_s, timeout_s=self.timeout_s, t0_s=t0_s)
+
+
+def load_mission(path) -> tuple[MissionSpec, Path]:
+    """Read a mission file; returns the spec and the resolved scene path.
+
+    Raises
+    ------
+    CruiseError
+        One line naming the file, the key and what was expected.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise CruiseError(f"{path}: file not found") from None
+    except yaml.YAMLError as e:
+        raise CruiseError(f"{path}: malformed YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise CruiseError(f"{path}: expected a mapping at the top level")
+    try:
+        spec = MissionSpec.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = ".".join(str(x) for x in err["loc"]) or "<top>"
+        msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"].removeprefix("Value error, ")
+        raise CruiseError(f"{path}: {loc}: {msg}") from None
+    scene = (path.parent / spec.scene).resolve()
+    if not scene.is_file():
+        raise CruiseError(f"{path}: scene: {spec.scene!r} not found next to the mission file")
+    return spec, scene

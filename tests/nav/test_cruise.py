@@ -1,0 +1,146 @@
+"""Target-area cruising, guidance with avoidance, mission files; a closed cruise on the pool mission."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from nav.cruise import (CruiseError, Guidance, TargetArea, TargetCruise, load_mission, true_arrivals)
+from nav.obstacle import decide
+from nav.vehicle import PositionController, Vehicle, VelocityController
+
+ROOT = Path(__file__).resolve().parents[2]
+MISSION = ROOT / "scenes" / "pool_cruise.mission.yaml"
+T3 = [TargetArea((1.0, 1.0), 0.15), TargetArea((1.5, -0.25), 0.15), TargetArea((0.0, -0.5), 0.15)]
+
+
+def test_target_area_boundary_counts():
+    a = TargetArea((1.0, 1.0), 0.15)
+    assert a.contains((1.15, 1.0)) and a.contains((1.0, 0.8501, 7.0))
+    assert not a.contains((1.0 + 0.15 * 1.0001, 1.0))
+    with pytest.raises(CruiseError):
+        TargetArea((0.0, 0.0), 0.0)
+
+
+def test_targets_count_only_in_order():
+    c = TargetCruise(T3, z_m=0.5)
+    assert c.update(0.0, [0.0, -0.5, 0.5]) == 0  # inside target 3 first: does not count
+    assert c.update(1.0, [1.5, -0.25, 0.5]) == 0  # nor target 2
+    assert c.update(2.0, [1.05, 0.95, 0.5]) == 1
+    assert c.update(3.0, [1.5, -0.2, 0.5]) == 2
+    assert c.update(4.0, [0.1, -0.5, 0.5]) is None and c.done and not c.timed_out
+    assert [(a.index, a.t_s, a.reached) for a in c.arrivals] == [(0, 2.0, True), (1, 3.0, True), (2, 4.0, True)]
+    assert c.setpoint() is None
+
+
+def test_one_position_can_complete_several_targets():
+    c = TargetCruise([TargetArea((0.0, 0.0), 0.2), TargetArea((0.1, 0.0), 0.2)], z_m=0.0)
+    assert c.update(5.0, [0.05, 0.0, 0.0]) is None
+    assert [a.index for a in c.arrivals] == [0, 1]
+
+
+def test_target_timeout_gives_up_and_moves_on():
+    c = TargetCruise(T3, z_m=0.5, target_timeout_s=10.0)
+    c.update(0.0, [5.0, 5.0, 0.5])
+    assert c.update(10.0, [5.0, 5.0, 0.5]) == 0
+    assert c.update(10.5, [5.0, 5.0, 0.5]) == 1
+    assert c.arrivals[0].reached is False and c.arrivals[0].t_s == 10.5
+    np.testing.assert_allclose(c.setpoint(), [1.5, -0.25, 0.5])
+
+
+def test_mission_timeout_stops():
+    c = TargetCruise(T3, z_m=0.5, timeout_s=30.0)
+    c.update(29.0, [0.0, 0.0, 0.0])
+    assert c.update(30.5, [1.0, 1.0, 0.0]) is None
+    assert c.timed_out and c.done and c.arrivals == []
+
+
+def test_nearest_order():
+    c = TargetCruise(T3, z_m=0.0, order="nearest", start_xy=(0.0, -1.0))
+    assert c.sequence == [2, 1, 0]  # (0,-0.5) is 0.5 away; then (1.5,-0.25) 1.52 vs (1,1) 1.80
+    with pytest.raises(CruiseError, match="start_xy"):
+        TargetCruise(T3, z_m=0.0, order="nearest")
+
+
+def test_guidance_takes_the_avoidance_candidate_in_the_world_frame():
+    g = Guidance(TargetCruise([TargetArea((0.0, 3.0), 0.15)], z_m=0.4))
+    p, yaw = np.array([0.0, 0.0, 0.4]), math.pi / 2  # facing the target (+y)
+    np.testing.assert_allclose(g.target_in_level_frame(p, yaw), [3.0, 0.0], atol=1e-12)
+    # a wall 0.41 ahead in H, target beyond it with a lateral offset: p_d in H is turned by the heading
+    wall = np.array([[0.41, y, z] for y in np.arange(-0.495, 0.5, 0.01) for z in np.arange(-0.295, 0.3, 0.01)])
+    dec = decide(wall, (3.0, 0.5))
+    assert dec.obstacle
+    sp, yaw_set = g.update(0.0, p, yaw, dec)
+    np.testing.assert_allclose(sp, [-dec.p_d[1], dec.p_d[0], 0.4], atol=1e-12)
+    assert yaw_set == pytest.approx(math.pi / 2)
+    sp2, _ = g.update(0.5, p + [0.01, 0.0, 0.0], yaw)  # no new decision: the candidate is held
+    np.testing.assert_allclose(sp2, sp)
+    far = decide(wall + [1.0, 0.0, 0.0], (3.0, 0.5))
+    sp3, _ = g.update(1.0, p, yaw, far)  # the way is clear: back to the target
+    np.testing.assert_allclose(sp3, [0.0, 3.0, 0.4])
+    assert len(g.decisions) == 2
+
+
+def test_true_arrivals_in_order():
+    t = np.arange(6.0)
+    P = np.array([[0.0, -0.5], [1.0, 1.0], [0.0, -0.5], [5, 5], [1.5, -0.25], [0.0, -0.45]])
+    assert true_arrivals(t, P, T3) == [1.0, 4.0, 5.0]
+    assert true_arrivals(t[:3], P[:3], T3) == [1.0, None, None]
+
+
+def test_mission_file_holds_the_papers_targets():
+    ref = yaml.safe_load((ROOT.parent / "shared" / "reference" / "rov_scanner_parameters.yaml").read_text())
+    ct = ref["experiments"]["cruise_targets"]
+    m, scene = load_mission(MISSION)
+    assert m.targets.radius_m == ct["radius_m"]
+    assert [list(c) for c in m.targets.centres_m] == ct["centres_m"]
+    assert scene.name == "pool_cruise.yaml"
+
+
+def test_mission_file_errors_are_one_line(tmp_path):
+    data = yaml.safe_load(MISSION.read_text())
+    bad = dict(data, speed="fast")
+    p = tmp_path / "m.mission.yaml"
+    p.write_text(yaml.safe_dump(bad))
+    with pytest.raises(CruiseError, match=r"m\.mission\.yaml: speed: unknown key"):
+        load_mission(p)
+    p.write_text(yaml.safe_dump(dict(data, targets={"radius_m": -1, "centres_m": [[0, 0]]})))
+    with pytest.raises(CruiseError, match="targets.radius_m"):
+        load_mission(p)
+    p.write_text(yaml.safe_dump(data))  # scene path relative to the mission: not next to it here
+    with pytest.raises(CruiseError, match="not found"):
+        load_mission(p)
+
+
+def test_cruise_reaches_the_three_targets_in_order_closed_loop():
+    """The pool mission with a perfect estimate: every target entered, in order, on the true path."""
+    m, _ = load_mission(MISSION)
+    veh = Vehicle(position_W=m.start.position_m, yaw_rad=m.start_yaw_rad(), dt_s=0.02)
+    vel, pos = VelocityController(veh.params), PositionController(max_speed_m_s=m.speed_m_s)
+    guide = Guidance(m.cruise())
+    nu_d = np.zeros(4)
+    dt = 0.1
+    for k in range(int(m.timeout_s / dt)):
+        s = veh.state
+        if k % 2 == 0:  # 5 Hz outer loop
+            sp, yaw_set = guide.update(s.t_s, s.position_W, s.yaw_rad)
+            if sp is None:
+                break
+            nu_d = pos.update(s.position_W, s.yaw_rad, sp, yaw_set)
+        veh.command(vel.update(dt, nu_d, s.nu[:3], s.nu[3]))
+        veh.advance(dt)
+    c = guide.cruise
+    assert c.done and not c.timed_out and all(a.reached for a in c.arrivals)
+    log = veh.log()
+    t_true = true_arrivals(log["t_s"], log["position_W"], c.targets)
+    assert all(x is not None for x in t_true) and t_true == sorted(t_true)
+    # the estimate is the truth here, so the two agree up to the 0.2 s outer-loop period
+    np.testing.assert_allclose([a.t_s for a in c.arrivals], t_true, atol=0.2 + 1e-9)
+    # the speed limit bounds the time from below: the route between the circles' edges at 0.1 m/s
+    pts = np.array([m.start.position_m[:2]] + [list(x) for x in m.targets.centres_m])
+    legs = np.hypot(*np.diff(pts, axis=0).T)
+    assert t_true[-1] > (legs.sum() - 0.15 - 2 * 0.15 * 2) / m.speed_m_s
+    assert t_true[-1] < 1.5 * legs.sum() / m.speed_m_s
