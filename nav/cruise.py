@@ -177,8 +177,9 @@ class Guidance:
 
     ``update`` takes the time, the estimated pose and, when one was taken, a
     new :class:`nav.obstacle.Decision` (made at that same estimated pose).
-    An ``"avoid"`` decision fixes the set point at ``p_d`` (turned into W by
-    the estimate) until a later decision that is not ``"avoid"``. The heading
+    An ``"avoid"`` decision fixes the set point at the estimated position
+    moved by ``p_d`` (a displacement in H, turned into W by the estimated
+    heading) until a later decision that is not ``"avoid"``. The heading
     set point faces the current target (None, hold, once it is reached
     within ``face_min_m``).
     """
@@ -188,13 +189,17 @@ class Guidance:
     avoid_setpoint_W: np.ndarray | None = None
     decisions: list = field(default_factory=list)
 
-    def target_in_level_frame(self, position_est_W, yaw_est_rad: float) -> np.ndarray | None:
-        """The current target's centre in the level frame H of the estimate (2,), for :func:`nav.obstacle.decide`."""
+    def target_in_level_frame(self, position_est_W, yaw_est_rad: float, origin_V=(0.0, 0.0, 0.0)) -> np.ndarray | None:
+        """The current target's centre (2,) in the level frame H of the
+        estimated pose with its origin at ``origin_V`` (as given to
+        :meth:`nav.obstacle.LocalMap.cloud_in`), for :func:`nav.obstacle.decide`."""
         sp = self.cruise.setpoint()
         if sp is None:
             return None
-        d = sp[:2] - np.asarray(position_est_W, dtype=np.float64)[:2]
         c, s = math.cos(yaw_est_rad), math.sin(yaw_est_rad)
+        o = np.asarray(origin_V, dtype=np.float64)
+        origin = np.asarray(position_est_W, dtype=np.float64)[:2] + np.array([c * o[0] - s * o[1], s * o[0] + c * o[1]])
+        d = sp[:2] - origin
         return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
 
     def update(self, t_s: float, position_est_W, yaw_est_rad: float,

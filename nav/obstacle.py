@@ -5,8 +5,12 @@ Every step of Algorithm 1 is a small function whose output can be inspected;
 :func:`decide` runs them in order and returns a :class:`Decision` that keeps
 every intermediate result (the debug record of one decision).
 
-Frame: all points are in the level frame H of the vehicle (``nav``): origin
-at the vehicle, z up along the world's z, x along the heading. The paper's
+Frame: all points are in the level frame H of the vehicle (``nav``): z up
+along the world's z, x along the heading, origin at a chosen point of the
+vehicle (:func:`level_frame`; the paper measures the centroid distance d
+"from the system": we suggest the scanner's position, ``T_V_L[:3, 3]``, which
+is also the viewpoint the normals are turned to). The candidate ``p_d`` is a
+horizontal displacement from that origin; the vehicle moves by it. The paper's
 "ground" test (``arccos(n_z / |n|) < epsilon``) and the projection of the
 mean normal onto the xy-plane need z vertical; :class:`LocalMap` produces
 clouds in H from scans in the left camera frame and (estimated) poses.
@@ -156,16 +160,21 @@ def _xy(p, name: str) -> np.ndarray:
 # ----------------------------------------------------------------------------- local map (Eq. 14)
 
 
-def level_frame(T_W_V) -> np.ndarray:
-    """``T_W_H``: the level frame of a body pose ``T_W_V`` (4, 4): same origin,
-    z along W's z, x along V's x projected onto the horizontal plane."""
+def level_frame(T_W_V, origin_V=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """``T_W_H``: the level frame of a body pose ``T_W_V`` (4, 4): origin at
+    the body point ``origin_V`` (3,) (default V's origin; the scanner's
+    position ``T_V_L[:3, 3]`` measures distances from the sensor), z along
+    W's z, x along V's x projected onto the horizontal plane."""
     T = check_transform(T_W_V, "T_W_V")
+    o = np.asarray(origin_V, dtype=np.float64)
+    if o.shape != (3,) or not np.all(np.isfinite(o)):
+        raise ObstacleError(f"origin_V: expected a finite (3,) point in V, got {origin_V!r}")
     x = T[:3, 0]
     yaw = math.atan2(x[1], x[0])
     c, s = math.cos(yaw), math.sin(yaw)
     out = np.eye(4)
     out[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-    out[:3, 3] = T[:3, 3]
+    out[:3, 3] = T[:3, :3] @ o + T[:3, 3]
     return out
 
 
@@ -201,10 +210,11 @@ class LocalMap:
         """All kept points in W, (N, 3)."""
         return np.concatenate(list(self._scans), axis=0) if self._scans else np.zeros((0, 3))
 
-    def cloud_in(self, T_W_V) -> np.ndarray:
-        """All kept points in the level frame H of body pose ``T_W_V`` (see :func:`level_frame`), (N, 3)."""
+    def cloud_in(self, T_W_V, origin_V=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """All kept points in the level frame H of body pose ``T_W_V`` with
+        its origin at ``origin_V`` (see :func:`level_frame`), (N, 3)."""
         P = self.points_world()
-        return transform_points(invert_transform(level_frame(T_W_V)), P) if len(P) else P
+        return transform_points(invert_transform(level_frame(T_W_V, origin_V)), P) if len(P) else P
 
 
 # ----------------------------------------------------------------------------- Algorithm 1, step by step

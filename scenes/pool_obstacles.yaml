@@ -38,7 +38,7 @@ navigation:
   water: fresh
   surface_z_m: 1.4
 sequence:
-  sine: {amplitude_deg: 10.0, frequency_hz: 20.0, frame_rate_hz: 100.0}
+  sine: {amplitude_deg: 10.0, frequency_hz: 10.3, frame_rate_hz: 100.0}
   frames: 100
 render:
   spp: 4

@@ -69,6 +69,8 @@ def test_guidance_takes_the_avoidance_candidate_in_the_world_frame():
     g = Guidance(TargetCruise([TargetArea((0.0, 3.0), 0.15)], z_m=0.4))
     p, yaw = np.array([0.0, 0.0, 0.4]), math.pi / 2  # facing the target (+y)
     np.testing.assert_allclose(g.target_in_level_frame(p, yaw), [3.0, 0.0], atol=1e-12)
+    # from the scanner, 0.25 m ahead and 0.07 m left of V's origin: 2.75 ahead, 0.07 to the right
+    np.testing.assert_allclose(g.target_in_level_frame(p, yaw, (0.25, 0.07, 0.0)), [2.75, -0.07], atol=1e-12)
     # a wall 0.41 ahead in H, target beyond it with a lateral offset: p_d in H is turned by the heading
     wall = np.array([[0.41, y, z] for y in np.arange(-0.495, 0.5, 0.01) for z in np.arange(-0.295, 0.3, 0.01)])
     dec = decide(wall, (3.0, 0.5))

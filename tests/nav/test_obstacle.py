@@ -269,3 +269,41 @@ def test_local_map_keeps_the_last_scans_in_the_level_frame():
     np.testing.assert_allclose(P_H, [[c * dx + s * dy, -s * dx + c * dy, dz]] * 2, atol=1e-12)
     T_W_H = level_frame(T_W_V)
     np.testing.assert_allclose(T_W_H[:3, 2], [0, 0, 1], atol=1e-15)
+
+
+def test_level_frame_origin_at_the_scanner():
+    T_W_V = transform_from(rotation_about_axis([0, 0, 1], math.pi / 2), [1.0, 2.0, 0.5])
+    T_W_H = level_frame(T_W_V, origin_V=(0.25, 0.07, 0.0))
+    np.testing.assert_allclose(T_W_H[:3, 3], [1.0 - 0.07, 2.25, 0.5], atol=1e-12)
+    lm = LocalMap()
+    lm.add(np.array([[0.0, 0.0, 0.4]]), T_W_V @ transform_from(np.eye(3), [0.25, 0.07, 0.0]))  # 0.4 ahead along z_L
+    # the point is 0.4 m from the origin of H (no turn between the two frames' z here: z_L = z_V)
+    np.testing.assert_allclose(lm.cloud_in(T_W_V, (0.25, 0.07, 0.0)), [[0.0, 0.0, 0.4]], atol=1e-12)
+    with pytest.raises(ObstacleError, match="origin_V"):
+        level_frame(T_W_V, origin_V=(0.0, 0.0))
+
+
+def test_fast_scans_of_a_box_in_the_pool_give_its_face_normal():
+    """40 fast geometric scans (the sensing of the closed loop) of the first box of pool_obstacles,
+    the vehicle held still 0.4 m before its face: an obstacle, n_bar = the face's normal (turned 10 deg)."""
+    from bsl.sequence import scan_sequence
+    from nav.vehicle import DEFAULT_T_V_L, Vehicle
+    from scenes.loader import load_scene
+
+    scene = load_scene(ROOT / "scenes" / "pool_obstacles.yaml")
+    veh = Vehicle(params=None, position_W=(-1.85, -0.3, 0.4), yaw_rad=0.0)
+    veh.command_thrusts([0, 0, 0, 0, 0.34, 0.34, 0.34, 0.34])  # hover: thrust up = the net weight, 1.37 N
+    veh.advance(1.0)
+    tr = veh.trajectory()
+    seq = scan_sequence(scene, trajectory=tr, t_start_s=0.0, t_end_s=0.975, progress=False, line_step=3)
+    lm = LocalMap(40)
+    for T, s in zip(seq.T_W_L, seq.scans):
+        lm.add(s.points_L, T)
+    assert len(lm) == 40
+    rec = decide(lm.cloud_in(tr.vehicle_pose(0.975), DEFAULT_T_V_L[:3, 3]), (4.0, 0.8))
+    assert rec.status == "avoid"
+    a = math.radians(10.0)
+    np.testing.assert_allclose(rec.direction_n_bar, [-math.cos(a), -math.sin(a)], atol=1e-4)
+    # the face is 0.4 m ahead of the scanner (the box's centre at x = -1, half side 0.2, turned 10 deg)
+    assert 0.38 < rec.distance_m < 0.45
+    assert desired_space_contains(rec.candidates, rec.direction_n_bar, rec.distance_m, rec.params.theta_rad).all()
