@@ -150,10 +150,12 @@ class FastScanner:
         b2 = (d00 * d21 - d01 * d20) / den
         return (b1 >= -_INSIDE_TOL) & (b2 >= -_INSIDE_TOL) & (b1 + b2 <= 1.0 + _INSIDE_TOL)
 
-    def _solve(self, cam, R_C_W, t_C_W, o_W, R_W_S, f, phi_a, phi_b, line, ends=None):
+    def _solve(self, cam, R_C_W, t_C_W, o_W, R_W_S, f, phi_a, phi_b, line, ends, known):
         """Fan angle in [phi_a, phi_b] whose ray meets the plane of face ``f``
-        at a point imaged on ``line``; ``ends`` = (Pa, fa, Pb, fb) when the
-        bracket's ends are already known on that plane. Returns (phi, P_W, ok)."""
+        at a point imaged on ``line``. ``ends`` = (Pa, fa, Pb, fb): points on
+        that plane at ``phi_a``, ``phi_b`` and their line offsets, px, valid
+        where ``known`` = (known_a, known_b) (computed here elsewhere; the
+        arrays are filled in). Returns (phi, P_W, ok)."""
         n, a = self._n[f], self._a[f]
         off = np.einsum("ij,ij->i", n, a - o_W)
 
@@ -166,11 +168,13 @@ class FastScanner:
                 s = cam.project(P @ R_C_W.T + t_C_W)[:, self._ax]
             return P, np.where(t > 0, s - line[i], np.nan)
 
-        if ends is None:
-            Pa, fa = point(phi_a)
-            Pb, fb = point(phi_b)
-        else:
-            Pa, fa, Pb, fb = (x.copy() for x in ends)
+        Pa, fa, Pb, fb = ends
+        ua, ub = np.flatnonzero(~known[0]), np.flatnonzero(~known[1])
+        if ua.size + ub.size:  # the unknown ends, in one projection
+            idx = np.concatenate([ua, ub])
+            P2, f2 = point(np.concatenate([phi_a[ua], phi_b[ub]]), idx)
+            Pa[ua], fa[ua] = P2[:ua.size], f2[:ua.size]
+            Pb[ub], fb[ub] = P2[ua.size:], f2[ua.size:]
         a_, b_ = phi_a.copy(), phi_b.copy()
         with np.errstate(invalid="ignore"):
             live = np.isfinite(fa) & np.isfinite(fb) & (fa * fb <= 0)
@@ -226,45 +230,34 @@ class FastScanner:
         o = np.broadcast_to(o_W, (m, 3))
         sol_phi, sol_P, sol_f = np.full(m, np.nan), np.full((m, 3), np.nan), np.full(m, -1)
         todo = np.arange(m)
+        nan1, nan3 = np.full(m, np.nan), np.full((m, 3), np.nan)
+        ka, kb = kk, kk + 1
+        tried = np.full(m, -1)
         for attempt in range(3):
             if todo.size == 0:
                 break
-            if attempt < 2:
-                f = face[kk[todo] + attempt]
-                if attempt == 1:  # only where the second sample lies on another face
-                    keep = f != face[kk[todo]]
-                    todo, f = todo[keep], f[keep]
-            else:  # a third face between the samples: the one hit at the interpolated angle
-                p = 0.5 * (phi_a[todo] + phi_b[todo])
-                d = np.stack([np.zeros_like(p), np.sin(p), np.cos(p)], axis=1) @ R_W_S.T
-                f = self._cast_faces(o[todo].copy(), d)
-                keep = f >= 0
+            if attempt == 0:  # the first sample's face
+                f = face[ka[todo]]
+            else:  # the second sample's face, else the face hit at the interpolated angle
+                f = face[kb[todo]]
+                other = (f == face[ka[todo]]) | (f == tried[todo])
+                if other.any():
+                    p = 0.5 * (phi_a[todo[other]] + phi_b[todo[other]])
+                    d = np.stack([np.zeros_like(p), np.sin(p), np.cos(p)], axis=1) @ R_W_S.T
+                    f[other] = self._cast_faces(o[todo[other]].copy(), d)
+                keep = (f >= 0) & (f != face[ka[todo]]) & (f != tried[todo])
                 todo, f = todo[keep], f[keep]
-            if todo.size == 0:
-                break
-            ends = None
-            if attempt == 0:  # both samples on face f: the ends are the cast samples themselves
-                same = face[kk[todo] + 1] == f
-                if same.all():
-                    j = kk[todo]
-                    ends = (P_W[j], s[j] - line[todo], P_W[j + 1], s[j + 1] - line[todo])
-                else:
-                    ph = np.full(todo.size, np.nan)
-                    P = np.full((todo.size, 3), np.nan)
-                    ok = np.zeros(todo.size, bool)
-                    for sub, e in ((same, True), (~same, False)):
-                        t_sub, j = todo[sub], kk[todo[sub]]
-                        if t_sub.size == 0:
-                            continue
-                        en = (P_W[j], s[j] - line[t_sub], P_W[j + 1], s[j + 1] - line[t_sub]) if e else None
-                        ph[sub], P[sub], ok[sub] = self._solve(cam, R_C_W, t_C_W, o[t_sub], R_W_S, f[sub],
-                                                               phi_a[t_sub], phi_b[t_sub], line[t_sub], en)
-                    done = todo[ok]
-                    sol_phi[done], sol_P[done], sol_f[done] = ph[ok], P[ok], f[ok]
-                    todo = todo[~ok]
-                    continue
+                if todo.size == 0:
+                    break
+            tried[todo] = f
+            # an end whose cast sample lies on face f is that sample itself; the others are computed
+            on_a, on_b = face[ka[todo]] == f, face[kb[todo]] == f
+            Pa = np.where(on_a[:, None], P_W[ka[todo]], nan3[todo])
+            Pb = np.where(on_b[:, None], P_W[kb[todo]], nan3[todo])
+            fa = np.where(on_a, s[ka[todo]] - line[todo], nan1[todo])
+            fb = np.where(on_b, s[kb[todo]] - line[todo], nan1[todo])
             ph, P, ok = self._solve(cam, R_C_W, t_C_W, o[todo], R_W_S, f, phi_a[todo], phi_b[todo], line[todo],
-                                    ends)
+                                    (Pa, fa, Pb, fb), (on_a, on_b))
             done = todo[ok]
             sol_phi[done], sol_P[done], sol_f[done] = ph[ok], P[ok], f[ok]
             todo = todo[~ok]
