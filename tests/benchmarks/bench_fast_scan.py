@@ -32,7 +32,24 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from tests.benchmarks.timing import best_time  # noqa: E402
+
+
+def best_cpu(fn, repeats: int) -> float:
+    """Best CPU time of this process over ``repeats`` calls of ``fn`` (s): on a
+    machine shared with other jobs wall time measures the others as well."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def _children_cpu() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def _scene(duration_s: float, scale: float):
@@ -60,7 +77,7 @@ def run(duration_s: float = 100.0, n_split: int = 40, workers: int = 2) -> dict:
     p128 = ReconstructionParams(depth_range_m=(0.3, 5.0))
     p48 = ReconstructionParams(depth_range_m=(0.3, 5.0), samples=48)
     out = {}
-    print(f"{'image':>10} {'lines':>5} {'pts/scan':>8} {'fast scan':>10} {'match 128':>10} {'match 48':>9}  (ms per scan, one core)")
+    print(f"{'image':>10} {'lines':>5} {'pts/scan':>8} {'fast scan':>10} {'match 128':>10} {'match 48':>9}  (CPU ms per scan, one core)")
     for scale, step in ((0.25, 1), (0.5, 1), (1.0, 1), (1.0, 3)):
         s = _scene(10.0, scale)
         rig = render_rig(s)
@@ -69,11 +86,11 @@ def run(duration_s: float = 100.0, n_split: int = 40, workers: int = 2) -> dict:
         T, _ = frame_poses(s, t)
         a = galvo_angles_rad(s.sequence, t)
         res = []
-        t_fast = best_time(lambda: res.__setitem__(slice(None), [scanner.scan(T[k], a[k]) for k in range(len(t))]), 3)
+        t_fast = best_cpu(lambda: res.__setitem__(slice(None), [scanner.scan(T[k], a[k]) for k in range(len(t))]), 3)
         obs = [(r.left.uv[r.left.line % step == 0], r.right.uv) for r in res]
         scans = []
-        t128 = best_time(lambda: scans.__setitem__(slice(None), [scan_from_centrelines(rig, l, r, p128) for l, r in obs]), 3)
-        t48 = best_time(lambda: [scan_from_centrelines(rig, l, r, p48) for l, r in obs], 3)
+        t128 = best_cpu(lambda: scans.__setitem__(slice(None), [scan_from_centrelines(rig, l, r, p128) for l, r in obs]), 3)
+        t48 = best_cpu(lambda: [scan_from_centrelines(rig, l, r, p48) for l, r in obs], 3)
         n_pts = np.mean([len(x) for x in scans])
         key = f"{rig.left.width}x{rig.left.height}/{step}"
         out[key] = {"fast_ms": 1e3 * t_fast / n_split, "match128_ms": 1e3 * t128 / n_split,
@@ -83,15 +100,18 @@ def run(duration_s: float = 100.0, n_split: int = 40, workers: int = 2) -> dict:
 
     for dur, w, params, label in ((duration_s, workers, p48, "48 samples"), (duration_s / 4, workers, p128, "128 samples")):
         s = _scene(dur, 0.25)
-        t0 = time.perf_counter()
+        t0, c0, k0 = time.perf_counter(), time.process_time(), _children_cpu()
         seq = scan_sequence(s, t_start_s=0.0, t_end_s=dur, progress=False, params=params, workers=w,
                             noise_px=0.05, seed=0)
         wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0 + _children_cpu() - k0
         n = len(seq)
         pts = sum(len(x) for x in seq.scans)
-        out[f"sequence_{label}"] = {"scans": n, "wall_s": wall, "scans_per_s": n / wall, "points": pts}
-        print(f"sequence 320x256, {dur:g} s of motion, {n} scans, {label}, {w} workers: {wall:.1f} s wall, "
-              f"{n / wall:.0f} scans/s ({n / wall / 40:.1f}x real time), {pts / n:.0f} points/scan")
+        out[f"sequence_{label}"] = {"scans": n, "wall_s": wall, "cpu_s": cpu, "scans_per_s": n / wall,
+                                    "scans_per_cpu_s": n / cpu, "points": pts}
+        print(f"sequence 320x256, {dur:g} s of motion, {n} scans, {label}, {w} workers: {wall:.1f} s wall "
+              f"({n / wall:.0f} scans/s here), {cpu:.1f} CPU s ({n / cpu:.0f} scans per CPU second: "
+              f"{w * n / cpu:.0f} scans/s on {w} free cores), {pts / n:.0f} points/scan")
     return out
 
 
