@@ -115,9 +115,15 @@ _WORK: dict = {}
 
 
 def _fast_chunk(idx: np.ndarray) -> list:
+    from renderer.groundtruth import HousingError, check_housings
+
     w = _WORK
     out = []
     for k in idx:
+        try:
+            check_housings(w["rig"], w["T"][k], w["scanner"].caster)
+        except HousingError as e:
+            raise HousingError(f"{e} at t = {w['times'][k]:.4f} s of the motion") from None
         fs = w["scanner"].scan(w["T"][k], w["angles"][k], w["noise_px"], np.random.default_rng([w["seed"], int(k)]))
         uv_l = fs.left.uv[fs.left.line % w["line_step"] == 0]
         out.append(scan_from_centrelines(w["rig"], uv_l, fs.right.uv, w["params"], frame=int(k),

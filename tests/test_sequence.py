@@ -101,6 +101,12 @@ def test_bad_settings():
         scan_sequence(s, t_start_s=2.0, t_end_s=1.0, progress=False)
     with pytest.raises(MotionSetupError, match="motion is defined on"):
         scan_sequence(s, t_start_s=0.0, t_end_s=100.0, progress=False)
+    from renderer.groundtruth import HousingError
+
+    close = s.model_dump(mode="json")
+    close["motion"] = {"straight": {"displacement_m": [0.0, 0.0, 3.4], "duration_s": 8.0}}  # into the panel
+    with pytest.raises(HousingError, match="at t = "):
+        scan_sequence(scene_from_dict(close), params=PARAMS, progress=False)
     board = load_scene(ROOT / "scenes" / "calib_air.yaml")
     with pytest.raises(SequenceError, match="board"):
         scan_sequence(board, progress=False)
