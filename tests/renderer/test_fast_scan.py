@@ -241,3 +241,25 @@ def test_fast_scan_agrees_with_a_rendered_frame():
     # 0.05 px of disparity at 0.8 m: z^2 / (f b) * 0.05 = 0.64 / (312 * 0.137) * 0.05 = 0.75 mm
     assert np.median(d) < 1.5e-3 and np.percentile(d, 90) < 4e-3, (np.median(d), np.percentile(d, 90))
     assert _surface_distance(prep.caster, transform_points(T_W_L, fast.points_L)).max() < 1e-6
+
+
+def test_horizontal_sheet_is_scanned_by_columns(tilted_plane):
+    """A laser turned 90 deg about its axis: the stripe runs along the rows, one point per column."""
+    from recon.reconstruct import stripe_axis
+
+    s, _, caster = tilted_plane
+    raw = s.model_dump(mode="json")
+    raw["rig"]["laser"]["pose"] = {"position_m": [0.0687, 0.05, 0.05], "rotation_deg": [0.0, 0.0, 90.0]}
+    s2 = scene_from_dict(raw)
+    rig = render_rig(s2)
+    assert stripe_axis(rig) == "columns"
+    fs = fast_scan(rig, np.eye(4), np.deg2rad(2.0), caster, axis="columns", sigma_px=0.1, seed=1)
+    for obs in (fs.left, fs.right):
+        assert len(obs) > 300 and np.array_equal(obs.uv_true[:, 0], obs.line)
+        assert np.array_equal(obs.uv[:, 0], obs.uv_true[:, 0])  # the noise is along the column
+        assert 0.07 < np.std(obs.uv[:, 1] - obs.uv_true[:, 1]) < 0.13
+        assert _surface_distance(caster, obs.points_W).max() < 1e-12
+        cam = rig.camera("left" if obs is fs.left else "right")
+        T_C_W = invert_transform(rig.T_L_C("left" if obs is fs.left else "right"))
+        np.testing.assert_allclose(cam.project(transform_points(T_C_W, obs.points_W)), obs.uv_true, atol=1e-6)
+    # (triangulating it is another matter: the epipolar curves run along such a stripe)
