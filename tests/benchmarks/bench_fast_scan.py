@@ -89,8 +89,8 @@ def run(duration_s: float = 100.0, n_split: int = 40, workers: int = 2) -> dict:
         t_fast = best_cpu(lambda: res.__setitem__(slice(None), [scanner.scan(T[k], a[k]) for k in range(len(t))]), 3)
         obs = [(r.left.uv[r.left.line % step == 0], r.right.uv) for r in res]
         scans = []
-        t128 = best_cpu(lambda: scans.__setitem__(slice(None), [scan_from_centrelines(rig, l, r, p128) for l, r in obs]), 3)
-        t48 = best_cpu(lambda: [scan_from_centrelines(rig, l, r, p48) for l, r in obs], 3)
+        t128 = best_cpu(lambda: scans.__setitem__(slice(None), [scan_from_centrelines(rig, ul, r, p128) for ul, r in obs]), 3)
+        t48 = best_cpu(lambda: [scan_from_centrelines(rig, ul, r, p48) for ul, r in obs], 3)
         n_pts = np.mean([len(x) for x in scans])
         key = f"{rig.left.width}x{rig.left.height}/{step}"
         out[key] = {"fast_ms": 1e3 * t_fast / n_split, "match128_ms": 1e3 * t128 / n_split,

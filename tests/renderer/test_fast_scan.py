@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from recon.reconstruct import ReconstructionParams, reconstruct_frame, scan_from_centrelines
+from recon.reconstruct import reconstruct_frame, scan_from_centrelines
 from recon.se3 import invert_transform, transform_points
 from renderer.fast_scan import FastScanError, FastScanner, fast_scan
 from renderer.groundtruth import SceneRaycaster, true_stripe
