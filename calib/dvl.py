@@ -73,6 +73,7 @@ __all__ = [
     "DvlCalibration",
     "ExtrinsicEvaluation",
     "LocalMap",
+    "MAX_MEDIAN_ANGLE_MISMATCH_RAD",
     "MIN_PAIRS",
     "MIN_SECOND_AXIS_ROTATION_RAD",
     "RelativeMotions",
@@ -90,6 +91,9 @@ MIN_PAIRS = 3
 
 MIN_SECOND_AXIS_ROTATION_RAD = math.radians(1.0)
 """Smallest accepted second singular value of the stacked BSL rotation vectors, RMS per pair (rad)."""
+
+MAX_MEDIAN_ANGLE_MISMATCH_RAD = math.radians(2.0)
+"""Largest accepted median difference of the rotation angles of matched BSL and DVL motions, rad."""
 
 DEFAULT_BSL_SIGMA_ROTATION_RAD = math.radians(0.01)
 """Default 1-sigma of a GICP relative rotation (per axis), rad, when no covariance is given."""
@@ -342,14 +346,18 @@ def local_maps(scans, T_W_L_est, windows) -> list[LocalMap]:
 
 
 def bsl_motions_from_maps(maps: Sequence[LocalMap], params: GicpParams = GicpParams(), *,
-                          point_sigma_m: float = 1e-3, init_T_L0_L1=None,
+                          pairs=None, point_sigma_m: float = 1e-3, init_T_L0_L1=None,
                           on_failure: str = "raise") -> tuple[RelativeMotions, list[tuple[int, str]]]:
-    """GICP between consecutive local maps: ``A_i = T_{L(t_{i-1})}_{L(t_i)}``.
+    """GICP between local maps: ``A = T_{L(t_i)}_{L(t_j)}`` for each pair ``(i, j)``.
 
     Parameters
     ----------
     maps : sequence of LocalMap (time order).
     params : GicpParams.
+    pairs : (m, 2) int, optional
+        Map index pairs ``(i, j)``, ``i < j``; default: consecutive maps
+        ``(k - 1, k)``. Pairs two or three maps apart add rotation (excitation)
+        without more scans, as long as the maps still overlap.
     point_sigma_m : noise of the downsampled map points along the surface normals, m;
         scales the GICP Hessian into the covariance stored with each motion
         (:meth:`recon.registration.GicpResult.covariance`).
@@ -362,54 +370,59 @@ def bsl_motions_from_maps(maps: Sequence[LocalMap], params: GicpParams = GicpPar
     Returns
     -------
     (RelativeMotions, skipped)
-        ``skipped`` lists ``(pair index, reason)``.
+        ``skipped`` lists ``(index into pairs, reason)``.
     """
     if on_failure not in ("raise", "skip"):
         raise CalibrationError(f"on_failure: expected 'raise' or 'skip', got {on_failure!r}")
     maps = list(maps)
     if len(maps) < 2:
         raise CalibrationError(f"maps: need at least 2 local maps, got {len(maps)}")
-    m = len(maps) - 1
+    if pairs is None:
+        pairs = np.c_[np.arange(len(maps) - 1), np.arange(1, len(maps))]
+    pairs = np.asarray(pairs)
+    if pairs.ndim != 2 or pairs.shape[1] != 2 or not np.issubdtype(pairs.dtype, np.integer) \
+            or np.any(pairs < 0) or np.any(pairs >= len(maps)) or np.any(pairs[:, 1] <= pairs[:, 0]):
+        raise CalibrationError(f"pairs: expected (m, 2) map indices (i, j) with 0 <= i < j < {len(maps)}")
+    m = len(pairs)
     if init_T_L0_L1 is None:
-        init = np.array([invert_transform(maps[i].T_W_L_est) @ maps[i + 1].T_W_L_est for i in range(m)])
+        init = np.array([invert_transform(maps[i].T_W_L_est) @ maps[j].T_W_L_est for i, j in pairs])
     else:
         init = _transforms("init_T_L0_L1", init_T_L0_L1, m)
-    prepared = []
-    for k, mp in enumerate(maps):
+    prepared = {}
+    for k in np.unique(pairs):
+        mp = maps[k]
         try:
             fine = prepare_cloud(mp.points_L, params.downsampling_resolution_m, params.num_neighbors,
                                  params.num_threads, f"maps[{k}]")
             coarse = None if params.coarse_resolution_m is None else prepare_cloud(
                 mp.points_L, params.coarse_resolution_m, params.num_neighbors, params.num_threads, f"maps[{k}]")
+            prepared[k] = (fine, coarse, None)
         except RegistrationError as e:
-            fine = coarse = None
-            prepared.append((None, None, str(e)))
-            continue
-        prepared.append((fine, coarse, None))
+            prepared[k] = (None, None, str(e))
     keep, T, C, skipped = [], [], [], []
-    for i in range(m):
-        (ft, ct, et), (fs, cs, es) = prepared[i], prepared[i + 1]
+    for p, (i, j) in enumerate(pairs):
+        (ft, ct, et), (fs, cs, es) = prepared[i], prepared[j]
         reason = et or es
         if reason is None:
             try:
-                r = register_prepared(ft, fs, init[i], params, coarse=None if ct is None else (ct, cs),
-                                      name=f"pair {i} (maps {i}->{i + 1})")
+                r = register_prepared(ft, fs, init[p], params, coarse=None if ct is None else (ct, cs),
+                                      name=f"pair {p} (maps {i}->{j})")
             except RegistrationError as e:
                 reason = str(e)
         if reason is not None:
             if on_failure == "raise":
-                raise CalibrationError(f"GICP failed on pair {i} (maps at {maps[i].t_s:.3f} s and "
-                                       f"{maps[i + 1].t_s:.3f} s): {reason}")
-            skipped.append((i, reason))
+                raise CalibrationError(f"GICP failed on pair {p} (maps at {maps[i].t_s:.3f} s and "
+                                       f"{maps[j].t_s:.3f} s): {reason}")
+            skipped.append((p, reason))
             continue
-        keep.append(i)
+        keep.append(p)
         T.append(r.T_target_source)
         C.append(r.covariance(point_sigma_m))
     if not keep:
         raise CalibrationError(f"GICP failed on every pair; first: {skipped[0][1]}")
     t = np.array([mp.t_s for mp in maps])
-    idx = np.array(keep)
-    return RelativeMotions(t[idx], t[idx + 1], np.array(T), np.array(C)), skipped
+    sel = pairs[np.array(keep)]
+    return RelativeMotions(t[sel[:, 0]], t[sel[:, 1]], np.array(T), np.array(C)), skipped
 
 
 # ----------------------------------------------------------------------------- closed form
@@ -733,6 +746,14 @@ def calibrate_camera_dvl(
         td0 = float(grid[int(np.argmin(costs))])
     else:
         td0 = float(time_offset_s)
+    angle_gap = np.abs(np.linalg.norm(_log_so3(A[:, :3, :3]), axis=1)
+                       - np.linalg.norm(_log_so3(motions_B(td0)[:, :3, :3]), axis=1))
+    if np.median(angle_gap) > MAX_MEDIAN_ANGLE_MISMATCH_RAD:
+        raise CalibrationError(
+            f"BSL and DVL motions disagree: their rotation angles (equal for matched motions, Eq. 1) differ by "
+            f"{math.degrees(float(np.median(angle_gap))):.2f} deg in the median pair (> "
+            f"{math.degrees(MAX_MEDIAN_ANGLE_MISMATCH_RAD):g} deg): check the pairing, the clocks "
+            f"(time offset) and DVL drop-outs")
     _, X_cf, k0 = closed_form(td0)
     if T_L_D_init is not None:
         try:

@@ -102,9 +102,11 @@ class GicpParams:
     coarse_correspondence_distance_m : correspondence distance of the coarse stage, m.
     min_points : fewest downsampled points accepted in either cloud.
     min_fitness : smallest accepted fraction of source points with a correspondence.
-    min_observability : smallest accepted :func:`observability` of the final Hessian
-        (measured on exact laser sweeps: one plane 1e-4, two planes 9e-4, a tank's
-        corner or three tank planes 3e-3 to 1.5e-2).
+    min_observability : smallest accepted :func:`observability` of the final Hessian.
+        Measured: exact wide laser sweeps (sheet +-30 deg) of one plane 1.0e-3
+        (small_gicp's in-plane covariance ratio), two planes 1.4e-3, a tank with
+        boxes 0.1-0.2; narrow local maps of a box field (sheet +-14 deg, 24 stripes)
+        1e-3 to 1e-2.
     num_threads : threads small_gicp may use.
     """
 
@@ -197,12 +199,14 @@ def prepare_cloud(points, resolution_m: float, num_neighbors: int = 20, num_thre
 def observability(hessian, points_source) -> float:
     """How well a GICP Hessian constrains all six degrees of freedom, in [0, 1].
 
-    The rotation rows/columns are scaled by the RMS distance ``L`` of the source
-    points from the source origin (rotation ``theta`` moves points by about
-    ``L theta``), so both blocks are in the same units; the value is the ratio
-    of the smallest to the largest eigenvalue of the scaled matrix. About
-    0.003-0.01 for three or more well-spread non-parallel planes, ~1e-4 when
-    a direction slides (one plane, two planes, a cylinder along its axis).
+    The Hessian is moved to a frame at the centroid ``c`` of the source points
+    (``H_c = Ad^T H Ad`` with ``Ad`` the adjoint of the translation by ``c``)
+    and its rotation rows/columns are scaled by the RMS distance ``L`` of the
+    points from ``c`` (a rotation ``theta`` about ``c`` moves them by about
+    ``L theta``), so both blocks are in the same units and the value does not
+    depend on how far the cloud is from the sensor. The value is the ratio of
+    the smallest to the largest eigenvalue of that matrix; see
+    :class:`GicpParams` for measured values.
 
     Parameters
     ----------
@@ -211,11 +215,17 @@ def observability(hessian, points_source) -> float:
     """
     H = np.asarray(hessian, dtype=np.float64)
     P = np.asarray(points_source, dtype=np.float64)
-    L = float(np.sqrt(np.mean(np.sum(P**2, axis=1)))) if len(P) else 0.0
-    if H.shape != (6, 6) or not np.all(np.isfinite(H)) or L <= 0:
+    if H.shape != (6, 6) or not np.all(np.isfinite(H)) or len(P) < 2:
         return 0.0
+    c = P.mean(axis=0)
+    L = float(np.sqrt(np.mean(np.sum((P - c) ** 2, axis=1))))
+    if L <= 0:
+        return 0.0
+    Ad = np.eye(6)
+    Ad[3:, :3] = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
+    Hc = Ad.T @ (0.5 * (H + H.T)) @ Ad
     s = np.array([1 / L] * 3 + [1.0] * 3)
-    w = np.linalg.eigvalsh(0.5 * (H + H.T) * s[:, None] * s[None, :])
+    w = np.linalg.eigvalsh(Hc * s[:, None] * s[None, :])
     return float(max(w[0], 0.0) / w[-1]) if w[-1] > 0 else 0.0
 
 

@@ -239,6 +239,18 @@ def test_rotation_about_one_axis_is_degenerate():
         calibrate_camera_dvl(bsl, bsl.T_L0_L1)
 
 
+def test_mismatched_motions_are_refused():
+    """DVL motions that do not match the BSL ones (a DR stuck by drop-outs, a wrong pairing)."""
+    traj = motion()
+    bsl = bsl_pairs(traj, T_MAPS)
+    stuck = np.broadcast_to(np.eye(4), (len(bsl), 4, 4)).copy()
+    with pytest.raises(CalibrationError, match="disagree"):
+        calibrate_camera_dvl(bsl, stuck)
+    B = np.array([invert_transform(T_L_D_TRUE) @ A @ T_L_D_TRUE for A in bsl.T_L0_L1])
+    with pytest.raises(CalibrationError, match="disagree"):
+        calibrate_camera_dvl(bsl, B[::-1].copy())
+
+
 def test_input_errors():
     traj = motion()
     bsl = bsl_pairs(traj, T_MAPS)
