@@ -264,3 +264,98 @@ def test_input_errors():
         calibrate_camera_dvl(bsl, dead_reckoning(traj, t_end=10.0))
     with pytest.raises(CalibrationError, match="later than"):
         RelativeMotions(np.array([1.0]), np.array([1.0]), np.eye(4)[None])
+
+
+# ------------------------------------------------------------------ end to end: fast scans + DVL dead reckoning
+
+
+def _calibration_field_scene():
+    """A 2.4 x 2.8 x 1.4 m tank (W z-up, floor at z = 0) with nine tilted boxes on the floor:
+    structure in every local map (the paper calibrates 'in some structured scenes')."""
+    from scenes.loader import PACKAGE_DIR, scene_from_dict
+
+    rng = np.random.default_rng(5)
+    targets = [{"type": "tank", "size_m": [2.4, 1.4, 2.8],
+                "pose": {"position_m": [0.0, 0.0, 0.7], "rotation_deg": [-90, 0, 0]}}]  # open side up (+z)
+    for i in range(3):
+        for j in range(3):
+            s = rng.uniform(0.06, 0.12, 3)
+            targets.append({"type": "box", "size_m": s.tolist(), "pose": {
+                "position_m": [-0.17 + 0.17 * i + rng.uniform(-0.03, 0.03), 0.13 + 0.17 * j + rng.uniform(-0.03, 0.03),
+                               s[2] / 2],
+                "rotation_deg": [rng.uniform(-25, 25), rng.uniform(-25, 25), rng.uniform(0, 90)]}})
+    return scene_from_dict({"name": "calibration field", "rig": "rov_scanner", "water": None, "targets": targets,
+                            "sequence": {"galvo_angles_deg": [0.0]}}, "calibration_field", base_dir=PACKAGE_DIR)
+
+
+def _orbit(duration_s, seed):
+    """Seeded smooth motion about a pivot on the box field (up to 25 deg about each axis at
+    0.1-0.3 Hz, plus +-0.1 m of free translation): the camera keeps looking at the
+    structure, so maps seconds apart still overlap. A C2 spline through 20 Hz samples."""
+    from recon.motion import poses_trajectory
+
+    z = np.array([0.0, np.cos(np.pi / 4), -np.sin(np.pi / 4)])  # looking along +y, 45 deg down
+    x = np.array([1.0, 0.0, 0.0])
+    T_W_base = transform_from(np.column_stack([x, np.cross(z, x), z]), [0.0, -0.35, 0.65])
+    T_W_P = transform_from(np.eye(3), [0.0, 0.3, 0.05])
+    osc = exciting_trajectory(duration_s, seed, rotation_amplitude_deg=25.0, rotation_freq_hz=(0.1, 0.3),
+                              translation_amplitude_m=0.1, translation_freq_hz=(0.05, 0.15), T_W_base=np.eye(4))
+    ts = np.arange(0.0, duration_s, 0.05)
+    return poses_trajectory(ts, T_W_P[None] @ osc.pose(ts) @ (invert_transform(T_W_P) @ T_W_base)[None])
+
+
+@pytest.mark.slow
+def test_end_to_end_fast_scans_and_dead_reckoning():
+    """Fast scans (160x128 cameras, 0.02 px centreline noise) over 0.6 s galvo sweeps every
+    1.2 s; local maps accumulated with the true in-window motion (standing in for the IMU's
+    short-term mapping); GICP between maps 1 and 2 apart, initialised from the DR through a
+    'physical measurement'; the renderer's DVL dead reckoning with its default noise (this
+    seed draws a 1 % scale error). T_L_D within <= 5 mm and <= 0.2 deg."""
+    from recon.reconstruct import scan_from_centrelines, stripe_axis
+    from recon.rig import rig_from_spec
+    from renderer.dvl import DvlNoise, synthesize_dvl_dead_reckoning
+    from renderer.fast_scan import FastScanner
+    from renderer.groundtruth import SceneRaycaster
+    from scenes.geometry import scene_meshes
+    from calib.dvl import bsl_motions_from_maps
+
+    scene = _calibration_field_scene()
+    X = scene.rig.T_L_D.as_matrix()
+    rig = rig_from_spec(scene.rig, 0.125)
+    caster = SceneRaycaster(scene_meshes(scene))
+    n_maps, win, period = 12, 0.6, 1.2
+    traj = _orbit(n_maps * period + 1.0, seed=2)
+    scanner = FastScanner(rig, caster, stripe_axis(rig), n_rays=160)
+    starts = 0.25 + period * np.arange(n_maps)
+    n_per = int(round(win * 40.0))  # 40 Hz scans
+    times = (starts[:, None] + np.arange(n_per)[None] / 40.0).ravel()
+    phase = (times - np.repeat(starts, n_per)) / win
+    angles = np.deg2rad(7.0) * -np.cos(np.pi * phase)  # one sweep of the sheet over +-14 deg per window
+    scans = []
+    for k, (t, a) in enumerate(zip(times, angles)):
+        fs = scanner.scan(traj.pose(t), a, 0.02, k)
+        scans.append(scan_from_centrelines(rig, fs.left.uv, fs.right.uv, frame=k, timestamp_s=float(t)))
+    maps = local_maps(scans, traj, np.c_[starts, starts + win])
+    dr = synthesize_dvl_dead_reckoning(traj, X, np.arange(0.0, traj.t_end_s, 1 / 12), caster, DvlNoise(), 3)
+
+    physical = perturbed_extrinsic(X, 0.01, 2.0, seed=0)
+    pairs = np.array([(i, i + d) for d in (1, 2) for i in range(n_maps - d)])
+    t_maps = np.array([mp.t_s for mp in maps])
+    B = dvl_relative_motions(dr, t_maps[pairs[:, 0]], t_maps[pairs[:, 1]])
+    init = physical[None] @ B @ invert_transform(physical)[None]
+    bsl, skipped = bsl_motions_from_maps(maps, pairs=pairs, init_T_L0_L1=init, on_failure="skip")
+    assert len(bsl) >= 15, skipped
+    A_true = np.array([invert_transform(traj.pose(a)) @ traj.pose(b) for a, b in zip(bsl.t0_s, bsl.t1_s)])
+    gicp_err = np.array([pose_error(a, t)[0] for a, t in zip(bsl.T_L0_L1, A_true)])
+    assert np.median(gicp_err) < 2e-3
+
+    res = calibrate_camera_dvl(bsl, dr, estimate_scale=True)
+    dt, dr_deg = pose_error(res.T_L_D, X)
+    assert dt <= 5e-3 and dr_deg <= 0.2, (dt, dr_deg, res.summary())
+    # the DVL scale error the renderer drew (rng 3) is found
+    s_true = DvlNoise().scale_factor_sigma * np.random.default_rng(3).standard_normal()
+    assert abs(res.scale_error - s_true) < 0.5 * abs(s_true)
+    # Fig. 8: the calibrated extrinsic maps the DR motions onto the GICP ones better
+    ev_cal = evaluate_extrinsic(res.T_L_D, bsl, dr, scale_error=res.scale_error)
+    ev_phys = evaluate_extrinsic(physical, bsl, dr)
+    assert ev_cal.mean_position_error_m < 0.5 * ev_phys.mean_position_error_m
