@@ -176,31 +176,90 @@ class Guidance:
     """Cruise plus avoidance: the set point the position loop follows.
 
     ``update`` takes the time, the estimated pose and, when one was taken, a
-    new :class:`nav.obstacle.Decision` (made at that same estimated pose).
-    An ``"avoid"`` decision fixes the set point at the estimated position
-    moved by ``p_d`` (a displacement in H, turned into W by the estimated
-    heading) until a later decision that is not ``"avoid"``. The heading
-    set point faces the current target (None, hold, once it is reached
-    within ``face_min_m``).
+    new :class:`nav.obstacle.Decision` (made at that same estimated pose,
+    with H's origin at ``origin_V``). An ``"avoid"`` decision fixes the set
+    point at the estimated position moved by ``p_d`` (a displacement in H,
+    turned into W by the estimated heading) until a later decision that is
+    not ``"avoid"``. The heading set point faces the current target (None,
+    hold, once it is reached within ``face_min_m``).
+
+    Side guard (ours, not the paper's; off with ``clearance_m=None``): the
+    forward-looking scanner stops seeing an obstacle once the vehicle slides
+    past it, and the centroid test misses an obstacle that fills only a
+    corner of the view, so Algorithm 1 alone lets the hull's sides clip
+    corners. With ``clearance_m`` set, every decision's local-map voxels at
+    the hull's height (``|z| <= guard_band_m`` in H) are remembered in W
+    (one per ``memory_voxel_m`` cell: a history of obstacle points); when the
+    nearest one is closer than ``clearance_m`` to the estimated position, the
+    part of the set point's displacement that points at it is removed (the
+    vehicle slides along) and the set point is pushed away by the shortfall.
+    Give ``clearance_m`` above the hull's half-width plus the estimate's
+    error, and ``guard_band_m`` above the hull's half-height.
     """
 
     cruise: TargetCruise
     face_min_m: float = 0.05
+    origin_V: tuple = (0.0, 0.0, 0.0)
+    clearance_m: float | None = None
+    guard_band_m: float = 0.25
+    memory_voxel_m: float = 0.05
     avoid_setpoint_W: np.ndarray | None = None
     decisions: list = field(default_factory=list)
+    _memory: dict = field(default_factory=dict, repr=False)
 
-    def target_in_level_frame(self, position_est_W, yaw_est_rad: float, origin_V=(0.0, 0.0, 0.0)) -> np.ndarray | None:
+    def __post_init__(self):
+        if self.clearance_m is not None and not (math.isfinite(self.clearance_m) and self.clearance_m > 0):
+            raise CruiseError(f"clearance_m: expected a finite value > 0 or None, got {self.clearance_m!r}")
+        if not (math.isfinite(self.guard_band_m) and self.guard_band_m > 0):
+            raise CruiseError(f"guard_band_m: expected a finite value > 0, got {self.guard_band_m!r}")
+        if not (math.isfinite(self.memory_voxel_m) and self.memory_voxel_m > 0):
+            raise CruiseError(f"memory_voxel_m: expected a finite value > 0, got {self.memory_voxel_m!r}")
+
+    def target_in_level_frame(self, position_est_W, yaw_est_rad: float, origin_V=None) -> np.ndarray | None:
         """The current target's centre (2,) in the level frame H of the
-        estimated pose with its origin at ``origin_V`` (as given to
-        :meth:`nav.obstacle.LocalMap.cloud_in`), for :func:`nav.obstacle.decide`."""
+        estimated pose with its origin at ``origin_V`` (default: this
+        guidance's; as given to :meth:`nav.obstacle.LocalMap.cloud_in`), for :func:`nav.obstacle.decide`."""
         sp = self.cruise.setpoint()
         if sp is None:
             return None
         c, s = math.cos(yaw_est_rad), math.sin(yaw_est_rad)
-        o = np.asarray(origin_V, dtype=np.float64)
+        o = np.asarray(self.origin_V if origin_V is None else origin_V, dtype=np.float64)
         origin = np.asarray(position_est_W, dtype=np.float64)[:2] + np.array([c * o[0] - s * o[1], s * o[0] + c * o[1]])
         d = sp[:2] - origin
         return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+
+    def memory_points(self) -> np.ndarray:
+        """(M, 2) remembered obstacle points in W's xy-plane, m."""
+        return np.array(list(self._memory.values())).reshape(-1, 2)
+
+    def _remember(self, decision: Decision, p: np.ndarray, yaw: float) -> None:
+        Q = decision.voxels
+        Q = Q[np.abs(Q[:, 2]) <= self.guard_band_m] if len(Q) else Q
+        if not len(Q):
+            return
+        c, s = math.cos(yaw), math.sin(yaw)
+        o = np.asarray(self.origin_V, dtype=np.float64)
+        origin = p[:2] + np.array([c * o[0] - s * o[1], s * o[0] + c * o[1]])
+        xy = origin + Q[:, :2] @ np.array([[c, s], [-s, c]])
+        for key, q in zip(map(tuple, np.floor(xy / self.memory_voxel_m).astype(np.int64)), xy):
+            self._memory.setdefault(key, q)
+
+    def _guard(self, p: np.ndarray, sp: np.ndarray) -> np.ndarray:
+        M = self.memory_points()
+        if self.clearance_m is None or not len(M):
+            return sp
+        d = np.hypot(M[:, 0] - p[0], M[:, 1] - p[1])
+        k = int(np.argmin(d))
+        if d[k] >= self.clearance_m or d[k] == 0:
+            return sp
+        u = (p[:2] - M[k]) / d[k]  # away from the nearest remembered obstacle point
+        step = sp[:2] - p[:2]
+        into = float(step @ u)
+        if into < 0:
+            step = step - into * u
+        out = sp.copy()
+        out[:2] = p[:2] + step + (self.clearance_m - d[k]) * u
+        return out
 
     def update(self, t_s: float, position_est_W, yaw_est_rad: float,
                decision: Decision | None = None) -> tuple[np.ndarray | None, float | None]:
@@ -213,6 +272,8 @@ class Guidance:
             return None, None
         if decision is not None:
             self.decisions.append((float(t_s), decision))
+            if self.clearance_m is not None:
+                self._remember(decision, p, yaw_est_rad)
             if decision.obstacle:
                 c, s = math.cos(yaw_est_rad), math.sin(yaw_est_rad)
                 dx, dy = decision.p_d
@@ -222,7 +283,7 @@ class Guidance:
         d = target[:2] - p[:2]
         yaw_set = math.atan2(d[1], d[0]) if np.hypot(*d) > self.face_min_m else None
         sp = target if self.avoid_setpoint_W is None else self.avoid_setpoint_W
-        return sp.copy(), yaw_set
+        return self._guard(p, sp.copy()), yaw_set
 
 
 def true_arrivals(t_s, position_W, targets, sequence=None) -> list[float | None]:

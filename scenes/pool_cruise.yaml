@@ -23,8 +23,9 @@ targets:
 navigation:                    # paper rates (Table I) and default noise
   water: fresh
   surface_z_m: 1.4
-sequence:                      # galvo sine drive (10.3 Hz: not commensurate with the 40 Hz scans); 1 s at 100 Hz
-  sine: {amplitude_deg: 10.0, frequency_hz: 10.3, frame_rate_hz: 100.0}
+sequence:                      # galvo sine drive: +-13.5 deg mechanical, the sheet sweeps +-27 deg = the cameras' horizontal field;
+                               # 10.3 Hz is not commensurate with the 40 Hz scans; 1 s of frames at 100 Hz
+  sine: {amplitude_deg: 13.5, frequency_hz: 10.3, frame_rate_hz: 100.0}
   frames: 100
 render:
   spp: 4

@@ -37,8 +37,8 @@ targets:
 navigation:
   water: fresh
   surface_z_m: 1.4
-sequence:
-  sine: {amplitude_deg: 10.0, frequency_hz: 10.3, frame_rate_hz: 100.0}
+sequence:                      # +-13.5 deg mechanical: the sheet sweeps the cameras' +-27 deg; 10.3 Hz vs 40 Hz scans
+  sine: {amplitude_deg: 13.5, frequency_hz: 10.3, frame_rate_hz: 100.0}
   frames: 100
 render:
   spp: 4

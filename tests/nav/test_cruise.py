@@ -146,3 +146,27 @@ def test_cruise_reaches_the_three_targets_in_order_closed_loop():
     legs = np.hypot(*np.diff(pts, axis=0).T)
     assert t_true[-1] > (legs.sum() - 0.15 - 2 * 0.15 * 2) / m.speed_m_s
     assert t_true[-1] < 1.5 * legs.sum() / m.speed_m_s
+
+
+def test_side_guard_slides_along_and_pushes_off_a_remembered_obstacle():
+    from nav.obstacle import AvoidanceParams
+    g = Guidance(TargetCruise([TargetArea((3.0, 0.0), 0.15)], z_m=0.4), clearance_m=0.45)
+    p = np.array([0.0, 0.0, 0.4])
+    # a post 0.3 m to the left and slightly ahead, at the hull's height: a far decision remembers it
+    post = np.array([[0.05, 0.3, z] for z in np.arange(-0.1, 0.11, 0.02)])
+    rec = decide(post, (3.0, 0.0), AvoidanceParams(xi_m=0.2))
+    assert rec.status == "far"
+    sp, _ = g.update(0.0, p, 0.0, rec)
+    assert len(g.memory_points()) == 1
+    u = (p[:2] - [0.05, 0.3]) / np.hypot(0.05, 0.3)
+    d = np.hypot(0.05, 0.3)
+    step = np.array([3.0, 0.0])
+    step = step - min(0.0, step @ u) * u if step @ u < 0 else step
+    np.testing.assert_allclose(sp[:2], p[:2] + step + (0.45 - d) * u, atol=1e-12)
+    assert (sp[:2] - p[:2]) @ u > 0  # away from the post
+    # without the guard: straight to the target
+    g0 = Guidance(TargetCruise([TargetArea((3.0, 0.0), 0.15)], z_m=0.4))
+    np.testing.assert_allclose(g0.update(0.0, p, 0.0, rec)[0], [3.0, 0.0, 0.4])
+    # a floor far below the hull is not remembered
+    g.update(1.0, p, 0.0, decide(np.c_[np.zeros(5), np.arange(5) * 0.1, np.full(5, -0.4)], (3.0, 0.0)))
+    assert len(g.memory_points()) == 1
