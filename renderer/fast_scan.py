@@ -219,7 +219,8 @@ class FastScanner:
             s = cam.project(P_W @ R_C_W.T + t_C_W)[:, self._ax]
         k = np.flatnonzero((face[:-1] >= 0) & (face[1:] >= 0) & np.isfinite(s[:-1]) & np.isfinite(s[1:]))
         lo, hi = np.minimum(s[k], s[k + 1]), np.maximum(s[k], s[k + 1])
-        first, last = np.floor(lo) + 1, np.floor(hi)
+        n_lines = cam.height if self._ax == 1 else cam.width
+        first, last = np.maximum(np.floor(lo) + 1, 0), np.minimum(np.floor(hi), n_lines - 1)  # lines of the image
         count = np.maximum(last - first + 1, 0).astype(np.int64)
         kk = np.repeat(k, count)
         line = np.repeat(first, count) + (np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count))
