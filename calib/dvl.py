@@ -42,6 +42,13 @@ translation along ``a`` are free); :func:`calibrate_camera_dvl` refuses
 motions whose second singular value of the stacked BSL rotation vectors is
 below :data:`MIN_SECOND_AXIS_ROTATION_RAD` (RMS per pair).
 
+DVL scale: the renderer's DVL (:mod:`renderer.dvl`) draws a per-run scale
+error (1-sigma 0.5 %); unmodelled, a 1 % error moved ``t_L_D`` by 15 mm in
+the end-to-end test (tests/calib/test_dvl.py), estimated it left 1 mm. The
+scale is observable only when the motion translates independently of its
+rotation: an orbit about a point ``c`` ahead gives ``p_A ~ (R_A - I) c``,
+which a scale change mimics with a shift of ``t_L_D`` along ``c``.
+
 Evaluation (Fig. 8): :func:`evaluate_extrinsic` maps the DR motions into the
 BSL frame with a given ``T_L_D`` (``X B_i X^-1``) and reports the position
 error against the GICP motions per pair ("one-pair error") and along the

@@ -212,6 +212,46 @@ def test_local_maps_accumulate_into_reference_frame():
         local_maps(scans, traj, [(1.0, 0.5)])
 
 
+def _plane_grid(normal, offset, rng, size=0.4, spacing=0.005):
+    """Points on the plane n . p = offset (a jittered grid around the foot point), (N, 3)."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    g = np.arange(-size / 2, size / 2, spacing)
+    a, b = (x.ravel() + rng.uniform(-1e-3, 1e-3, x.size) for x in np.meshgrid(g, g))
+    return offset * n + a[:, None] * u + b[:, None] * v
+
+
+def test_gicp_motions_between_maps_and_failures():
+    """Three maps of a three-plane corner seen from known poses (GICP recovers the motions);
+    a fourth map of one plane only fails GICP: raised with the pair named, or skipped."""
+    from calib.dvl import LocalMap, bsl_motions_from_maps
+
+    rng = np.random.default_rng(0)
+    corner_W = np.concatenate([_plane_grid(n, 0.3, rng) for n in ((0, 0, 1), (1, 0, 0), (0, 1, 0))])
+    T_W_L = [np.eye(4), transform_from(rotation_about_axis([0.2, 1, 0.3], 0.05), [0.02, 0.01, -0.01]),
+             transform_from(rotation_about_axis([1, 0.1, 0.3], 0.08), [-0.01, 0.03, 0.02])]
+    maps = [LocalMap(float(k), transform_points(invert_transform(T), corner_W), k - 0.5, k + 0.5, 1, np.eye(4))
+            for k, T in enumerate(T_W_L)]
+    bsl, skipped = bsl_motions_from_maps(maps, pairs=[(0, 1), (1, 2), (0, 2)])
+    assert skipped == [] and len(bsl) == 3 and bsl.covariance.shape == (3, 6, 6)
+    for A, (i, j) in zip(bsl.T_L0_L1, [(0, 1), (1, 2), (0, 2)]):
+        dt, dr = pose_error(A, invert_transform(T_W_L[i]) @ T_W_L[j])
+        assert dt < 1e-4 and dr < 0.01
+    np.testing.assert_array_equal(bsl.t0_s, [0.0, 1.0, 0.0])
+    floor_only = transform_points(invert_transform(T_W_L[2]), _plane_grid((0, 0, 1), 0.3, rng))
+    flat = LocalMap(3.0, floor_only, 2.5, 3.5, 1, np.eye(4))  # one plane: GICP slides
+    with pytest.raises(CalibrationError, match=r"GICP failed on pair 2 \(maps at 2.000 s and 3.000 s\).*degenerate"):
+        bsl_motions_from_maps(maps + [flat])
+    bsl, skipped = bsl_motions_from_maps(maps + [flat], on_failure="skip")
+    assert len(bsl) == 2 and [k for k, _ in skipped] == [2]
+    with pytest.raises(CalibrationError, match="every pair"):
+        bsl_motions_from_maps([maps[0], flat], on_failure="skip")
+    with pytest.raises(CalibrationError, match="pairs"):
+        bsl_motions_from_maps(maps, pairs=[(1, 0)])
+
+
 # ------------------------------------------------------------------ degeneracies
 
 
