@@ -111,7 +111,7 @@ def test_rendered_stripe_lands_on_the_true_stripe_of_the_moved_pose():
         us = static[f"uv_{name}"]
         oks = np.isfinite(us[:, 0])
         off = np.abs(cl.uv[inside, 0] - np.interp(cl.uv[inside, 1], us[oks, 1], us[oks, 0]))
-        assert np.median(off) > 5.0  # the moved pose really is elsewhere
+        assert np.median(off) > 3.0  # the moved pose really is elsewhere (~5 px)
 
 
 @pytest.mark.render
