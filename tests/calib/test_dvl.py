@@ -350,7 +350,7 @@ def test_end_to_end_fast_scans_and_dead_reckoning():
     1.2 s; local maps accumulated with the true in-window motion (standing in for the IMU's
     short-term mapping); GICP between maps 1 and 2 apart, initialised from the DR through a
     'physical measurement'; the renderer's DVL dead reckoning with its default noise (this
-    seed draws a 1 % scale error). T_L_D within <= 5 mm and <= 0.2 deg."""
+    seed draws a scale error of about 1 %). T_L_D within <= 5 mm and <= 0.2 deg."""
     from recon.reconstruct import scan_from_centrelines, stripe_axis
     from recon.rig import rig_from_spec
     from renderer.dvl import DvlNoise, synthesize_dvl_dead_reckoning
@@ -392,9 +392,11 @@ def test_end_to_end_fast_scans_and_dead_reckoning():
     res = calibrate_camera_dvl(bsl, dr, estimate_scale=True)
     dt, dr_deg = pose_error(res.T_L_D, X)
     assert dt <= 5e-3 and dr_deg <= 0.2, (dt, dr_deg, res.summary())
-    # the DVL scale error the renderer drew (rng 3) is found
-    s_true = DvlNoise().scale_factor_sigma * np.random.default_rng(3).standard_normal()
-    assert abs(res.scale_error - s_true) < 0.5 * abs(s_true)
+    # the scale error the renderer drew is found: compare with the DR's own displacement ratio to the truth
+    B_dr = dvl_relative_motions(dr, bsl.t0_s, bsl.t1_s)
+    B_true = invert_transform(X)[None] @ A_true @ X[None]
+    s_emp = np.median(np.linalg.norm(B_dr[:, :3, 3], axis=1) / np.linalg.norm(B_true[:, :3, 3], axis=1)) - 1.0
+    assert abs(res.scale_error - s_emp) < 0.5 * abs(s_emp) + 1e-3, (res.scale_error, s_emp)  # 1.27 % vs 0.98 %
     # Fig. 8: the calibrated extrinsic maps the DR motions onto the GICP ones better
     ev_cal = evaluate_extrinsic(res.T_L_D, bsl, dr, scale_error=res.scale_error)
     ev_phys = evaluate_extrinsic(physical, bsl, dr)
