@@ -36,7 +36,7 @@ navigation:                    # paper rates (Table I) and default noise; see RE
   water: fresh
   surface_z_m: 1.4
 sequence:                      # galvo sine drive; frames cover the 8 s motion at 100 Hz
-  sine: {amplitude_deg: 10.0, frequency_hz: 20.0, frame_rate_hz: 100.0}
+  sine: {amplitude_deg: 10.0, frequency_hz: 10.3, frame_rate_hz: 100.0}   # 10.3 Hz: not aliased by the 40 Hz scans
   frames: 800
 render:
   spp: 4
