@@ -448,10 +448,18 @@ def hand_eye(T_L0_L1, T_D0_D1, weights=None, estimate_scale: bool = False) -> tu
     -------
     (T_L_D (4, 4), k)  (``k = 0`` unless ``estimate_scale``).
     """
-    A = np.asarray(T_L0_L1, dtype=np.float64)
-    B = np.asarray(T_D0_D1, dtype=np.float64)
+    A = _transforms("T_L0_L1", T_L0_L1)
     m = A.shape[0]
+    B = _transforms("T_D0_D1", T_D0_D1, m)
+    if m < 2:
+        raise CalibrationError(f"hand_eye: {m} motion pair(s); needs at least 2 with non-parallel rotation axes")
     w = np.ones(m) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != (m,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise CalibrationError(f"weights: expected ({m},) finite values >= 0")
+    return _hand_eye(A, B, w, estimate_scale)
+
+
+def _hand_eye(A: np.ndarray, B: np.ndarray, w: np.ndarray, estimate_scale: bool) -> tuple[np.ndarray, float]:
     alpha = _log_so3(A[:, :3, :3])
     beta = _log_so3(B[:, :3, :3])
     M = (w[:, None] * beta).T @ alpha  # sum w beta alpha^T
@@ -740,7 +748,7 @@ def calibrate_camera_dvl(
     # --- initial values: closed form (scanned over the time offset)
     def closed_form(td):
         B = motions_B(td)
-        X, k = hand_eye(A, B, estimate_scale=estimate_scale)
+        X, k = _hand_eye(A, B, np.ones(len(A)), estimate_scale)
         S = _residual_covariance(X, A, cov_A, cov_B)
         e = np.einsum("mij,mj->mi", _sqrt_information(S), _residuals(X, A, B, k))
         return _robust_cost(np.sum(e**2, axis=1), loss, loss_scale), X, k

@@ -246,6 +246,7 @@ class GicpResult:
         for a returned result; a failure raises).
     iterations : Gauss-Newton iterations of the final stage.
     observability : :func:`observability` of ``hessian``.
+    stages : per stage ``(name, converged, iterations, num_inliers)``, coarse first.
     """
 
     T_target_source: np.ndarray
@@ -283,7 +284,11 @@ def register_prepared(target: PreparedCloud, source: PreparedCloud, init_T_targe
                       name: str = "GICP") -> GicpResult:
     """GICP on already prepared clouds (see :func:`register`); ``coarse`` is the
     optional (target, source) pair of the coarse stage."""
-    T = np.eye(4) if init_T_target_source is None else check_transform(init_T_target_source, "init_T_target_source")
+    try:
+        T = np.eye(4) if init_T_target_source is None else check_transform(init_T_target_source,
+                                                                            "init_T_target_source")
+    except ValueError as e:
+        raise RegistrationError(str(e)) from None
     stages = []
     for pc in (target, source):
         if pc.n_points < params.min_points:

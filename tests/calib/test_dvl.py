@@ -302,6 +302,10 @@ def test_input_errors():
         calibrate_camera_dvl(bsl, bsl.T_L0_L1, loss="l2")
     with pytest.raises(CalibrationError, match="does not cover"):
         calibrate_camera_dvl(bsl, dead_reckoning(traj, t_end=10.0))
+    with pytest.raises(CalibrationError, match="at least 2"):
+        hand_eye(bsl.T_L0_L1[:1], bsl.T_L0_L1[:1])
+    with pytest.raises(CalibrationError, match="weights"):
+        hand_eye(bsl.T_L0_L1, bsl.T_L0_L1, weights=-np.ones(len(bsl)))
     with pytest.raises(CalibrationError, match="later than"):
         RelativeMotions(np.array([1.0]), np.array([1.0]), np.eye(4)[None])
 

@@ -195,6 +195,6 @@ def test_bad_params(kw):
 def test_bad_shapes():
     with pytest.raises(RegistrationError, match=r"\(N, 3\)"):
         register(np.zeros((100, 2)), np.zeros((100, 3)))
-    with pytest.raises(ValueError, match="init_T_target_source"):
+    with pytest.raises(RegistrationError, match="init_T_target_source"):
         P = np.random.default_rng(0).uniform(0, 1, (1000, 3))
         register(P, P, init_T_target_source=np.ones((4, 4)))
