@@ -141,8 +141,15 @@ def _normal_from_slopes(a: float, b: float) -> np.ndarray:
     return n / np.linalg.norm(n)
 
 
+def _collinear(P_B: np.ndarray) -> bool:
+    """Whether board points (N, 3) lie on one line (a view of one row of corners: no pose from it)."""
+    xy = P_B[:, :2] - P_B[:, :2].mean(axis=0)
+    return bool(np.linalg.svd(xy, compute_uv=False)[-1] < 1e-6)
+
+
 def _observations(uv_per_view, board: Board, min_corners: int):
-    """(views, ids, uv) of the usable views; accepts Detections or (N_board, 2) arrays with NaN rows."""
+    """(views, ids, uv) of the usable views: >= ``min_corners`` corners not all on one line.
+    Accepts Detections or (N_board, 2) arrays with NaN rows."""
     n_board = len(board.corners_B())
     views, ids, uvs = [], [], []
     for i, obs in enumerate(uv_per_view):
@@ -158,7 +165,7 @@ def _observations(uv_per_view, board: Board, min_corners: int):
                     f"pixels (NaN where not seen), got shape {uv.shape}")
             idx = np.flatnonzero(np.all(np.isfinite(uv), axis=1))
             uv = uv[idx]
-        if len(idx) >= min_corners:
+        if len(idx) >= min_corners and not _collinear(board.corners_B()[idx]):
             views.append(i)
             ids.append(np.asarray(idx, dtype=np.int64))
             uvs.append(np.asarray(uv, dtype=np.float64))

@@ -36,3 +36,17 @@ def test_a_corner_6px_off_is_dropped_and_the_port_recovers():
     assert second.rms_px < first.rms_px
     e1, e2 = port_errors(first, p), port_errors(second, p)
     assert abs(e2["n_water"]) <= abs(e1["n_water"]) + 1e-5 and abs(e2["n_water"]) < 1e-3
+
+
+def test_study_view_count_takes_the_first_listed_poses():
+    """calib_water.yaml lists its poses: ``--views-water N`` keeps the first N of them."""
+    from bsl.calibrate import _scene_with
+    from scenes.loader import PACKAGE_DIR, load_scene
+
+    full = load_scene(PACKAGE_DIR / "calib_water.yaml")
+    assert full.sequence.board_poses.poses is not None and full.sequence.n_frames() >= 30
+    few = _scene_with(PACKAGE_DIR / "calib_water.yaml", views=5)
+    assert few.sequence.n_frames() == 5
+    np.testing.assert_array_equal(few.board_poses_L(), full.board_poses_L()[:5])
+    air = _scene_with(PACKAGE_DIR / "calib_air.yaml", views=3)  # seeded poses: the count
+    assert air.sequence.n_frames() == 3

@@ -307,3 +307,17 @@ def test_joint_fit_needs_air_views():
     air, water = _joint_data(0.0, 0)
     with pytest.raises(CalibrationError, match="air view"):
         calibrate_port_joint(K, None, air[:2], AIR_BOARD, water, DENSE, 0.01, 1.52, init=INIT)
+
+
+def test_a_view_of_one_row_of_corners_is_skipped():
+    from calib.port import calibrate_port_joint
+
+    air, water = _joint_data(0.0, 0)
+    row = np.full_like(air[0], np.nan)
+    row[:7] = 100.0 + np.c_[np.arange(7) * 30.0, np.zeros(7)]  # ids 0-6: the first row of the 8x6 board
+    est = calibrate_port_joint(K, DIST, [row] + air, AIR_BOARD, water, DENSE, 0.01, 1.52, init=INIT)
+    assert est.n_air_views == 12
+    one_row = np.full_like(water[0], np.nan)
+    one_row[:11] = 300.0 + np.c_[np.arange(11) * 20.0, np.zeros(11)]  # ids 0-10: the first row of the 12x9 board
+    est2 = calibrate_port(K, DIST, [one_row] + water, DENSE, 0.01, 1.52, init=INIT)
+    assert 0 not in est2.diagnostics.views and est2.n_views == 12
