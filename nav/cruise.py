@@ -180,8 +180,9 @@ class Guidance:
     with H's origin at ``origin_V``). An ``"avoid"`` decision fixes the set
     point at the estimated position moved by ``p_d`` (a displacement in H,
     turned into W by the estimated heading) until a later decision that is
-    not ``"avoid"``. The heading set point faces the current target (None,
-    hold, once it is reached within ``face_min_m``).
+    not ``"avoid"``. The heading set point faces the current target
+    (``heading="target"``) or the set point (``"motion"``, so the scanner
+    looks where the vehicle goes); None (hold) within ``face_min_m``.
 
     Side guard (ours, not the paper's; off with ``clearance_m=None``): the
     forward-looking scanner stops seeing an obstacle once the vehicle slides
@@ -199,6 +200,7 @@ class Guidance:
 
     cruise: TargetCruise
     face_min_m: float = 0.05
+    heading: str = "target"
     origin_V: tuple = (0.0, 0.0, 0.0)
     clearance_m: float | None = None
     guard_band_m: float = 0.25
@@ -210,6 +212,8 @@ class Guidance:
     def __post_init__(self):
         if self.clearance_m is not None and not (math.isfinite(self.clearance_m) and self.clearance_m > 0):
             raise CruiseError(f"clearance_m: expected a finite value > 0 or None, got {self.clearance_m!r}")
+        if self.heading not in ("target", "motion"):
+            raise CruiseError(f"heading: expected 'target' or 'motion', got {self.heading!r}")
         if not (math.isfinite(self.guard_band_m) and self.guard_band_m > 0):
             raise CruiseError(f"guard_band_m: expected a finite value > 0, got {self.guard_band_m!r}")
         if not (math.isfinite(self.memory_voxel_m) and self.memory_voxel_m > 0):
@@ -280,10 +284,10 @@ class Guidance:
                 self.avoid_setpoint_W = np.array([p[0] + c * dx - s * dy, p[1] + s * dx + c * dy, self.cruise.z_m])
             else:
                 self.avoid_setpoint_W = None
-        d = target[:2] - p[:2]
+        sp = self._guard(p, (target if self.avoid_setpoint_W is None else self.avoid_setpoint_W).copy())
+        d = (target if self.heading == "target" else sp)[:2] - p[:2]
         yaw_set = math.atan2(d[1], d[0]) if np.hypot(*d) > self.face_min_m else None
-        sp = target if self.avoid_setpoint_W is None else self.avoid_setpoint_W
-        return self._guard(p, sp.copy()), yaw_set
+        return sp, yaw_set
 
 
 def true_arrivals(t_s, position_W, targets, sequence=None) -> list[float | None]:

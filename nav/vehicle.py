@@ -22,7 +22,7 @@ usual forward-starboard-down frame; the planar equations are the same).
 Figures (:class:`VehicleParams` defaults): the BlueROV2 Heavy of von Benzon,
 Sorensen, Uth, Jouffroy, Liniger and Pedersen, "An Open-Source Benchmark
 Simulator: Control of a BlueROV2 Underwater Robot", J. Mar. Sci. Eng. 10(12),
-1898 (2022), Table 2 (mass 13.5 kg, displaced volume 0.0134 m^3, Iz 0.37
+1898 (2022), model parameters of the Heavy configuration (mass 13.5 kg, displaced volume 0.0134 m^3, Iz 0.37
 kg m^2; added mass 6.36, 7.12, 18.69 kg, 0.22 kg m^2; linear damping 13.7,
 0, 33.0 N s/m, 0 N m s; quadratic damping 141, 217, 190 N s^2/m^2,
 1.5 N m s^2), its thruster layout (four horizontal thrusters at 45 deg at

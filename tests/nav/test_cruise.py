@@ -170,3 +170,17 @@ def test_side_guard_slides_along_and_pushes_off_a_remembered_obstacle():
     # a floor far below the hull is not remembered
     g.update(1.0, p, 0.0, decide(np.c_[np.zeros(5), np.arange(5) * 0.1, np.full(5, -0.4)], (3.0, 0.0)))
     assert len(g.memory_points()) == 1
+
+
+def test_heading_faces_the_target_or_the_motion():
+    for heading, expect in (("target", 0.0), ("motion", math.pi / 2)):
+        g = Guidance(TargetCruise([TargetArea((3.0, 0.0), 0.15)], z_m=0.0), heading=heading)
+        g.avoid_setpoint_W = None
+        p = np.zeros(3)
+        wall = np.array([[0.41, y, z] for y in np.arange(-0.495, 0.5, 0.01) for z in np.arange(-0.295, 0.3, 0.01)])
+        from nav.obstacle import AvoidanceParams
+        dec = decide(wall, (3.0, 0.5), AvoidanceParams(alpha=0.0, theta_rad=0.0))  # p_d exactly along +-m
+        sp, yaw = g.update(0.0, p, 0.0, dec)
+        assert abs(abs(yaw) - expect) < 1e-9
+    with pytest.raises(CruiseError, match="heading"):
+        Guidance(TargetCruise([TargetArea((3.0, 0.0), 0.15)], z_m=0.0), heading="north")
