@@ -91,23 +91,27 @@ def calibrate_stereo_dataset(ds: Dataset, progress: bool = True, **kw) -> Stereo
 # -------------------------------------------------------------------- port
 @dataclass
 class PortResult:
-    """``calibrations``: per camera the final result (a JointPortCalibration when
-    an air dataset was given, else a PortCalibration); ``errors``: its errors
-    against the truth (joint: also the intrinsics'); ``fixed_errors``: those
-    of the fit with the air intrinsics fixed (the first stage of the joint fit)."""
+    """``calibrations``: per camera the PortCalibration with the air intrinsics
+    fixed (the one the calibrated rig takes: consistent with the air stage's
+    intrinsics and ``T_L_R``); ``errors``: its errors against the truth.
+    ``joint`` / ``joint_errors`` (when an air dataset was given): the
+    JointPortCalibration of port + intrinsics from the air and water views and
+    its errors (port and intrinsics): a check of how much of the port error is
+    the air stage's lens error, with a 1-sigma that includes it."""
 
     calibrations: dict
     errors: dict
     detection: dict
     seconds: float
-    fixed_errors: dict | None = None
+    joint: dict | None = None
+    joint_errors: dict | None = None
 
 
 def _intrinsic_errors(K, dist, cam) -> dict:
     """Signed intrinsics errors (px; k1, k2) of an estimate against a true camera."""
     Kt = cam.K
     Dt = np.zeros(5) if getattr(cam, "dist", None) is None else np.asarray(cam.dist, float).reshape(-1)
-    D = np.asarray(dist, float).reshape(-1)
+    D = np.zeros(5) if dist is None else np.asarray(dist, float).reshape(-1)
     return {"fx_px": float(K[0, 0] - Kt[0, 0]), "fy_px": float(K[1, 1] - Kt[1, 1]),
             "cx_px": float(K[0, 2] - Kt[0, 2]), "cy_px": float(K[1, 2] - Kt[1, 2]),
             "k1": float(D[0] - Dt[0]), "k2": float(D[1] - Dt[1])}
@@ -115,13 +119,13 @@ def _intrinsic_errors(K, dist, cam) -> dict:
 
 def calibrate_port_dataset(ds: Dataset, air=None, progress: bool = True, air_dataset: Dataset | None = None) -> PortResult:
     """Underwater stage per camera. ``air`` is a StereoCalibration (its K and
-    distortion) or None for the rendering rig's (true) intrinsics. First the
-    port with those intrinsics fixed (outlier corners dropped and refitted);
-    then, when ``air_dataset`` (the air-stage board images) is given, the
-    port and each camera's intrinsics (fx, fy, cx, cy, k1, k2) jointly from
-    the air and water views (:func:`calib.port.calibrate_port_joint`), since
-    the air stage's lens error maps into the port distance (docs/notes.md).
-    Errors against the rendering rig."""
+    distortion) or None for the rendering rig's (true) intrinsics. The port
+    with those intrinsics fixed (outlier corners dropped and refitted); when
+    ``air_dataset`` (the air-stage board images) is given, also the port and
+    each camera's intrinsics (fx, fy, cx, cy, k1, k2) jointly from the air
+    and water views (:func:`calib.port.calibrate_port_joint`): the air stage's
+    lens error maps into the port distance (docs/notes.md). Errors against
+    the rendering rig."""
     from calib.port import calibrate_port, calibrate_port_joint, port_errors
     from recon.refraction import FlatPort
 
@@ -129,7 +133,7 @@ def calibrate_port_dataset(ds: Dataset, air=None, progress: bool = True, air_dat
     dets = detect_all(ds, progress=progress)
     air_dets = detect_all(air_dataset, progress=progress) if air_dataset is not None else None
     board = board_of(ds)
-    out, errs, fixed_errs = {}, {}, {}
+    out, errs, joint, joint_errs = {}, {}, {}, {}
     for cam in ("left", "right"):
         c = ds.rig.camera(cam)
         if air is not None:
@@ -141,21 +145,20 @@ def calibrate_port_dataset(ds: Dataset, air=None, progress: bool = True, air_dat
                          n_air=spec.n_air, n_glass=spec.n_glass, n_water=1.33)
         first = calibrate_port(K, dist, dets[cam], board, spec.thickness_m, spec.n_glass, spec.n_air, init=start)
         kept, n_out = reject_outlier_corners(first, K, dist, dets[cam], board)
-        fixed = calibrate_port(K, dist, kept, board, spec.thickness_m, spec.n_glass, spec.n_air,
-                               init=first.port) if n_out else first
-        fixed_errs[cam] = {**port_errors(fixed, c.port), "outlier_corners": n_out,
-                           "std_distance_mm": fixed.diagnostics.std["distance_mm"]}
+        out[cam] = calibrate_port(K, dist, kept, board, spec.thickness_m, spec.n_glass, spec.n_air,
+                                  init=first.port) if n_out else first
+        errs[cam] = {**port_errors(out[cam], c.port), "outlier_corners": n_out,
+                     "std_distance_mm": out[cam].diagnostics.std["distance_mm"]}
         if air_dets is None:
-            out[cam], errs[cam] = fixed, dict(fixed_errs[cam], model="air intrinsics fixed")
             continue
-        joint = calibrate_port_joint(K, dist, air_dets[cam], board_of(air_dataset), kept, board, spec.thickness_m,
-                                     spec.n_glass, spec.n_air, init=fixed.port)
-        out[cam] = joint
-        errs[cam] = {**port_errors(joint.port, c.port), "outlier_corners": n_out,
-                     "std_distance_mm": joint.std["distance_mm"], "model": "joint with intrinsics",
-                     "intrinsics": _intrinsic_errors(joint.K, joint.dist, c),
-                     "air_intrinsics": _intrinsic_errors(K, np.zeros(5) if dist is None else dist, c)}
-    return PortResult(out, errs, detection_accuracy(ds, dets), time.perf_counter() - t0, fixed_errs)
+        j = calibrate_port_joint(K, dist, air_dets[cam], board_of(air_dataset), kept, board, spec.thickness_m,
+                                 spec.n_glass, spec.n_air, init=out[cam].port)
+        joint[cam] = j
+        joint_errs[cam] = {**port_errors(j.port, c.port), "outlier_corners": n_out,
+                           "std_distance_mm": j.std["distance_mm"], "intrinsics": _intrinsic_errors(j.K, j.dist, c),
+                           "air_intrinsics": _intrinsic_errors(K, dist, c)}
+    return PortResult(out, errs, detection_accuracy(ds, dets), time.perf_counter() - t0,
+                      joint if air_dets is not None else None, joint_errs if air_dets is not None else None)
 
 
 def air_intrinsics_from_rig(rig_spec, resolution_scale: float = 1.0):
@@ -397,30 +400,28 @@ def stereo_table(r: StereoResult) -> str:
 
 
 def port_table(r: PortResult) -> str:
-    rows = []
-
     def row(cam, how, e, rms, views):
         return (f"| {cam} | {how} | {e['distance_mm']:+.3f} mm (1-sigma {e['std_distance_mm']:.3f}) | "
                 f"{e['normal_deg']:.4f} deg | {e['n_water']:+.5f} | {rms:.3f} px | {views} | "
                 f"{e.get('outlier_corners', 0)} |")
 
+    rows = []
     for cam, e in r.errors.items():
         c = r.calibrations[cam]
-        joint = e.get("model") == "joint with intrinsics"
-        if joint:
-            f = r.fixed_errors[cam]
-            rows.append(row(cam, "air intrinsics fixed", f, c.first.rms_px, c.first.n_views))
-        rows.append(row(cam, e.get("model", "air intrinsics fixed"), e, c.rms_px,
-                        f"{c.n_views} + {c.n_air_views} air" if joint else c.n_views))
+        rows.append(row(cam, "air intrinsics fixed", e, c.rms_px, c.n_views))
+        if r.joint:
+            j = r.joint[cam]
+            rows.append(row(cam, "joint with intrinsics", r.joint_errors[cam], j.rms_px,
+                            f"{j.n_views} + {j.n_air_views} air"))
     head = ("| port (water) | model | distance error (<= 0.2 mm) | normal error (<= 0.1 deg) | water index error "
             "(<= 1e-3) | RMS | views | outlier corners dropped |\n|---|---|---|---|---|---|---|---|\n")
     text = head + "\n".join(rows)
-    intr = [(cam, e) for cam, e in r.errors.items() if "intrinsics" in e]
-    if intr:
+    if r.joint_errors:
         text += ("\n\n| intrinsics error | fx, fy [px] | cx, cy [px] | k1, k2 |\n|---|---|---|---|\n" + "\n".join(
             f"| {cam} {which} | {i['fx_px']:+.3f}, {i['fy_px']:+.3f} | {i['cx_px']:+.3f}, {i['cy_px']:+.3f} | "
             f"{i['k1']:+.2e}, {i['k2']:+.2e} |"
-            for cam, e in intr for which, i in (("air stage", e["air_intrinsics"]), ("joint", e["intrinsics"]))))
+            for cam, e in r.joint_errors.items()
+            for which, i in (("air stage", e["air_intrinsics"]), ("joint", e["intrinsics"]))))
     return text
 
 
@@ -490,12 +491,7 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     times["imu_s"] = imu.seconds
     # the estimated rig: air stage + ports (+ T_L_I in the Kalibr export)
     T_L_I_est = imu.T_L_I
-    # the joint port fit re-estimated each camera's intrinsics; the rig takes those (T_L_R: air stage)
-    from dataclasses import replace
-
-    jl, jr = port.calibrations["left"], port.calibrations["right"]
-    calibrated = replace(stereo.calibration, K_L=jl.K, dist_L=jl.dist, K_R=jr.K, dist_R=jr.dist)
-    written = write_stereo_outputs(out / "calibration", calibrated, air_scene.rig,
+    written = write_stereo_outputs(out / "calibration", stereo.calibration, air_scene.rig,
                                    ports=(port.calibrations["left"].port, port.calibrations["right"].port),
                                    T_L_I=T_L_I_est)
     n = ImuNoise()
@@ -514,8 +510,9 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
           f"Lens model: {'radial + tangential (k1 k2 p1 p2)' if tangential else 'radial (k1 k2), tangential fixed at 0'}.",
           "", stereo_table(stereo), "",
           "## Underwater stage: flat ports", "",
-          "First with the air intrinsics fixed, then jointly with each camera's intrinsics (fx, fy, cx, cy, "
-          "k1, k2) from the air and water views; the calibrated rig takes the joint result.", "",
+          "With the air intrinsics fixed (the calibrated rig's ports), and as a check jointly with each camera's "
+          "intrinsics (fx, fy, cx, cy, k1, k2) from the air and water views: its 1-sigma includes the air "
+          "stage's lens error, which the fixed fit's 1-sigma leaves out.", "",
           port_table(port), "",
           "## Camera-IMU", "", imu_table(imu), "",
           "## What calibration error costs", "", prop_md, "",
@@ -523,7 +520,7 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
           f"Calibrated rig: {written['rig']}; OpenCV: stereo_opencv.yaml; Kalibr: camchain_kalibr.yaml, imu_kalibr.yaml."]
     atomic_write_bytes(out / "study.md", "\n".join(md).encode())
     _json(out / "study.json", {"stereo": stereo.errors, "stereo_rms_px": stereo.calibration.rms_px,
-                               "detection": stereo.detection, "port": port.errors, "port_fixed_intrinsics": port.fixed_errors,
+                               "detection": stereo.detection, "port": port.errors, "port_joint": port.joint_errors,
                                "port_detection": port.detection, "imu": imu.errors,
                                "imu_summary": imu.summary, "pnp": imu.pnp_errors, "propagation": prop,
                                "times": times})

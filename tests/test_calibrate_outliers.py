@@ -50,3 +50,27 @@ def test_study_view_count_takes_the_first_listed_poses():
     np.testing.assert_array_equal(few.board_poses_L(), full.board_poses_L()[:5])
     air = _scene_with(PACKAGE_DIR / "calib_air.yaml", views=3)  # seeded poses: the count
     assert air.sequence.n_frames() == 3
+
+
+def test_port_table_shows_the_fixed_and_the_joint_fit():
+    from bsl.calibrate import PortResult, _intrinsic_errors, port_table
+    from calib.port import calibrate_port, calibrate_port_joint
+    from tests.calib.test_port import AIR_BOARD, DENSE, INIT, K, TILTED, _joint_data
+
+    air, water = _joint_data(0.0, 0)
+    fixed = calibrate_port(K, None, water, DENSE, 0.01, 1.52, init=INIT)
+    joint = calibrate_port_joint(K, None, air, AIR_BOARD, water, DENSE, 0.01, 1.52, init=INIT)
+
+    class Cam:  # the true camera: K, no distortion
+        pass
+
+    cam = Cam()
+    cam.K, cam.dist = K, None
+    e = {**port_errors(fixed, TILTED), "std_distance_mm": 0.1}
+    je = {**port_errors(joint.port, TILTED), "std_distance_mm": 0.2,
+          "intrinsics": _intrinsic_errors(joint.K, joint.dist, cam), "air_intrinsics": _intrinsic_errors(K, None, cam)}
+    text = port_table(PortResult({"left": fixed}, {"left": e}, {}, 0.0, {"left": joint}, {"left": je}))
+    assert "| left | air intrinsics fixed |" in text and "| left | joint with intrinsics |" in text
+    assert "(1-sigma 0.200)" in text and "12 + 12 air" in text and "| left joint |" in text
+    assert "| left air stage | +0.000, +0.000 | +0.000, +0.000 |" in text  # the rig's own K: no error
+    assert port_table(PortResult({"left": fixed}, {"left": e}, {}, 0.0)).count("\n") == 2
