@@ -162,9 +162,10 @@ def random_box_layout(pool: PoolGeometry, start_xy, targets_xy, *, count: int = 
             continue
         boxes.append((centre, rad))
         misses = 0
-        out.append(BoxTarget(type="box", name=f"obstacle_{len(out)}", size_m=(float(size[0]), float(size[1]), height_m),
-                             albedo=0.6, pose={"position_m": (float(centre[0]), float(centre[1]), floor_z + height_m / 2),
-                                               "rotation_deg": (0.0, 0.0, math.degrees(yaw))}))
+        pose = {"position_m": (float(centre[0]), float(centre[1]), floor_z + height_m / 2),
+                "rotation_deg": (0.0, 0.0, math.degrees(yaw))}
+        out.append(BoxTarget(type="box", name=f"obstacle_{len(out)}",
+                             size_m=(float(size[0]), float(size[1]), height_m), albedo=0.6, pose=pose))
     if len(out) < count:
         raise LayoutError(f"placed only {len(out)} of {count} boxes in {max_tries} draws; "
                           "lower count, keep_clear_m or gap_m, or widen corridor_m")

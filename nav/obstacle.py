@@ -122,7 +122,8 @@ class AvoidanceParams:
     obstacle_range_m: float = 1.0
 
     def __post_init__(self):
-        positive = ("xi_m", "r_m", "epsilon_rad", "delta_theta_rad", "delta_r_m", "voxel_m", "obstacle_range_m")
+        positive = ("xi_m", "r_m", "epsilon_rad", "delta_theta_rad", "delta_r_m", "voxel_m",
+                    "obstacle_range_m")
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -134,9 +135,11 @@ class AvoidanceParams:
             if not (math.isfinite(v) and v >= 0):
                 raise ObstacleError(f"AvoidanceParams.{name}: expected a finite value >= 0, got {v!r}")
         if int(self.local_map_scans) != self.local_map_scans or self.local_map_scans < 1:
-            raise ObstacleError(f"AvoidanceParams.local_map_scans: expected an integer >= 1, got {self.local_map_scans!r}")
+            raise ObstacleError(
+                f"AvoidanceParams.local_map_scans: expected an integer >= 1, got {self.local_map_scans!r}")
         if int(self.min_neighbours) != self.min_neighbours or self.min_neighbours < 3:
-            raise ObstacleError(f"AvoidanceParams.min_neighbours: expected an integer >= 3, got {self.min_neighbours!r}")
+            raise ObstacleError(
+                f"AvoidanceParams.min_neighbours: expected an integer >= 3, got {self.min_neighbours!r}")
         if not (0 <= self.collinear_ratio < 1):
             raise ObstacleError(f"AvoidanceParams.collinear_ratio: expected [0, 1), got {self.collinear_ratio!r}")
 
@@ -346,17 +349,17 @@ def candidate_positions(n_bar, d: float, theta_rad: float, delta_theta_rad: floa
     nk = int(math.ceil((d / 2) / delta_r_m - 1e-9))
     radii = d / 2 - delta_r_m * np.arange(nk)
     radii = radii[radii > 1e-12]
-    P, S, O = [], [], []
+    P, S, OFF = [], [], []
     for sector in (0, 1):
         ang = base + sector * math.pi + offsets
         for r in radii:
             P.append(np.c_[r * np.cos(ang), r * np.sin(ang)])
             S.append(np.full(ang.size, sector))
-            O.append(offsets)
-    P, S, O = np.concatenate(P), np.concatenate(S), np.concatenate(O)
+            OFF.append(offsets)
+    P, S, OFF = np.concatenate(P), np.concatenate(S), np.concatenate(OFF)
     _, keep = np.unique(np.round(P, 12), axis=0, return_index=True)
     keep = np.sort(keep)
-    return P[keep], S[keep], O[keep]
+    return P[keep], S[keep], OFF[keep]
 
 
 def desired_space_contains(p, n_bar, d: float, theta_rad: float, tol: float = 1e-9) -> np.ndarray:
@@ -381,9 +384,9 @@ def candidate_costs(P, target_xy, obstacles_xy, alpha: float, beta: float) -> tu
     """
     P = np.asarray(P, dtype=np.float64)
     t = _xy(target_xy, "target_xy")
-    O = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
+    obs = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
     G = np.linalg.norm(P - t, axis=1)
-    S = np.linalg.norm(P[:, None, :] - O[None, :, :], axis=2).sum(axis=1) if len(O) else np.zeros(len(P))
+    S = np.linalg.norm(P[:, None, :] - obs[None, :, :], axis=2).sum(axis=1) if len(obs) else np.zeros(len(P))
     g = G / G.sum() if G.sum() > 0 else np.zeros_like(G)
     s = S / S.sum() if S.sum() > 0 else np.zeros_like(S)
     return alpha * g - beta * s, g, s
@@ -517,14 +520,14 @@ def decide(cloud_H, target_xy, params: AvoidanceParams | None = None, obstacles_
     rec.line_m = np.array([-n_bar[1], n_bar[0]])
     cand, sector, _ = candidate_positions(n_bar, d, prm.theta_rad, prm.delta_theta_rad, prm.delta_r_m)
     if obstacles_xy is None:
-        O = rec.obstacle_points[:, :2]
-        O = O[np.linalg.norm(O, axis=1) <= prm.obstacle_range_m]
+        obs = rec.obstacle_points[:, :2]
+        obs = obs[np.linalg.norm(obs, axis=1) <= prm.obstacle_range_m]
     else:
-        O = np.asarray(obstacles_xy, dtype=np.float64)
-        if O.ndim != 2 or O.shape[1] != 2 or not np.all(np.isfinite(O)):
-            raise ObstacleError(f"obstacles_xy: expected a finite (M, 2) array, got shape {O.shape}")
-    cost, g, s = candidate_costs(cand, t, O, prm.alpha, prm.beta)
-    rec.candidates, rec.candidate_sector, rec.obstacles_xy = cand, sector, O
+        obs = np.asarray(obstacles_xy, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[1] != 2 or not np.all(np.isfinite(obs)):
+            raise ObstacleError(f"obstacles_xy: expected a finite (M, 2) array, got shape {obs.shape}")
+    cost, g, s = candidate_costs(cand, t, obs, prm.alpha, prm.beta)
+    rec.candidates, rec.candidate_sector, rec.obstacles_xy = cand, sector, obs
     rec.goal_term, rec.obstacle_term, rec.cost = g, s, cost
     rec.chosen = int(np.argmin(cost))  # first minimum on ties, as the strict '>' of line 23
     rec.p_d = cand[rec.chosen].copy()

@@ -200,8 +200,9 @@ def allocate(params: VehicleParams, tau_desired) -> tuple[np.ndarray, np.ndarray
     Least-squares allocation (the rows X, Y, N of the horizontal part of
     :meth:`VehicleParams.allocation` are orthogonal, so its pseudo-inverse is
     ``sum_k B_k^T tau_k / |B_k|^2``, exact and symmetric: a pure surge gives
-    four equal thrusts), heave shared equally by the vertical thrusters, then the horizontal and the vertical group are each scaled
-    down, direction kept, until every thruster is within its limits.
+    four equal thrusts), heave shared equally by the vertical thrusters,
+    then the horizontal and the vertical group are each scaled down,
+    direction kept, until every thruster is within its limits.
 
     Returns
     -------

@@ -54,7 +54,8 @@ def test_obstacle_scene_boxes_stand_on_the_floor_on_the_way(obstacles):
     b = np.array(m.targets.centres_m[0])
     s = np.linspace(0, 1, 2001)[:, None]
     line = a + s * (b - a)
-    c = hull_clearance(np.c_[line, np.full(len(line), m.start.position_m[2])], np.zeros(len(line)), (1e-6, 1e-6, 0.2), g)
+    z = np.full(len(line), m.start.position_m[2])
+    c = hull_clearance(np.c_[line, z], np.zeros(len(line)), (1e-6, 1e-6, 0.2), g)
     assert np.all(np.isfinite(c["obstacles"]).all(axis=0))
     assert np.all((c["obstacles"] == 0).any(axis=0))
 

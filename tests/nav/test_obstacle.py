@@ -52,8 +52,10 @@ def test_defaults_are_the_papers_constants():
     ref = yaml.safe_load(REFERENCE.read_text())["experiments"]
     oa = ref["obstacle_avoidance"]
     p = AvoidanceParams()
-    assert (p.xi_m, p.r_m, p.delta_r_m, p.alpha, p.beta) == (oa["xi_m"], oa["r_m"], oa["delta_r_m"], oa["alpha"], oa["beta"])
-    for a, b in ((p.epsilon_rad, oa["epsilon_rad"]), (p.theta_rad, oa["theta_rad"]), (p.delta_theta_rad, oa["delta_theta_rad"])):
+    keys = ("xi_m", "r_m", "delta_r_m", "alpha", "beta")
+    assert (p.xi_m, p.r_m, p.delta_r_m, p.alpha, p.beta) == tuple(oa[k] for k in keys)
+    for a, key in ((p.epsilon_rad, "epsilon_rad"), (p.theta_rad, "theta_rad"), (p.delta_theta_rad, "delta_theta_rad")):
+        b = oa[key]
         assert a == pytest.approx(b, abs=1e-15)
     assert p.local_map_scans == ref["local_map_scans"] == 40
 
@@ -231,8 +233,8 @@ def test_candidates_at_theta_half_pi_have_no_duplicates():
 def test_cost_of_eq23_by_hand():
     P = np.array([[0.0, 1.0], [0.0, -1.0]])
     t = (3.0, 1.0)   # G = 3, sqrt(9 + 4)
-    O = [(0.0, 2.0)]  # S = 1, 3
-    cost, g, s = candidate_costs(P, t, O, alpha=1.0, beta=2.0)
+    obs = [(0.0, 2.0)]  # S = 1, 3
+    cost, g, s = candidate_costs(P, t, obs, alpha=1.0, beta=2.0)
     G = np.array([3.0, math.sqrt(13.0)])
     S = np.array([1.0, 3.0])
     np.testing.assert_allclose(g, G / G.sum())

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from nav.vehicle import (DEFAULT_T_V_L, PID, PositionController, Vehicle, VehicleError, VehicleParams,
-                         VehicleTrajectory, VelocityController, _hermite5, allocate, body_velocity_from_dvl,
+                         VelocityController, _hermite5, allocate, body_velocity_from_dvl,
                          max_axis_force, pose_from_state, wrap_angle, yaw_rate_from_gyro)
 from recon.se3 import check_transform, invert_transform
 from renderer.dvl import dvl_true_velocity
