@@ -270,11 +270,16 @@ class RandomMotionTrajectory(ExactTrajectory):
         Fade-in / fade-out time, 0 <= 2 ramp_s <= duration_s.
     frame : {'world', 'body'}
         Axes of the translation amplitudes.
+    pivot_L0_m : array_like (3,), optional
+        The point (in L0, m) the rotation turns about, e.g. a point on the scene
+        the camera keeps looking at (an orbit); default: L0's origin. Then
+        ``p_W = p_W(L0) + R_W_L0 (c - cay(w G) c) + M w P``.
     """
 
     def __init__(self, T_W_L0, duration_s: float, seed, *, translation_amplitude_m=(0.2, 0.2, 0.05),
                  rotation_amplitude_rad=(math.radians(5), math.radians(5), math.radians(15)),
-                 frequency_hz=(0.05, 0.3), n_sines: int = 3, ramp_s: float = 1.0, frame: str = "world"):
+                 frequency_hz=(0.05, 0.3), n_sines: int = 3, ramp_s: float = 1.0, frame: str = "world",
+                 pivot_L0_m=None):
         duration_s = _positive(duration_s, "duration_s")
         super().__init__(T_W_L0, 0.0, duration_s)
         A_t = _vec3(translation_amplitude_m, "translation_amplitude_m")
@@ -294,6 +299,7 @@ class RandomMotionTrajectory(ExactTrajectory):
         if frame not in ("world", "body"):
             raise ValueError(f"frame: expected 'world' or 'body', got {frame!r}")
         self.frame = frame
+        self.pivot_L0_m = None if pivot_L0_m is None else _vec3(pivot_L0_m, "pivot_L0_m")
         rng = as_generator(seed)
         n = int(n_sines)
 
@@ -330,9 +336,17 @@ class RandomMotionTrajectory(ExactTrajectory):
         g, gd, gdd = e * G, ed * G + e * Gd, edd * G + 2.0 * ed * Gd + e * Gdd
         q, qd, qdd = e * P, ed * P + e * Pd, edd * P + 2.0 * ed * Pd + e * Pdd
         w, al = cayley_rates(g, gd, gdd)
-        R = self.T_W_L0[:3, :3] @ cayley_to_rotation(g)
+        R_rel = cayley_to_rotation(g)
+        R0 = self.T_W_L0[:3, :3]
         M = self._M
-        return R, self.T_W_L0[:3, 3] + q @ M.T, qd @ M.T, qdd @ M.T, w, al
+        p, v, a = self.T_W_L0[:3, 3] + q @ M.T, qd @ M.T, qdd @ M.T
+        c = self.pivot_L0_m
+        if c is not None:  # turn about c: p += R0 (c - R_rel c); R_rel' = R_rel [w]x, R_rel'' = R_rel ([w]x^2 + [al]x)
+            wc = np.cross(w, c)
+            p = p + (c - R_rel @ c) @ R0.T
+            v = v - np.einsum("nij,nj->ni", R_rel, wc) @ R0.T
+            a = a - np.einsum("nij,nj->ni", R_rel, np.cross(w, wc) + np.cross(al, c)) @ R0.T
+        return R0 @ R_rel, p, v, a, w, al
 
 
 # ----------------------------------------------------------------------------- timed poses
@@ -415,7 +429,7 @@ def trajectory_from_spec(motion_spec, T_W_L0, base_dir=None) -> Trajectory:
         return RandomMotionTrajectory(
             T_W_L0, spec.duration_s, spec.seed, translation_amplitude_m=spec.translation_amplitude_m,
             rotation_amplitude_rad=np.radians(spec.rotation_amplitude_deg), frequency_hz=spec.frequency_hz,
-            n_sines=spec.n_sines, ramp_s=spec.ramp_s, frame=spec.frame)
+            n_sines=spec.n_sines, ramp_s=spec.ramp_s, frame=spec.frame, pivot_L0_m=spec.pivot_m)
     if isinstance(spec, PosesFileMotion):
         path = Path(spec.file)
         if not path.is_absolute():

@@ -562,7 +562,9 @@ class RandomMotion(Strict):
     axes within ``+-rotation_amplitude_deg``; frequencies in ``frequency_hz``;
     faded in and out over ``ramp_s`` so it starts and ends at rest at the start
     pose. Non-zero rotation amplitudes on all three axes excite hand-eye
-    (camera-DVL) calibration."""
+    (camera-DVL) calibration. ``pivot_m`` (in the start pose's frame L0):
+    the point the rotation turns about (e.g. a point on the scene ahead, so
+    the camera orbits it and keeps it in view); None: L0's origin."""
 
     duration_s: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)]
     seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
@@ -572,6 +574,7 @@ class RandomMotion(Strict):
     n_sines: Annotated[int, Field(ge=1, le=32)] = 3
     ramp_s: NonNegFloat = 1.0
     frame: Literal["world", "body"] = "world"
+    pivot_m: Vec3 | None = None
 
     @field_validator("frequency_hz")
     @classmethod

@@ -30,6 +30,9 @@ def _trajectories():
         "random": RandomMotionTrajectory(T0, 10.0, 3, rotation_amplitude_rad=np.radians([20, 20, 20]),
                                          translation_amplitude_m=[0.3, 0.3, 0.1], frequency_hz=(0.1, 0.5),
                                          ramp_s=2.0),
+        "random_pivot": RandomMotionTrajectory(T0, 10.0, 4, rotation_amplitude_rad=np.radians([20, 20, 20]),
+                                               translation_amplitude_m=[0.0, 0.0, 0.0], frequency_hz=(0.1, 0.5),
+                                               ramp_s=2.0, pivot_L0_m=[0.1, -0.2, 0.8]),
     }
 
 
@@ -37,7 +40,7 @@ def _rotvec(R):
     return Rotation.from_matrix(R).as_rotvec()
 
 
-@pytest.mark.parametrize("kind", ["straight", "rotation", "random"])
+@pytest.mark.parametrize("kind", ["straight", "rotation", "random", "random_pivot"])
 def test_derivatives_match_finite_differences_of_pose(kind):
     tr = _trajectories()[kind]
     t = np.linspace(tr.t_start_s + 0.01, tr.t_end_s - 0.01, 97)
@@ -60,7 +63,18 @@ def test_derivatives_match_finite_differences_of_pose(kind):
     assert tr.pose(float(t[3])).shape == (4, 4) and tr.velocity_world(float(t[3])).shape == (3,)
 
 
-@pytest.mark.parametrize("kind", ["straight", "rotation", "random"])
+def test_random_motion_orbits_its_pivot():
+    """Without translation, the pivot (a point fixed in L0) stays at the same place in W and in L."""
+    tr = _trajectories()["random_pivot"]
+    c_L0 = np.array([0.1, -0.2, 0.8])
+    c_W = _T0()[:3, :3] @ c_L0 + _T0()[:3, 3]
+    T = tr.pose(np.linspace(0.0, 10.0, 41))
+    c_L = np.einsum("nji,nj->ni", T[:, :3, :3], c_W[None] - T[:, :3, 3])  # R^T (c_W - p)
+    np.testing.assert_allclose(c_L, np.broadcast_to(c_L0, c_L.shape), atol=1e-12)
+    assert np.ptp(T[:, :3, 3], axis=0).max() > 0.05  # the camera itself moves
+
+
+@pytest.mark.parametrize("kind", ["straight", "rotation", "random", "random_pivot"])
 def test_starts_and_ends_at_rest_and_is_c2(kind):
     tr = _trajectories()[kind]
     for t in (tr.t_start_s, tr.t_end_s):
