@@ -7,9 +7,10 @@
 #
 # The port distance shows only in the off-axis, depth-dependent bending, so
 # the boards are close (centre 0.2-0.6 m) and only partly in view, their
-# corners reaching the image corners: ~0.07 mm 1-sigma on d at 0.056 px
-# corner noise instead of ~0.24 mm for whole boards at 0.35-0.7 m
-# (docs/notes.md, calibration). The poses are calib.port.port_board_poses
+# corners reaching the image corners: measured 1-sigma of d from the corner
+# noise 0.13-0.14 mm instead of 0.24 mm with 30 whole boards at 0.35-0.7 m,
+# and half the leverage of an air-stage lens error on d (docs/notes.md,
+# calibration). The poses are calib.port.port_board_poses
 # (min_visible 0.4, tilt 10-45 deg, both lights in front of the face),
 # alternately planned for the left camera (seed 1) and the right (seed 2):
 #   port_board_poses(board, K, 1280, 1024, port, 20, seed, T_L_C=I or T_L_R,
