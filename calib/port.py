@@ -48,7 +48,14 @@ poses, so ``d`` shows only in the higher-order (off-axis) bending. With
 0.05 px noise, 20 boards of 35 corners at 0.3-0.7 m give a 1-sigma of about
 0.5 mm on ``d`` (0.02 deg on the normal, 2e-4 on ``n_water``); a board of
 117 corners at 0.25-0.6 m about 0.14 mm. Close boards that fill the image
-corners help most.
+corners help most (:func:`port_board_poses` plans such views).
+
+That 1-sigma is the corner noise only. The off-axis bending is close to a
+radial lens distortion, so an error of the fixed air intrinsics moves ``d``
+strongly (on the bundled scenes ~1-2 mm per 1e-3 of ``k1``, ~1 mm per px of
+focal length or principal point), and typically more than the noise does.
+:func:`calibrate_port_joint` estimates the intrinsics again from the air and
+water views with the port, so that its 1-sigma includes the lens error.
 """
 from __future__ import annotations
 
