@@ -92,12 +92,14 @@ def calibrate_stereo_dataset(ds: Dataset, progress: bool = True, **kw) -> Stereo
 @dataclass
 class PortResult:
     """``calibrations``: per camera the PortCalibration with the air intrinsics
-    fixed (the one the calibrated rig takes: consistent with the air stage's
-    intrinsics and ``T_L_R``); ``errors``: its errors against the truth.
+    fixed (what ``bsl calibrate port`` writes); ``errors``: its errors against the truth.
     ``joint`` / ``joint_errors`` (when an air dataset was given): the
     JointPortCalibration of port + intrinsics from the air and water views and
     its errors (port and intrinsics): a check of how much of the port error is
-    the air stage's lens error, with a 1-sigma that includes it."""
+    the air stage's lens error, with a 1-sigma that includes it. ``stereo`` /
+    ``stereo_errors``: the StereoPortCalibration (both ports, both lenses and
+    T_L_R in one bundle over the air and water views; the study's calibrated
+    rig) and its errors per camera."""
 
     calibrations: dict
     errors: dict
@@ -105,6 +107,8 @@ class PortResult:
     seconds: float
     joint: dict | None = None
     joint_errors: dict | None = None
+    stereo: object = None
+    stereo_errors: dict | None = None
 
 
 def _intrinsic_errors(K, dist, cam) -> dict:
@@ -124,16 +128,18 @@ def calibrate_port_dataset(ds: Dataset, air=None, progress: bool = True, air_dat
     ``air_dataset`` (the air-stage board images) is given, also the port and
     each camera's intrinsics (fx, fy, cx, cy, k1, k2) jointly from the air
     and water views (:func:`calib.port.calibrate_port_joint`): the air stage's
-    lens error maps into the port distance (docs/notes.md). Errors against
+    lens error maps into the port distance (docs/notes.md); and, when ``air``
+    also has ``T_L_R`` (a StereoCalibration), both ports, lenses and T_L_R in
+    one stereo bundle (:func:`calib.port.calibrate_port_stereo`). Errors against
     the rendering rig."""
-    from calib.port import calibrate_port, calibrate_port_joint, port_errors
+    from calib.port import calibrate_port, calibrate_port_joint, calibrate_port_stereo, port_errors
     from recon.refraction import FlatPort
 
     t0 = time.perf_counter()
     dets = detect_all(ds, progress=progress)
     air_dets = detect_all(air_dataset, progress=progress) if air_dataset is not None else None
     board = board_of(ds)
-    out, errs, joint, joint_errs = {}, {}, {}, {}
+    out, errs, joint, joint_errs, kept_all = {}, {}, {}, {}, {}
     for cam in ("left", "right"):
         c = ds.rig.camera(cam)
         if air is not None:
@@ -145,6 +151,7 @@ def calibrate_port_dataset(ds: Dataset, air=None, progress: bool = True, air_dat
                          n_air=spec.n_air, n_glass=spec.n_glass, n_water=1.33)
         first = calibrate_port(K, dist, dets[cam], board, spec.thickness_m, spec.n_glass, spec.n_air, init=start)
         kept, n_out = reject_outlier_corners(first, K, dist, dets[cam], board)
+        kept_all[cam] = kept
         out[cam] = calibrate_port(K, dist, kept, board, spec.thickness_m, spec.n_glass, spec.n_air,
                                   init=first.port) if n_out else first
         errs[cam] = {**port_errors(out[cam], c.port), "outlier_corners": n_out,
@@ -157,8 +164,20 @@ def calibrate_port_dataset(ds: Dataset, air=None, progress: bool = True, air_dat
         joint_errs[cam] = {**port_errors(j.port, c.port), "outlier_corners": n_out,
                            "std_distance_mm": j.std["distance_mm"], "intrinsics": _intrinsic_errors(j.K, j.dist, c),
                            "air_intrinsics": _intrinsic_errors(K, dist, c)}
+    stereo, stereo_errs = None, None
+    if air_dets is not None and getattr(air, "T_L_R", None) is not None:
+        stereo = calibrate_port_stereo(air_dets["left"], air_dets["right"], board_of(air_dataset), kept_all["left"],
+                                       kept_all["right"], board, air.K_L, air.dist_L, air.K_R, air.dist_R, air.T_L_R,
+                                       (out["left"].port, out["right"].port))
+        stereo_errs = {}
+        for cam, port, K_e, D_e in (("left", stereo.ports[0], stereo.K_L, stereo.dist_L),
+                                    ("right", stereo.ports[1], stereo.K_R, stereo.dist_R)):
+            stereo_errs[cam] = {**port_errors(port, ds.rig.camera(cam).port), "outlier_corners": errs[cam]["outlier_corners"],
+                                "std_distance_mm": stereo.std[cam]["distance_mm"],
+                                "intrinsics": _intrinsic_errors(K_e, D_e, ds.rig.camera(cam))}
     return PortResult(out, errs, detection_accuracy(ds, dets), time.perf_counter() - t0,
-                      joint if air_dets is not None else None, joint_errs if air_dets is not None else None)
+                      joint if air_dets is not None else None, joint_errs if air_dets is not None else None,
+                      stereo, stereo_errs)
 
 
 def air_intrinsics_from_rig(rig_spec, resolution_scale: float = 1.0):
@@ -413,6 +432,10 @@ def port_table(r: PortResult) -> str:
             j = r.joint[cam]
             rows.append(row(cam, "joint with intrinsics", r.joint_errors[cam], j.rms_px,
                             f"{j.n_views} + {j.n_air_views} air"))
+        if r.stereo_errors:
+            st = r.stereo
+            rows.append(row(cam, "stereo bundle with intrinsics", r.stereo_errors[cam], st.rms_px,
+                            f"{st.n_views} + {st.n_air_views} air"))
     head = ("| port (water) | model | distance error (<= 0.2 mm) | normal error (<= 0.1 deg) | water index error "
             "(<= 1e-3) | RMS | views | outlier corners dropped |\n|---|---|---|---|---|---|---|---|\n")
     text = head + "\n".join(rows)
@@ -421,7 +444,8 @@ def port_table(r: PortResult) -> str:
             f"| {cam} {which} | {i['fx_px']:+.3f}, {i['fy_px']:+.3f} | {i['cx_px']:+.3f}, {i['cy_px']:+.3f} | "
             f"{i['k1']:+.2e}, {i['k2']:+.2e} |"
             for cam, e in r.joint_errors.items()
-            for which, i in (("air stage", e["air_intrinsics"]), ("joint", e["intrinsics"]))))
+            for which, i in (("air stage", e["air_intrinsics"]), ("joint", e["intrinsics"]))
+            + ((("stereo bundle", r.stereo_errors[cam]["intrinsics"]),) if r.stereo_errors else ())))
     return text
 
 
@@ -491,9 +515,12 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     times["imu_s"] = imu.seconds
     # the estimated rig: air stage + ports (+ T_L_I in the Kalibr export)
     T_L_I_est = imu.T_L_I
-    written = write_stereo_outputs(out / "calibration", stereo.calibration, air_scene.rig,
-                                   ports=(port.calibrations["left"].port, port.calibrations["right"].port),
-                                   T_L_I=T_L_I_est)
+    # the rig: the stereo bundle of air + water views (both lenses, T_L_R and ports, consistent with each other)
+    from dataclasses import replace
+
+    b = port.stereo
+    calibrated = replace(stereo.calibration, K_L=b.K_L, dist_L=b.dist_L, K_R=b.K_R, dist_R=b.dist_R, T_L_R=b.T_L_R)
+    written = write_stereo_outputs(out / "calibration", calibrated, air_scene.rig, ports=b.ports, T_L_I=T_L_I_est)
     n = ImuNoise()
     export_kalibr_imu(out / "calibration" / "imu_kalibr.yaml", accelerometer_noise_density=n.accel_noise_density,
                       accelerometer_random_walk=n.accel_random_walk, gyroscope_noise_density=n.gyro_noise_density,
@@ -510,8 +537,9 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
           f"Lens model: {'radial + tangential (k1 k2 p1 p2)' if tangential else 'radial (k1 k2), tangential fixed at 0'}.",
           "", stereo_table(stereo), "",
           "## Underwater stage: flat ports", "",
-          "With the air intrinsics fixed (the calibrated rig's ports), and as a check jointly with each camera's "
-          "intrinsics (fx, fy, cx, cy, k1, k2) from the air and water views: its 1-sigma includes the air "
+          "With the air intrinsics fixed; jointly with each camera's intrinsics (fx, fy, cx, cy, k1, k2) from "
+          "its air and water views; and as one stereo bundle of both lenses, T_L_R, both ports and every board "
+          "pose over the air and water views (the calibrated rig's). The joint fits' 1-sigma includes the air "
           "stage's lens error, which the fixed fit's 1-sigma leaves out.", "",
           port_table(port), "",
           "## Camera-IMU", "", imu_table(imu), "",
@@ -521,6 +549,7 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     atomic_write_bytes(out / "study.md", "\n".join(md).encode())
     _json(out / "study.json", {"stereo": stereo.errors, "stereo_rms_px": stereo.calibration.rms_px,
                                "detection": stereo.detection, "port": port.errors, "port_joint": port.joint_errors,
+                               "port_stereo_bundle": port.stereo_errors,
                                "port_detection": port.detection, "imu": imu.errors,
                                "imu_summary": imu.summary, "pnp": imu.pnp_errors, "propagation": prop,
                                "times": times})

@@ -768,3 +768,295 @@ def calibrate_port_joint(K, dist, air_views, air_board: Board, water_views, wate
         rms_px=rms, rms_air_px=rms_a, rms_water_px=rms_w, n_views=Vw, n_air_views=Va, std=std,
         correlation=corr, fitted=tuple(fitted), first=first, nfev=int(sol.nfev), status=int(sol.status),
         message=str(sol.message))
+
+
+@dataclass(frozen=True, eq=False)
+class StereoPortCalibration:
+    """Result of :func:`calibrate_port_stereo`.
+
+    ports : (left, right) estimated :class:`FlatPort`, each in its camera's frame.
+    K_L, K_R : (3, 3) refined intrinsics, px.
+    dist_L, dist_R : OpenCV distortion, ``k1``, ``k2`` refined (the rest as given).
+    T_L_R : (4, 4) refined right camera in the left camera frame.
+    air_poses, water_poses : (Va, 4, 4), (Vw, 4, 4) ``T_L_B`` of the used views.
+    rms_px : RMS reprojection error length over all corners of both cameras, air and water.
+    rms_water_px, rms_air_px : the same per medium.
+    n_views, n_air_views : water / air views used (seen by either camera).
+    std : ``{'left': {...}, 'right': {...}}``, 1-sigma at the fitted noise of
+        ``distance_mm``, ``normal_deg``, ``n_water`` and ``fx`` ... ``k2``; plus
+        ``baseline_mm``.
+    nfev, status, message : scipy's.
+    """
+
+    ports: tuple
+    K_L: np.ndarray
+    dist_L: np.ndarray
+    K_R: np.ndarray
+    dist_R: np.ndarray
+    T_L_R: np.ndarray
+    air_poses: np.ndarray
+    water_poses: np.ndarray
+    rms_px: float
+    rms_water_px: float
+    rms_air_px: float
+    n_views: int
+    n_air_views: int
+    std: dict
+    nfev: int
+    status: int
+    message: str
+
+    def __post_init__(self):
+        for name in ("K_L", "dist_L", "K_R", "dist_R", "T_L_R", "air_poses", "water_poses"):
+            a = np.array(getattr(self, name), dtype=np.float64)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    def summary(self) -> str:
+        pl, pr = self.ports
+        return (f"ports (stereo bundle with intrinsics): d {pl.distance_m * 1e3:.3f} +- "
+                f"{self.std['left']['distance_mm']:.3f} / {pr.distance_m * 1e3:.3f} +- "
+                f"{self.std['right']['distance_mm']:.3f} mm, n_water {pl.n_water:.5f} / {pr.n_water:.5f}; "
+                f"{self.n_views} water + {self.n_air_views} air views, rms {self.rms_water_px:.3f} / "
+                f"{self.rms_air_px:.3f} px")
+
+
+def _stereo_views(left, right, board: Board, min_corners: int):
+    """Views seen by either camera: (frame indices, [(ids_L, uv_L) or None], [(ids_R, uv_R) or None])."""
+    if len(left) != len(right):
+        raise CalibrationError(f"calibrate_port_stereo: {len(left)} left but {len(right)} right views; "
+                               "index i must be the same moment in both")
+    vl, il, ul = _observations(left, board, min_corners)
+    vr, ir, ur = _observations(right, board, min_corners)
+    L = dict(zip(vl, zip(il, ul)))
+    R = dict(zip(vr, zip(ir, ur)))
+    frames = sorted(set(L) | set(R))
+    return frames, [L.get(f) for f in frames], [R.get(f) for f in frames]
+
+
+def calibrate_port_stereo(air_left, air_right, air_board: Board, water_left, water_right, water_board: Board,
+                          K_L, dist_L, K_R, dist_R, T_L_R, ports: tuple, *, fit_normal: bool = True,
+                          fit_n_water: bool = True, min_corners: int = MIN_CORNERS,
+                          max_nfev: int = 60) -> StereoPortCalibration:
+    """Both ports, both cameras' intrinsics and ``T_L_R`` in one bundle over the
+    air and the water board views, each board pose shared by the two cameras.
+
+    The per-camera :func:`calibrate_port_joint` frees each lens but loses the
+    stereo tie: here every view has one pose ``T_L_B``, seen by the left
+    camera directly and by the right through ``T_L_R``, in air (pinhole +
+    distortion) and in water (the same lenses behind the ports). Parameters:
+    ``fx, fy, cx, cy, k1, k2`` of each camera, each port's ``d``, normal
+    slopes and ``n_water`` (each camera's own; the glass as given), ``T_L_R``
+    (Rodrigues vector and translation of ``T_R_L``), and a pose per view.
+    Linearised on the bundled scenes this lowers the 1-sigma of ``d`` from
+    0.27 / 0.21 mm (per camera) to 0.16 / 0.15 mm (docs/notes.md).
+
+    Parameters
+    ----------
+    air_left, air_right : per air view (same moment at index i) a Detection or (N_board, 2) array (NaN = unseen).
+    air_board : their board.
+    water_left, water_right : the same for the water views.
+    water_board : their board.
+    K_L, dist_L, K_R, dist_R, T_L_R : the air stage's result (start).
+    ports : (left, right) starting :class:`FlatPort` (e.g. the fixed-intrinsics fits); their glass is kept.
+    fit_normal, fit_n_water, min_corners : as :func:`calibrate_port`.
+    max_nfev : most function evaluations.
+
+    Returns
+    -------
+    StereoPortCalibration
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than 3 usable air or water views, mismatched view lists, a failed pose start.
+    """
+    import cv2
+    from scipy.optimize import least_squares
+
+    from recon.camera import PinholeCamera
+    from recon.se3 import check_transform, invert_transform
+
+    K_L, K_R = check_intrinsic_matrix(K_L), check_intrinsic_matrix(K_R)
+    D = [np.zeros(5) if d is None else np.asarray(d, dtype=np.float64).reshape(-1).copy() for d in (dist_L, dist_R)]
+    T_R_L0 = invert_transform(check_transform(T_L_R, "T_L_R"))
+    if len(ports) != 2 or not all(isinstance(p, FlatPort) for p in ports):
+        raise CalibrationError("calibrate_port_stereo: ports must be (left, right) FlatPorts")
+    media = {}
+    for name, lt, rt, board in (("air", air_left, air_right, air_board),
+                                ("water", water_left, water_right, water_board)):
+        frames, Lv, Rv = _stereo_views(lt, rt, board, min_corners)
+        if len(frames) < 3:
+            raise CalibrationError(f"calibrate_port_stereo: {len(frames)} usable {name} view(s); need >= 3")
+        media[name] = (frames, Lv, Rv, board)
+
+    # observation arrays: for each medium and camera, board points, pixels, view index
+    obs = {}
+    for m, (frames, Lv, Rv, board) in media.items():
+        for cam, lst in (("L", Lv), ("R", Rv)):
+            P, uv, vi = [], [], []
+            for v, o in enumerate(lst):
+                if o is None:
+                    continue
+                P.append(board.corners_B()[o[0]])
+                uv.append(o[1])
+                vi.append(np.full(len(o[0]), v))
+            obs[m, cam] = (np.concatenate(P), np.concatenate(uv), np.concatenate(vi)) if P else (
+                np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0, int))
+    order = [("water", "L"), ("water", "R"), ("air", "L"), ("air", "R")]
+    sizes = [obs[k][1].size for k in order]
+    n_res = sum(sizes)
+    Va, Vw = len(media["air"][0]), len(media["water"][0])
+
+    # start: poses by solvePnP in the left camera (or the right, mapped through T_L_R)
+    def start_pose(o_l, o_r, board, water):
+        for o, K, Dc, port, T_L_C in ((o_l, K_L, D[0], ports[0], np.eye(4)),
+                                      (o_r, K_R, D[1], ports[1], invert_transform(T_R_L0))):
+            if o is None:
+                continue
+            ids, uv = o
+            if water:  # in-water pinhole approximation, then the exact model for this pose alone
+                u0 = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, Dc, P=K).reshape(-1, 2)
+                Kw = K.copy()
+                Kw[0, 0] *= port.n_water
+                Kw[1, 1] *= port.n_water
+                ok, rv, tv = cv2.solvePnP(board.corners_B()[ids], u0, Kw, None, flags=cv2.SOLVEPNP_ITERATIVE)
+                cam = RefractiveCamera(K, port, 2, 2, tuple(Dc))
+
+                def r_one(p):
+                    R = cv2.Rodrigues(p[:3])[0]
+                    r = (cam.project(board.corners_B()[ids] @ R.T + p[3:]) - uv).ravel()
+                    r[~np.isfinite(r)] = 1e4
+                    return r
+                if ok:
+                    x = least_squares(r_one, np.r_[rv.ravel(), tv.ravel()], method="lm", max_nfev=1400).x
+                    rv, tv = x[:3], x[3:]
+            else:
+                ok, rv, tv = cv2.solvePnP(board.corners_B()[ids], uv, K, Dc, flags=cv2.SOLVEPNP_ITERATIVE)
+            if not ok:
+                raise CalibrationError("calibrate_port_stereo: solvePnP failed on a view; check the detections")
+            T = T_L_C @ T_from_opencv_rt(np.asarray(rv).reshape(3), np.asarray(tv).reshape(3))
+            return np.r_[cv2.Rodrigues(T[:3, :3])[0].ravel(), T[:3, 3]]
+        raise AssertionError("view seen by neither camera")
+
+    pw0 = np.array([start_pose(a, b, media["water"][3], True) for a, b in zip(media["water"][1], media["water"][2])])
+    pa0 = np.array([start_pose(a, b, media["air"][3], False) for a, b in zip(media["air"][1], media["air"][2])])
+
+    def slopes(p):
+        n = p.normal_vector
+        return [p.distance_m, n[0] / n[2], n[1] / n[2], p.n_water]
+
+    glob0 = np.r_[K_L[0, 0], K_L[1, 1], K_L[0, 2], K_L[1, 2], D[0][:2], K_R[0, 0], K_R[1, 1], K_R[0, 2], K_R[1, 2],
+                  D[1][:2], slopes(ports[0]), slopes(ports[1]),
+                  cv2.Rodrigues(T_R_L0[:3, :3])[0].ravel(), T_R_L0[:3, 3]]
+    free = np.ones(26, bool)
+    for base in (12, 16):
+        free[base + 1:base + 3] = fit_normal
+        free[base + 3] = fit_n_water
+    gi = np.flatnonzero(free)
+    ng = len(gi)
+    steps = np.r_[[1e-3] * 4, 1e-6, 1e-6, [1e-3] * 4, 1e-6, 1e-6, _STEPS, _STEPS, [1e-6] * 3, [1e-7] * 3]
+
+    def cameras(g):
+        out = {}
+        for cam, o, p0 in (("L", 0, ports[0]), ("R", 6, ports[1])):
+            Kc = np.array([[g[o], 0.0, g[o + 2]], [0.0, g[o + 1], g[o + 3]], [0.0, 0.0, 1.0]])
+            Dc = D[0 if cam == "L" else 1].copy()
+            Dc[:2] = g[o + 4:o + 6]
+            b = 12 if cam == "L" else 16
+            port = FlatPort(_normal_from_slopes(g[b + 1], g[b + 2]), g[b], p0.thickness_m, p0.n_air, p0.n_glass,
+                            g[b + 3])
+            out["water", cam] = RefractiveCamera(Kc, port, 2, 2, tuple(Dc))
+            out["air", cam] = PinholeCamera(Kc, 2, 2, tuple(Dc))
+        return out
+
+    def residual(g, pw, pa):
+        try:
+            cams = cameras(g)
+        except ValueError:
+            return np.full(n_res, 1e4)
+        R_R_L = cv2.Rodrigues(g[20:23])[0]
+        t_R_L = g[23:26]
+        parts = []
+        for m, cam in order:
+            P, uv, vi = obs[m, cam]
+            poses = pw if m == "water" else pa
+            R = np.array([cv2.Rodrigues(p[:3])[0] for p in poses])
+            X = np.einsum("nij,nj->ni", R[vi], P) + poses[vi, 3:]
+            if cam == "R":
+                X = X @ R_R_L.T + t_R_L
+            parts.append((cams[m, cam].project(X) - uv).ravel())
+        r = np.concatenate(parts)
+        r[~np.isfinite(r)] = 1e4
+        return r
+
+    def unpack(x):
+        g = glob0.copy()
+        g[gi] = x[:ng]
+        return g, x[ng:ng + 6 * Vw].reshape(Vw, 6), x[ng + 6 * Vw:].reshape(Va, 6)
+
+    rows = np.arange(n_res)
+    col_of = []
+    off = 0
+    for m, cam in order:
+        vi = obs[m, cam][2]
+        col_of.append(ng + (0 if m == "water" else 6 * Vw) + 6 * vi.repeat(2))
+        off += vi.size * 2
+    col_of = np.concatenate(col_of)
+
+    def jac(x):
+        g, pw, pa = unpack(x)
+        J = np.zeros((n_res, x.size))
+        for k, j in enumerate(gi):
+            gp, gm = g.copy(), g.copy()
+            gp[j] += steps[j]
+            gm[j] -= steps[j]
+            J[:, k] = (residual(gp, pw, pa) - residual(gm, pw, pa)) / (2 * steps[j])
+        for k in range(6):
+            h = _POSE_STEPS[k]
+            pwp, pwm, pap, pam = pw.copy(), pw.copy(), pa.copy(), pa.copy()
+            pwp[:, k] += h
+            pwm[:, k] -= h
+            pap[:, k] += h
+            pam[:, k] -= h
+            J[rows, col_of + k] = (residual(g, pwp, pap) - residual(g, pwm, pam)) / (2 * h)
+        return J
+
+    x0 = np.r_[glob0[gi], pw0.ravel(), pa0.ravel()]
+    gscale = np.r_[[1.0] * 4, 1e-3, 1e-3, [1.0] * 4, 1e-3, 1e-3, [1e-3] * 8, [1e-3] * 6][gi]
+    x_scale = np.r_[gscale, np.full(6 * (Vw + Va), 1e-3)]
+    sol = least_squares(lambda x: residual(*unpack(x)), x0, jac=jac, method="lm", x_scale=x_scale, xtol=1e-12,
+                        ftol=1e-12, gtol=1e-10, max_nfev=max_nfev)
+    g, pw, pa = unpack(sol.x)
+    cams = cameras(g)
+    e2 = np.sum(sol.fun.reshape(-1, 2) ** 2, axis=1)
+    nw_c = (sizes[0] + sizes[1]) // 2
+    J = jac(sol.x)
+    sigma = float(np.sqrt(np.sum(sol.fun ** 2) / max(sol.fun.size - sol.x.size, 1)))
+    try:
+        cov = np.linalg.inv(J.T @ J)[:ng, :ng] * sigma ** 2
+    except np.linalg.LinAlgError:
+        cov = np.full((ng, ng), np.inf)
+    var = np.zeros(26)
+    var[gi] = np.maximum(np.diag(cov), 0.0)
+    std = {}
+    for cam, o, b in (("left", 0, 12), ("right", 6, 16)):
+        s = {name: float(np.sqrt(var[o + i])) for i, name in enumerate(INTRINSIC_NAMES)}
+        s["distance_mm"] = float(np.sqrt(var[b]) * 1e3)
+        if fit_normal:
+            s["normal_deg"] = float(np.degrees(np.sqrt(var[b + 1] + var[b + 2]) / (1 + g[b + 1] ** 2 + g[b + 2] ** 2)))
+        if fit_n_water:
+            s["n_water"] = float(np.sqrt(var[b + 3]))
+        std[cam] = s
+    T_R_L = T_from_opencv_rt(g[20:23], g[23:26])
+    t = T_R_L[:3, 3]
+    std["baseline_mm"] = float(1e3 * np.sqrt(max(t @ cov[np.ix_(gi >= 23, gi >= 23)] @ t, 0.0)) / np.linalg.norm(t)) \
+        if np.sum(gi >= 23) == 3 else float("nan")
+    to_T = lambda poses: np.array([T_from_opencv_rt(p[:3], p[3:]) for p in poses])  # noqa: E731
+    return StereoPortCalibration(
+        ports=(cams["water", "L"].port, cams["water", "R"].port), K_L=cams["air", "L"].K,
+        dist_L=np.r_[g[4:6], D[0][2:]], K_R=cams["air", "R"].K, dist_R=np.r_[g[10:12], D[1][2:]],
+        T_L_R=invert_transform(T_R_L), air_poses=to_T(pa), water_poses=to_T(pw),
+        rms_px=float(np.sqrt(np.mean(e2))), rms_water_px=float(np.sqrt(np.mean(e2[:nw_c]))),
+        rms_air_px=float(np.sqrt(np.mean(e2[nw_c:]))), n_views=Vw, n_air_views=Va, std=std, nfev=int(sol.nfev),
+        status=int(sol.status), message=str(sol.message))

@@ -74,3 +74,18 @@ def test_port_table_shows_the_fixed_and_the_joint_fit():
     assert "(1-sigma 0.200)" in text and "12 + 12 air" in text and "| left joint |" in text
     assert "| left air stage | +0.000, +0.000 | +0.000, +0.000 |" in text  # the rig's own K: no error
     assert port_table(PortResult({"left": fixed}, {"left": e}, {}, 0.0)).count("\n") == 2
+
+
+def test_port_table_shows_the_stereo_bundle():
+    from bsl.calibrate import PortResult, _intrinsic_errors, port_table
+    from calib.port import calibrate_port, calibrate_port_stereo
+    from tests.calib.test_port import AIR_BOARD, DENSE, DIST, INIT, K, RIG, STEREO_START, TILTED, _stereo_data
+
+    aL, aR, wL, wR = _stereo_data(0.0, 0)
+    fixed = calibrate_port(K, DIST, wL, DENSE, 0.01, 1.52, init=INIT)
+    st = calibrate_port_stereo(aL, aR, AIR_BOARD, wL, wR, DENSE, K, DIST, K, DIST, RIG.T_L_R, STEREO_START)
+    e = {**port_errors(fixed, TILTED), "std_distance_mm": 0.1}
+    se = {**port_errors(st.ports[0], TILTED), "std_distance_mm": st.std["left"]["distance_mm"],
+          "intrinsics": _intrinsic_errors(st.K_L, st.dist_L, RIG.left)}
+    text = port_table(PortResult({"left": fixed}, {"left": e}, {}, 0.0, None, None, st, {"left": se}))
+    assert "| left | stereo bundle with intrinsics | +0.000 mm" in text and "12 + 10 air" in text

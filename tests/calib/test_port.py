@@ -321,3 +321,84 @@ def test_a_view_of_one_row_of_corners_is_skipped():
     one_row[:11] = 300.0 + np.c_[np.arange(11) * 20.0, np.zeros(11)]  # ids 0-10: the first row of the 12x9 board
     est2 = calibrate_port(K, DIST, [one_row] + water, DENSE, 0.01, 1.52, init=INIT)
     assert 0 not in est2.diagnostics.views and est2.n_views == 12
+
+
+# ------------------------------------------------------------- stereo bundle of air + water views
+def _stereo_data(noise, seed):
+    """Air and water views of both cameras (same moments), right through the true T_L_R."""
+    from calib.port import port_board_poses
+    from recon.camera import PinholeCamera
+    from recon.se3 import invert_transform
+
+    rng = np.random.default_rng(seed)
+    T_R_L = invert_transform(RIG.T_L_R)
+    Ta = random_board_poses(AIR_BOARD, K, W, H, 10, seed=seed, distance_range_m=(0.4, 0.9))
+    Tw = np.r_[port_board_poses(DENSE, K, W, H, TILTED, 6, seed + 1),
+               port_board_poses(DENSE, K, W, H, BUNDLED, 6, seed + 2, T_L_C=RIG.T_L_R)]
+    out = []
+    for Ts, board, cams in (
+            (Ta, AIR_BOARD, (PinholeCamera(K, W, H, tuple(DIST)), PinholeCamera(K, W, H, tuple(DIST)))),
+            (Tw, DENSE, (RefractiveCamera(K, TILTED, W, H, tuple(DIST)), RefractiveCamera(K, BUNDLED, W, H, tuple(DIST))))):
+        left, right = [], []
+        for T in Ts:
+            for cam, T_C_B, views in ((cams[0], T, left), (cams[1], T_R_L @ T, right)):
+                uv = cam.project(transform_points(T_C_B, board.corners_B()))
+                uv = uv + rng.normal(0.0, noise, uv.shape)
+                uv[~cam.in_image(uv)] = np.nan
+                views.append(uv)
+        out += [left, right]
+    return out
+
+
+STEREO_START = (FlatPort((0.0, 0.0, 1.0), 0.022, 0.01, n_water=1.335), FlatPort((0.0, 0.0, 1.0), 0.018, 0.01,
+                                                                                  n_water=1.34))
+
+
+def _wrong_T_L_R():
+    T = RIG.T_L_R.copy()
+    T[0, 3] += 2e-4
+    return T
+
+
+def test_stereo_bundle_recovers_ports_lenses_and_extrinsics():
+    from calib.port import calibrate_port_stereo
+
+    aL, aR, wL, wR = _stereo_data(0.0, 0)
+    K0, D0 = _wrong_air_intrinsics()
+    est = calibrate_port_stereo(aL, aR, AIR_BOARD, wL, wR, DENSE, K0, D0, K0, D0, _wrong_T_L_R(), STEREO_START)
+    for port, true in zip(est.ports, (TILTED, BUNDLED)):
+        e = port_errors(port, true)
+        assert abs(e["distance_mm"]) < 1e-6 and e["normal_deg"] < 1e-7 and abs(e["n_water"]) < 1e-9
+    for K_e, D_e in ((est.K_L, est.dist_L), (est.K_R, est.dist_R)):
+        np.testing.assert_allclose(K_e, K, atol=1e-8)
+        np.testing.assert_allclose(D_e, DIST, atol=1e-10)
+    np.testing.assert_allclose(est.T_L_R, RIG.T_L_R, atol=1e-10)
+    assert est.rms_px < 1e-8 and est.n_views == 12 and est.n_air_views == 10
+    assert est.water_poses.shape == (12, 4, 4) and "stereo bundle" in est.summary()
+
+
+def test_stereo_bundle_noisy_errors_within_its_uncertainty():
+    from calib.port import calibrate_port_stereo
+
+    aL, aR, wL, wR = _stereo_data(NOISE_PX, 7)
+    K0, D0 = _wrong_air_intrinsics()
+    est = calibrate_port_stereo(aL, aR, AIR_BOARD, wL, wR, DENSE, K0, D0, K0, D0, _wrong_T_L_R(), STEREO_START)
+    assert 0.06 <= est.rms_px <= 0.075
+    for cam, port, true, K_e in (("left", est.ports[0], TILTED, est.K_L), ("right", est.ports[1], BUNDLED, est.K_R)):
+        e, s = port_errors(port, true), est.std[cam]
+        assert abs(e["distance_mm"]) <= 4 * s["distance_mm"] and e["normal_deg"] <= 4 * s["normal_deg"]
+        assert abs(e["n_water"]) <= 4 * s["n_water"] and abs(K_e[0, 0] - K[0, 0]) <= 4 * s["fx"]
+    b_true = np.linalg.norm(RIG.T_L_R[:3, 3])
+    assert abs(1e3 * (np.linalg.norm(est.T_L_R[:3, 3]) - b_true)) <= 4 * est.std["baseline_mm"]
+
+
+def test_stereo_bundle_bad_input():
+    from calib.port import calibrate_port_stereo
+
+    aL, aR, wL, wR = _stereo_data(0.0, 0)
+    with pytest.raises(CalibrationError, match="left but"):
+        calibrate_port_stereo(aL, aR[:-1], AIR_BOARD, wL, wR, DENSE, K, DIST, K, DIST, RIG.T_L_R, STEREO_START)
+    with pytest.raises(CalibrationError, match="usable water view"):
+        calibrate_port_stereo(aL, aR, AIR_BOARD, wL[:2], wR[:2], DENSE, K, DIST, K, DIST, RIG.T_L_R, STEREO_START)
+    with pytest.raises(CalibrationError, match="FlatPorts"):
+        calibrate_port_stereo(aL, aR, AIR_BOARD, wL, wR, DENSE, K, DIST, K, DIST, RIG.T_L_R, (STEREO_START[0],))
