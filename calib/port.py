@@ -55,7 +55,10 @@ radial lens distortion, so an error of the fixed air intrinsics moves ``d``
 strongly (on the bundled scenes ~1-2 mm per 1e-3 of ``k1``, ~1 mm per px of
 focal length or principal point), and typically more than the noise does.
 :func:`calibrate_port_joint` estimates the intrinsics again from the air and
-water views with the port, so that its 1-sigma includes the lens error.
+water views with the port, so that its 1-sigma includes the lens error;
+:func:`calibrate_port_stereo` does so for both cameras at once, with ``T_L_R``
+and one board pose per view shared by the two cameras, which pins the lenses
+and hence ``d`` best (measured figures in docs/notes.md).
 """
 from __future__ import annotations
 
