@@ -513,9 +513,9 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     imu = imu_study(out / "imu", PACKAGE_DIR / "calib_air.yaml", stereo.calibration.K_L, stereo.calibration.dist_L,
                     seeds=imu_seeds, progress=progress)
     times["imu_s"] = imu.seconds
-    # the estimated rig: air stage + ports (+ T_L_I in the Kalibr export)
+    # the estimated rig: the stereo bundle of air + water views (both lenses, T_L_R and ports, consistent
+    # with each other), + T_L_I in the Kalibr export
     T_L_I_est = imu.T_L_I
-    # the rig: the stereo bundle of air + water views (both lenses, T_L_R and ports, consistent with each other)
     from dataclasses import replace
 
     b = port.stereo
