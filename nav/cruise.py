@@ -183,6 +183,8 @@ class Guidance:
     not ``"avoid"``. The heading set point faces the current target
     (``heading="target"``) or the set point (``"motion"``, so the scanner
     looks where the vehicle goes); None (hold) within ``face_min_m``.
+    ``reverse=False`` (ours) drops the backward part of ``p_d`` (H's -x):
+    the vehicle then only slides sideways or goes forward, where it has looked.
 
     Side guard (ours, not the paper's; off with ``clearance_m=None``): the
     forward-looking scanner stops seeing an obstacle once the vehicle slides
@@ -201,6 +203,7 @@ class Guidance:
     cruise: TargetCruise
     face_min_m: float = 0.05
     heading: str = "target"
+    reverse: bool = True
     origin_V: tuple = (0.0, 0.0, 0.0)
     clearance_m: float | None = None
     guard_band_m: float = 0.25
@@ -281,6 +284,8 @@ class Guidance:
             if decision.obstacle:
                 c, s = math.cos(yaw_est_rad), math.sin(yaw_est_rad)
                 dx, dy = decision.p_d
+                if not self.reverse:
+                    dx = max(dx, 0.0)  # no backing into what the forward-looking scanner cannot see
                 self.avoid_setpoint_W = np.array([p[0] + c * dx - s * dy, p[1] + s * dx + c * dy, self.cruise.z_m])
             else:
                 self.avoid_setpoint_W = None

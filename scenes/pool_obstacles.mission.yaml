@@ -14,7 +14,7 @@ random_layout:
   seed: 0
   size_range_m: [0.3, 0.5]
   height_m: 0.8
-  keep_clear_m: 0.6
+  keep_clear_m: 0.8
   gap_m: 0.6
   wall_margin_m: 0.6
   corridor_m: 0.4

@@ -184,3 +184,14 @@ def test_heading_faces_the_target_or_the_motion():
         assert abs(abs(yaw) - expect) < 1e-9
     with pytest.raises(CruiseError, match="heading"):
         Guidance(TargetCruise([TargetArea((3.0, 0.0), 0.15)], z_m=0.0), heading="north")
+
+
+def test_no_reverse_drops_the_backward_part_of_the_candidate():
+    from nav.obstacle import AvoidanceParams
+    wall = np.array([[0.41, y, z] for y in np.arange(-0.495, 0.5, 0.01) for z in np.arange(-0.295, 0.3, 0.01)])
+    dec = decide(wall, (3.0, 0.5), AvoidanceParams(alpha=0.0))  # obstacle term only: backs off at +-150 deg
+    assert dec.p_d[0] < 0
+    for reverse, dx in ((True, dec.p_d[0]), (False, 0.0)):
+        g = Guidance(TargetCruise([TargetArea((3.0, 0.0), 0.15)], z_m=0.0), reverse=reverse)
+        sp, _ = g.update(0.0, np.zeros(3), 0.0, dec)
+        np.testing.assert_allclose(sp, [dx, dec.p_d[1], 0.0], atol=1e-12)
