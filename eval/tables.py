@@ -19,7 +19,7 @@ from typing import Sequence
 
 from eval.planes import Plane, pairwise_angles_deg, plane_label
 
-__all__ = ["PaperPlaneFit", "PaperPlaneAngle", "PAPER_TABLE_III", "PAPER_TABLE_IV",
+__all__ = ["PaperPlaneFit", "PaperPlaneAngle", "PAPER_TABLE_III", "PAPER_TABLE_IV", "render_table",
            "plane_fit_table", "plane_angle_table"]
 
 
@@ -61,8 +61,9 @@ PAPER_TABLE_IV: tuple[PaperPlaneAngle, ...] = (
 _DASH = "-"
 
 
-def _render(headers: Sequence[str], rows: Sequence[Sequence[str]], numeric: Sequence[bool],
-            markdown: bool, title: str | None) -> str:
+def render_table(headers: Sequence[str], rows: Sequence[Sequence[str]], numeric: Sequence[bool],
+                 markdown: bool = False, title: str | None = None) -> str:
+    """Rows of cells (already formatted) as aligned text or a markdown pipe table."""
     if markdown:
         lines = [] if title is None else [f"**{title}**", ""]
         lines.append("| " + " | ".join(headers) + " |")
@@ -108,7 +109,7 @@ def plane_fit_table(planes: Sequence[Plane], paper: Sequence[PaperPlaneFit] = PA
             _fmt_normal(ours.normal) if ours is not None else _DASH,
             _fmt_normal(ref.normal) if ref is not None else _DASH,
         ])
-    return _render(headers, rows, [False, True, True, False, False], markdown, title)
+    return render_table(headers, rows, [False, True, True, False, False], markdown, title)
 
 
 def plane_angle_table(planes: Sequence, truth_angles_deg: Sequence[float] | None = None,
@@ -158,4 +159,4 @@ def plane_angle_table(planes: Sequence, truth_angles_deg: Sequence[float] | None
             f"{mine - gt:+.3f}" if mine is not None and gt is not None else _DASH,
             f"{abs(mine - gt) / gt * 100:.3f}" if mine is not None and gt else _DASH,
         ])
-    return _render(headers, rows, [False] + [True] * 6, markdown, title)
+    return render_table(headers, rows, [False] + [True] * 6, markdown, title)
