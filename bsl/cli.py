@@ -245,6 +245,49 @@ def cmd_eval_map(args) -> int:
     return 0
 
 
+def cmd_map(args) -> int:
+    from bsl.mapping import run_mobile_mapping
+
+    with _named_after(args.scene):
+        s = run_mobile_mapping(args.scene, args.out, mode=args.mode, estimators=tuple(args.estimators),
+                               t_end_s=args.t_end, noise_px=args.noise_px, seed=args.seed, line_step=args.line_step,
+                               workers=args.workers, progress=not args.quiet)
+    print(f"{s['scans']} scans ({s['mode']}), {s['span_s'][0]:.2f}-{s['span_s'][1]:.2f} s")
+    print(f"{'estimator':22s} {'scans':>6s} {'RMSE X m':>9s} {'Y':>8s} {'Z':>8s} {'rot deg':>8s} {'map mean mm':>11s}")
+    for name, e in s["estimators"].items():
+        r = e["rmse_xyz_m"]
+        d = "-" if e["map_mean_distance_m"] is None else f"{1e3 * e['map_mean_distance_m']:.2f}"
+        print(f"{name:22s} {e['scans']:6d} {r[0]:9.4f} {r[1]:8.4f} {r[2]:8.4f} {e['rotation_rmse_deg']:8.3f} {d:>11s}")
+    print(f"written: {Path(args.out).resolve()}")
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    from bsl.experiments import EXPERIMENTS, run_experiment
+
+    names = list(EXPERIMENTS) if args.name == "all" else [args.name]
+    for name in names:
+        kw = {"progress": not args.quiet, "noise_px": args.noise_px}
+        if name == "dvl-calibration":
+            kw["seeds"] = args.seeds
+        else:
+            kw["seed"] = args.seed
+        if name == "free-motion" and args.duration is not None:
+            kw["duration_s"] = args.duration
+        if name == "plane-linear":
+            cal = Path(args.out) / "dvl-calibration" / "T_L_D_calibrated.json"
+            if cal.exists():
+                import json
+
+                import numpy as np
+
+                kw["T_L_D_calibrated"] = np.array(json.loads(cal.read_text())["T_L_D"])
+        res = run_experiment(name, args.out, **kw)
+        print(res.table)
+        print(f"written: {(Path(args.out) / name).resolve()}\n")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bsl", description="Underwater binocular structured-light workbench")
     sub = p.add_subparsers(dest="command", required=True)
@@ -310,6 +353,31 @@ def build_parser() -> argparse.ArgumentParser:
     em.add_argument("--max-edge-mm", type=float, help="area: longest triangle edge kept (default 3x the median)")
     em.add_argument("--out", help="folder for map_metrics.json")
     em.set_defaults(func=cmd_eval_map)
+    mp = sub.add_parser("map", help="mobile mapping: scan a moving scene (fast geometric or rendered), synthesise "
+                                    "IMU/DVL/pressure, place the scans with each estimator, write maps and trajectories")
+    mp.add_argument("scene", help="scene YAML with a 'motion' section")
+    mp.add_argument("--out", required=True, help="folder for nav/, maps/, trajectories/ and summary.json")
+    mp.add_argument("--mode", choices=["fast", "render"], default="fast",
+                    help="fast geometric scans (default) or rendered frames (minutes per second of motion)")
+    mp.add_argument("--estimators", nargs="+", default=["fusion", "fusion_no_pressure", "dead_reckoning", "imu_only"],
+                    help="fusion, fusion_no_pressure, imu_only, dead_reckoning, dead_reckoning_sparse")
+    mp.add_argument("--t-end", type=float, help="stop at this time of the motion, s (default: its end)")
+    mp.add_argument("--noise-px", type=float, default=0.05, help="fast mode: centreline noise, px")
+    mp.add_argument("--seed", type=int, default=0, help="scan noise and navigation sensor seed")
+    mp.add_argument("--line-step", type=int, default=2, help="keep every n-th scan line")
+    mp.add_argument("--workers", type=int, default=2, help="fast mode: processes")
+    mp.add_argument("-q", "--quiet", action="store_true")
+    mp.set_defaults(func=cmd_map)
+    ex = sub.add_parser("experiment", help="the paper's mobile-mapping experiments in simulation, our figures next "
+                                           "to the paper's (Tables V-VIII, Fig. 8)")
+    ex.add_argument("name", choices=["dvl-calibration", "plane-linear", "curved-rotary", "free-motion", "all"])
+    ex.add_argument("--out", default="out/experiments", help="parent folder (one sub-folder per experiment)")
+    ex.add_argument("--seed", type=int, default=0, help="scan noise / sensor seed")
+    ex.add_argument("--seeds", type=int, default=5, help="dvl-calibration: calibration / held-out motion pairs")
+    ex.add_argument("--duration", type=float, help="free-motion: seconds of the 120 s motion to use")
+    ex.add_argument("--noise-px", type=float, default=0.05, help="centreline noise of the fast scans, px")
+    ex.add_argument("-q", "--quiet", action="store_true")
+    ex.set_defaults(func=cmd_experiment)
     return p
 
 
