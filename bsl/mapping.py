@@ -10,8 +10,9 @@ Estimators (:data:`ESTIMATORS`):
   every scan placed by the causal estimate at its time;
 - ``dead_reckoning``: low-rate DVL dead reckoning, every scan placed by the
   last DR pose (Palomer et al., the paper's ref. [18]: motion distortion);
-- ``dead_reckoning_sparse``: the same poses, but only the scan nearest each DR
-  report is kept (refs. [19], [20]: a sparse map);
+- ``dead_reckoning_sparse``: only the scan nearest each DR report is kept,
+  placed by that report's pose (refs. [19], [20]: a sparse map; the scan is up
+  to half a scan period from the report, so it is off by that much motion);
 - ``truth``: the true poses (the ideal map, for reference).
 
 The estimators start from the true initial pose and velocity (W is the frame
@@ -124,14 +125,17 @@ def map_sequence(seq, scene: SceneSpec, trajectory: Trajectory, estimator: str =
     mode = "dead_reckoning" if estimator.startswith("dead_reckoning") else estimator
     state = trajectory.state(t[0])
     initial = InitialState(t_s=float(t[0]), T_W_L=state.T_W_L[0], velocity_W_m_s=state.velocity_world[0])
-    res = fuse(seq.nav, nav_extrinsics(scene, T_L_D, T_L_I), initial, t, fusion_config(scene, mode))
-    T_est = np.asarray(res.T_W_L)
-    idx = all_idx
+    ext, config = nav_extrinsics(scene, T_L_D, T_L_I), fusion_config(scene, mode)
     if estimator == "dead_reckoning_sparse":
         reports = seq.nav.dvl.t_s[seq.nav.dvl.valid]
         reports = reports[(reports >= t[0]) & (reports <= t[-1])]
-        idx = np.unique(np.clip(np.searchsorted(t, reports), 0, t.size - 1))
-    return MobileMap(estimator, t[idx], T_est[idx], np.asarray(seq.T_W_L)[idx], _place(seq, idx, T_est[idx]), idx)
+        j = np.clip(np.searchsorted(t, reports), 1, t.size - 1)
+        near = np.where(reports - t[j - 1] < t[j] - reports, j - 1, j)  # the scan nearest each report
+        idx, first = np.unique(near, return_index=True)
+        T_est = np.asarray(fuse(seq.nav, ext, initial, reports[first], config).T_W_L)  # each report's own pose
+        return MobileMap(estimator, t[idx], T_est, np.asarray(seq.T_W_L)[idx], _place(seq, idx, T_est), idx)
+    T_est = np.asarray(fuse(seq.nav, ext, initial, t, config).T_W_L)
+    return MobileMap(estimator, t, T_est, np.asarray(seq.T_W_L), _place(seq, all_idx, T_est), all_idx)
 
 
 def run_mobile_mapping(scene_path, out_dir, mode: str = "fast", estimators=("fusion", "dead_reckoning", "imu_only"),
