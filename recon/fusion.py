@@ -115,6 +115,7 @@ __all__ = [
     "InitialState",
     "MODES",
     "NavExtrinsics",
+    "StreamingFusion",
     "exp_so3",
     "fuse",
     "interval_weights",
@@ -636,20 +637,119 @@ class _Context:
 
     # -- EKF fusion
 
+    def initial_covariance(self) -> np.ndarray:
+        """(15, 15) initial error covariance from the configuration's sigmas."""
+        cfg = self.cfg
+        return np.diag(np.repeat([cfg.sigma_position_m, cfg.sigma_velocity_m_s, cfg.sigma_rotation_rad,
+                                  cfg.sigma_bias_gyro_rad_s, cfg.sigma_bias_accel_m_s2], 3) ** 2)
+
+    def process_density(self) -> np.ndarray:
+        """(15,) continuous process noise densities squared, per error-state component."""
+        cfg = self.cfg
+        return np.repeat([0.0, cfg.accel_noise_density, cfg.gyro_noise_density, cfg.gyro_random_walk,
+                          cfg.accel_random_walk], 3) ** 2
+
+    def depth_measurements(self, pressure: PressureStream, lo: float, hi: float):
+        """Pressure samples stamped in (lo, hi] as depths (m) and their sigma (m)."""
+        cfg = self.cfg
+        g = float(np.linalg.norm(self.g))
+        okp = (pressure.t_s > lo) & (pressure.t_s <= hi)
+        zp = depth_from_pressure(pressure.pressure_pa[okp], cfg.density_kg_m3, cfg.surface_pressure_pa, g)
+        return pressure.t_s[okp], zp, cfg.pressure_sigma_pa / (cfg.density_kg_m3 * g)
+
+    def mf_poses(self, a: _Anchor, t, R, p, v, w, td, vd, tq) -> np.ndarray:
+        """HF + MF mapping (Eq. 10-13) of the queries ``tq`` on the strapdown grid ``t`` from anchor ``a``."""
+        iq = np.searchsorted(t, tq)
+        pq = p[iq].copy()
+        if td.size:
+            idd = np.searchsorted(t, td)
+            v_dvl = np.einsum("nij,jk,nk->ni", R[idd], self.R_I_D, vd) - \
+                np.einsum("nij,nj->ni", R[idd], _cross(w[idd], self.t_I_D[None]))
+            d = np.vstack([np.zeros(3), v_dvl - v[idd]])
+            nt = np.concatenate([[a.t], td])
+            C = np.vstack([np.zeros(3), np.cumsum(0.5 * (d[1:] + d[:-1]) * np.diff(nt)[:, None], axis=0)])
+            J = np.searchsorted(nt, tq, side="right") - 1
+            pq += C[J] + d[J] * (tq - nt[J])[:, None]
+        return _poses(R[iq], pq, self.T_I_L)
+
+    def ekf_epoch(self, a: _Anchor, P: np.ndarray, Qc: np.ndarray, t_a: float, t_e: float, tq, td, vd, tp, zp,
+                  sig_p: float, last_epoch: bool):
+        """One LF epoch [t_a, t_e] from anchor ``a`` (at ``t_a``) with covariance ``P``.
+
+        Returns (poses of the queries ``tq`` (n, 4, 4), the epoch's state rows
+        (t, R, p, v, w, bg, ba), the anchor at ``t_e``, P at ``t_e``)."""
+        cfg = self.cfg
+        R_D_I = self.R_I_D.T
+        r_ID = self.t_I_D
+        Hbg_dvl = R_D_I @ _skew(r_ID)
+        t, y = self.imu.grid(t_a, t_e, np.concatenate([tq, td, tp]))
+        w = y[:, :3] - a.bg
+        f = y[:, 3:] - a.ba
+        R, p, v, a_sf = strapdown(t, w, f, a.R, a.p, a.v, self.g)
+        idd = np.searchsorted(t, td)
+        # ---- HF + MF mapping for the queries of this epoch (prior trajectory from the anchor)
+        q_pose = self.mf_poses(a, t, R, p, v, w, td, vd, tq) if tq.size else np.zeros((0, 4, 4))
+        # ---- LF EKF: measurements in (t_a, t_e] applied to the error at t_a
+        dt_g = t - t_a
+        ip = np.searchsorted(t, tp)
+        n_d, n_p = td.size, tp.size
+        kc = np.unique(np.linspace(0, t.size - 1, min(t.size, cfg.cov_nodes_per_epoch)).round().astype(int))
+        ix = np.concatenate([idd, ip, kc])
+        Phi = _phi(dt_g[ix], v[ix] - a.v - np.outer(dt_g[ix], self.g),
+                   p[ix] - a.p - np.outer(dt_g[ix], a.v) - np.outer(0.5 * dt_g[ix] ** 2, self.g),
+                   *_cumulative_jacobians(t, R, a_sf, ix))
+        if n_d + n_p:
+            H = np.zeros((3 * n_d + n_p, 15))
+            r = np.empty(3 * n_d + n_p)
+            s2 = np.empty(3 * n_d + n_p)
+            if n_d:
+                Rt = np.swapaxes(R[idd], 1, 2)
+                Hl = np.zeros((n_d, 3, 15))
+                Hl[:, :, _V] = R_D_I @ Rt
+                Hl[:, :, _TH] = R_D_I @ (Rt @ _skew(v[idd]))
+                Hl[:, :, _BG] = Hbg_dvl
+                h = np.einsum("nij,nj->ni", Hl[:, :, _V], v[idd]) + _cross(w[idd], r_ID[None]) @ R_D_I.T
+                H[:3 * n_d] = (Hl @ Phi[:n_d]).reshape(-1, 15)
+                r[:3 * n_d] = (vd - h).reshape(-1)
+                s2[:3 * n_d] = cfg.dvl_sigma_m_s ** 2
+            if n_p:
+                Rtp = R[ip] @ self.t_I_P
+                Hl = np.zeros((n_p, 1, 15))
+                Hl[:, 0, 2] = -1.0
+                Hl[:, 0, _TH] = _skew(Rtp)[:, 2, :]
+                H[3 * n_d:] = (Hl @ Phi[n_d:n_d + n_p])[:, 0]
+                r[3 * n_d:] = zp - (cfg.surface_z_m - (p[ip, 2] + Rtp[:, 2]))
+                s2[3 * n_d:] = sig_p ** 2
+            PHt = P @ H.T
+            S = H @ PHt
+            S[np.diag_indices_from(S)] += s2
+            Kt = np.linalg.solve(S, PHt.T)             # K^T
+            dx = Kt.T @ r
+            IKH = np.eye(15) - Kt.T @ H
+            P = IKH @ P @ IKH.T + (Kt.T * s2) @ Kt
+            G = np.eye(15)
+            G[_TH, _TH] -= 0.5 * _skew(dx[_TH])
+            P = G @ P @ G.T
+            a = _Anchor(t_a, exp_so3(dx[_TH]) @ a.R, a.p + dx[_P], a.v + dx[_V], a.bg + dx[_BG], a.ba + dx[_BA])
+            w = y[:, :3] - a.bg
+            R, p, v, _ = strapdown(t, w, y[:, 3:] - a.ba, a.R, a.p, a.v, self.g)
+        # ---- propagate the covariance to t_e (transition linearised about the prior trajectory)
+        P = _propagate_cov(P, Qc, t[kc], Phi[n_d + n_p:])
+        m = self._imu_mask(t)
+        m[-1] = m[-1] and last_epoch  # the epoch end belongs to the next epoch (except the last)
+        k = int(m.sum())
+        rows = (t[m], R[m], p[m], v[m], w[m], np.tile(a.bg, (k, 1)), np.tile(a.ba, (k, 1)))
+        a_end = _Anchor(t_e, R[-1], p[-1].copy(), v[-1].copy(), a.bg.copy(), a.ba.copy())
+        return q_pose, rows, a_end, P
+
     def ekf(self, dvl: DvlStream, pressure: PressureStream | None, q: np.ndarray) -> FusionResult:
         cfg = self.cfg
         a = self.anchor0
-        P = np.diag(np.repeat([cfg.sigma_position_m, cfg.sigma_velocity_m_s, cfg.sigma_rotation_rad,
-                               cfg.sigma_bias_gyro_rad_s, cfg.sigma_bias_accel_m_s2], 3) ** 2)
-        Qc = np.repeat([0.0, cfg.accel_noise_density, cfg.gyro_noise_density, cfg.gyro_random_walk,
-                        cfg.accel_random_walk], 3) ** 2
+        P = self.initial_covariance()
+        Qc = self.process_density()
         td_all, vd_all = self._dvl_in_range(dvl, a.t, self.t_end)
         if pressure is not None:
-            okp = (pressure.t_s > a.t) & (pressure.t_s <= self.t_end)
-            tp_all = pressure.t_s[okp]
-            zp_all = depth_from_pressure(pressure.pressure_pa[okp], cfg.density_kg_m3, cfg.surface_pressure_pa,
-                                         float(np.linalg.norm(self.g)))
-            sig_p = cfg.pressure_sigma_pa / (cfg.density_kg_m3 * float(np.linalg.norm(self.g)))
+            tp_all, zp_all, sig_p = self.depth_measurements(pressure, a.t, self.t_end)
         else:
             tp_all = np.zeros(0)
             zp_all = np.zeros(0)
@@ -659,11 +759,8 @@ class _Context:
         bounds[-1] = self.t_end
         bounds = bounds[np.r_[True, np.diff(bounds) > 0]]
         q_pose = np.zeros((q.size, 4, 4))
-        out_t, out_R, out_p, out_v, out_w, out_bg, out_ba = [], [], [], [], [], [], []
+        out = [[] for _ in range(7)]
         ep = {k: [] for k in ("t", "T", "v", "bg", "ba", "P")}
-        R_D_I = self.R_I_D.T
-        r_ID = self.t_I_D
-        Hbg_dvl = R_D_I @ _skew(r_ID)
         for e in range(bounds.size - 1):
             t_a, t_e = bounds[e], bounds[e + 1]
             last_epoch = e == bounds.size - 2
@@ -673,79 +770,16 @@ class _Context:
             td, vd = td_all[i_d0:i_d1], vd_all[i_d0:i_d1]
             i_p0, i_p1 = np.searchsorted(tp_all, [t_a, t_e], side="right")
             tp, zp = tp_all[i_p0:i_p1], zp_all[i_p0:i_p1]
-            t, y = self.imu.grid(t_a, t_e, np.concatenate([tq, td, tp]))
-            w = y[:, :3] - a.bg
-            f = y[:, 3:] - a.ba
-            R, p, v, a_sf = strapdown(t, w, f, a.R, a.p, a.v, self.g)
-            idd = np.searchsorted(t, td)
-            # ---- HF + MF mapping for the queries of this epoch (prior trajectory from the anchor)
+            pose_q, rows, a, P = self.ekf_epoch(a, P, Qc, t_a, t_e, tq, td, vd, tp, zp, sig_p, last_epoch)
             if tq.size:
-                iq = np.searchsorted(t, tq)
-                pq = p[iq].copy()
-                if td.size:
-                    v_dvl = np.einsum("nij,jk,nk->ni", R[idd], self.R_I_D, vd) - \
-                        np.einsum("nij,nj->ni", R[idd], _cross(w[idd], r_ID[None]))
-                    d = np.vstack([np.zeros(3), v_dvl - v[idd]])
-                    nt = np.concatenate([[t_a], td])
-                    C = np.vstack([np.zeros(3), np.cumsum(0.5 * (d[1:] + d[:-1]) * np.diff(nt)[:, None], axis=0)])
-                    J = np.searchsorted(nt, tq, side="right") - 1
-                    pq += C[J] + d[J] * (tq - nt[J])[:, None]
-                q_pose[qm] = _poses(R[iq], pq, self.T_I_L)
-            # ---- LF EKF: measurements in (t_a, t_e] applied to the error at t_a
-            dt_g = t - t_a
-            ip = np.searchsorted(t, tp)
-            n_d, n_p = td.size, tp.size
-            kc = np.unique(np.linspace(0, t.size - 1, min(t.size, cfg.cov_nodes_per_epoch)).round().astype(int))
-            ix = np.concatenate([idd, ip, kc])
-            Phi = _phi(dt_g[ix], v[ix] - a.v - np.outer(dt_g[ix], self.g),
-                       p[ix] - a.p - np.outer(dt_g[ix], a.v) - np.outer(0.5 * dt_g[ix] ** 2, self.g),
-                       *_cumulative_jacobians(t, R, a_sf, ix))
-            if n_d + n_p:
-                H = np.zeros((3 * n_d + n_p, 15))
-                r = np.empty(3 * n_d + n_p)
-                s2 = np.empty(3 * n_d + n_p)
-                if n_d:
-                    Rt = np.swapaxes(R[idd], 1, 2)
-                    Hl = np.zeros((n_d, 3, 15))
-                    Hl[:, :, _V] = R_D_I @ Rt
-                    Hl[:, :, _TH] = R_D_I @ (Rt @ _skew(v[idd]))
-                    Hl[:, :, _BG] = Hbg_dvl
-                    h = np.einsum("nij,nj->ni", Hl[:, :, _V], v[idd]) + _cross(w[idd], r_ID[None]) @ R_D_I.T
-                    H[:3 * n_d] = (Hl @ Phi[:n_d]).reshape(-1, 15)
-                    r[:3 * n_d] = (vd - h).reshape(-1)
-                    s2[:3 * n_d] = cfg.dvl_sigma_m_s ** 2
-                if n_p:
-                    Rtp = R[ip] @ self.t_I_P
-                    Hl = np.zeros((n_p, 1, 15))
-                    Hl[:, 0, 2] = -1.0
-                    Hl[:, 0, _TH] = _skew(Rtp)[:, 2, :]
-                    H[3 * n_d:] = (Hl @ Phi[n_d:n_d + n_p])[:, 0]
-                    r[3 * n_d:] = zp - (cfg.surface_z_m - (p[ip, 2] + Rtp[:, 2]))
-                    s2[3 * n_d:] = sig_p ** 2
-                PHt = P @ H.T
-                S = H @ PHt
-                S[np.diag_indices_from(S)] += s2
-                Kt = np.linalg.solve(S, PHt.T)             # K^T
-                dx = Kt.T @ r
-                IKH = np.eye(15) - Kt.T @ H
-                P = IKH @ P @ IKH.T + (Kt.T * s2) @ Kt
-                G = np.eye(15)
-                G[_TH, _TH] -= 0.5 * _skew(dx[_TH])
-                P = G @ P @ G.T
-                a = _Anchor(t_a, exp_so3(dx[_TH]) @ a.R, a.p + dx[_P], a.v + dx[_V], a.bg + dx[_BG], a.ba + dx[_BA])
-                w = y[:, :3] - a.bg
-                R, p, v, _ = strapdown(t, w, y[:, 3:] - a.ba, a.R, a.p, a.v, self.g)
-            # ---- propagate the covariance to t_e (transition linearised about the prior trajectory)
-            P = _propagate_cov(P, Qc, t[kc], Phi[n_d + n_p:])
-            m = self._imu_mask(t)
-            m[-1] = m[-1] and last_epoch  # the epoch end belongs to the next epoch (except the last)
-            out_t.append(t[m]), out_R.append(R[m]), out_p.append(p[m]), out_v.append(v[m]), out_w.append(w[m])
-            out_bg.append(np.tile(a.bg, (int(m.sum()), 1))), out_ba.append(np.tile(a.ba, (int(m.sum()), 1)))
-            a = _Anchor(t_e, R[-1], p[-1].copy(), v[-1].copy(), a.bg.copy(), a.ba.copy())
+                q_pose[qm] = pose_q
+            for lst, x in zip(out, rows):
+                lst.append(x)
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = a.R, a.p
             ep["t"].append(t_e), ep["T"].append(T), ep["v"].append(a.v), ep["bg"].append(a.bg)
             ep["ba"].append(a.ba), ep["P"].append(P.copy())
+        out_t, out_R, out_p, out_v, out_w, out_bg, out_ba = out
         Rs, ps = np.concatenate(out_R), np.concatenate(out_p)
         return FusionResult(
             mode=self.mode, query_t_s=q.copy(), T_W_L=q_pose,
@@ -797,3 +831,160 @@ def _phi(dt, Dv, DDv, J, Kk, IJ, IK) -> np.ndarray:
     Phi[:, _V, _BA] = -J
     Phi[:, _TH, _BG] = -J
     return Phi
+
+
+# ----------------------------------------------------------------------------- streaming form (closed loops)
+
+
+class StreamingFusion:
+    """The ``"fusion"`` / ``"fusion_no_pressure"`` estimator of :func:`fuse`, run
+    epoch by epoch as data arrives (for a closed loop that acts on the estimate).
+
+    The same epochs, updates and HF/MF mapping as :func:`fuse` (both call
+    ``_Context.ekf_epoch``): epochs start at the initial time and end every
+    ``1 / ekf_rate_hz``; an epoch is processed once an IMU sample at or after its end
+    has arrived; :meth:`pose` maps any time from the last processed epoch
+    end up to the last IMU sample from that anchor (causal). The cost per
+    call is bounded: only the samples since the last anchor are kept.
+    The one difference to :func:`fuse`: the batch version inserts its query
+    times into the epoch's integration grid, this one does not, so the two
+    agree to the integration error of that subdivision (~1e-12 m), not bit for bit.
+
+    Parameters
+    ----------
+    extrinsics : NavExtrinsics (``T_L_I``, ``T_L_D``; ``T_L_P`` for ``"fusion"``).
+    initial : InitialState.
+    config : FusionConfig with mode ``"fusion"`` or ``"fusion_no_pressure"``.
+    """
+
+    def __init__(self, extrinsics: NavExtrinsics, initial: InitialState, config: FusionConfig | None = None):
+        config = FusionConfig() if config is None else config
+        if not isinstance(config, FusionConfig) or config.mode not in ("fusion", "fusion_no_pressure"):
+            raise FusionError("StreamingFusion: expected a FusionConfig with mode 'fusion' or 'fusion_no_pressure'")
+        if not isinstance(extrinsics, NavExtrinsics) or not isinstance(initial, InitialState):
+            raise FusionError("extrinsics and initial: expected a NavExtrinsics and an InitialState")
+        if extrinsics.T_L_D is None or (config.mode == "fusion" and extrinsics.T_L_P is None):
+            raise FusionError(f"mode {config.mode!r} needs NavExtrinsics.T_L_D"
+                              + (" and T_L_P" if config.mode == "fusion" else ""))
+        self.config, self.extrinsics, self.initial = config, extrinsics, initial
+        self._imu_t = np.zeros(0)
+        self._imu_y = np.zeros((0, 6))
+        self._dvl = (np.zeros(0), np.zeros((0, 3)))
+        self._p = (np.zeros(0), np.zeros(0))
+        self._ctx: _Context | None = None
+        self.anchor: _Anchor | None = None
+        self.covariance: np.ndarray | None = None
+        self._epoch = 0
+        self.epochs: list[tuple[float, np.ndarray, np.ndarray]] = []
+        """(t_e, T_W_L, covariance (15, 15)) at every processed epoch end."""
+
+    @property
+    def anchor_t_s(self) -> float:
+        """Time of the latest anchor (the initial time before the first epoch), s."""
+        return self.initial.t_s if self.anchor is None else self.anchor.t
+
+    @property
+    def last_imu_t_s(self) -> float:
+        """Time of the last IMU sample received (-inf before any), s."""
+        return float(self._imu_t[-1]) if self._imu_t.size else -math.inf
+
+    def add(self, streams: NavStreams) -> int:
+        """Append new data (times after everything received so far per stream;
+        ``dvl_dr`` ignored) and process every epoch it completes. Returns the
+        number of epochs processed."""
+        if not isinstance(streams, NavStreams):
+            raise FusionError(f"streams: expected a NavStreams, got {type(streams).__name__}")
+        if streams.imu is not None and len(streams.imu):
+            t = streams.imu.t_s
+            if self._imu_t.size and t[0] <= self._imu_t[-1]:
+                raise FusionError("StreamingFusion.add: IMU samples must come after those received")
+            self._imu_t = np.concatenate([self._imu_t, t])
+            self._imu_y = np.vstack([self._imu_y, np.hstack([streams.imu.gyro_rad_s, streams.imu.accel_m_s2])])
+        if streams.dvl is not None and len(streams.dvl):
+            d = streams.dvl
+            ok = d.valid
+            self._dvl = (np.concatenate([self._dvl[0], d.t_s[ok]]), np.vstack([self._dvl[1], d.velocity_D_m_s[ok]]))
+        if streams.pressure is not None and len(streams.pressure) and self.config.mode == "fusion":
+            self._p = (np.concatenate([self._p[0], streams.pressure.t_s]),
+                       np.concatenate([self._p[1], streams.pressure.pressure_pa]))
+        return self._run()
+
+    def _imu(self) -> _Imu:
+        imu = _Imu.__new__(_Imu)
+        imu.t, imu.y = self._imu_t, self._imu_y
+        return imu
+
+    def _run(self) -> int:
+        if self._imu_t.size < 2:
+            return 0
+        if self._ctx is None:
+            if not self._imu_t[0] <= self.initial.t_s < self._imu_t[-1]:
+                raise FusionError(f"initial.t_s={self.initial.t_s:.6g} s lies outside the IMU data "
+                                  f"[{self._imu_t[0]:.6g}, {self._imu_t[-1]:.6g}) s")
+            self._ctx = _Context(self._imu(), self.extrinsics, self.initial, self.config, float(self._imu_t[-1]))
+            self.anchor = self._ctx.anchor0
+            self.covariance = self._ctx.initial_covariance()
+            self._Qc = self._ctx.process_density()
+        ctx, cfg = self._ctx, self.config
+        done = 0
+        while True:
+            t_a = self.anchor.t
+            t_e = self.initial.t_s + (self._epoch + 1) / cfg.ekf_rate_hz
+            if self._imu_t[-1] < t_e:
+                break
+            ctx.imu = self._imu()
+            td_all, vd_all = self._dvl
+            i0, i1 = np.searchsorted(td_all, [t_a, t_e], side="right")
+            td, vd = td_all[i0:i1], vd_all[i0:i1]
+            if cfg.mode == "fusion":
+                tp, zp, sig_p = ctx.depth_measurements(PressureStream(self._p[0], self._p[1]), t_a, t_e)
+            else:
+                tp, zp, sig_p = np.zeros(0), np.zeros(0), 1.0
+            _, _, self.anchor, self.covariance = ctx.ekf_epoch(self.anchor, self.covariance, self._Qc, t_a, t_e,
+                                                               np.zeros(0), td, vd, tp, zp, sig_p, False)
+            self._epoch += 1
+            done += 1
+            T = _poses(self.anchor.R[None], self.anchor.p[None], ctx.T_I_L)[0]
+            self.epochs.append((t_e, T, self.covariance.copy()))
+            self._trim()
+        return done
+
+    def _trim(self) -> None:
+        """Drop the data the next epochs no longer need (keep two IMU samples at or before the anchor:
+        interpolation needs a pair)."""
+        t_a = self.anchor.t
+        k = max(int(np.searchsorted(self._imu_t, t_a, side="right")) - 2, 0)
+        self._imu_t, self._imu_y = self._imu_t[k:], self._imu_y[k:]
+        j = int(np.searchsorted(self._dvl[0], t_a, side="right"))
+        self._dvl = (self._dvl[0][j:], self._dvl[1][j:])
+        j = int(np.searchsorted(self._p[0], t_a, side="right"))
+        self._p = (self._p[0][j:], self._p[1][j:])
+
+    def pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Causal estimate at ``t_s`` in [latest anchor, last IMU sample]: ``T_W_L``
+        (4, 4) (HF + MF mapping from the anchor, DVL reports stamped <= t) and
+        the velocity of L's origin in W (3,) m/s (HF velocity plus the MF correction)."""
+        if self._ctx is None:
+            raise FusionError("StreamingFusion.pose: no IMU data yet (at least two samples are needed)")
+        a, ctx = self.anchor, self._ctx
+        t_s = float(t_s)
+        if not a.t <= t_s <= self._imu_t[-1]:
+            raise FusionError(f"StreamingFusion.pose: t={t_s:.6g} s lies outside [{a.t:.6g}, "
+                              f"{self._imu_t[-1]:.6g}] s (latest anchor to last IMU sample)")
+        ctx.imu = self._imu()
+        td_all, vd_all = self._dvl
+        i0, i1 = np.searchsorted(td_all, [a.t, t_s], side="right")
+        td, vd = td_all[i0:i1], vd_all[i0:i1]
+        tq = np.array([t_s])
+        t, y = ctx.imu.grid(a.t, t_s, np.concatenate([tq, td]))
+        w = y[:, :3] - a.bg
+        R, p, v, _ = strapdown(t, w, y[:, 3:] - a.ba, a.R, a.p, a.v, ctx.g)
+        T = ctx.mf_poses(a, t, R, p, v, w, td, vd, tq)[0]
+        iq = int(np.searchsorted(t, t_s))
+        vel = v[iq].copy()
+        if td.size:  # the MF velocity correction at the last report, held
+            j = int(np.searchsorted(t, td[-1]))
+            v_dvl = R[j] @ ctx.R_I_D @ vd[-1] - R[j] @ _cross(w[j:j + 1], ctx.t_I_D[None])[0]
+            vel += v_dvl - v[j]
+        vel_L = ctx._velocity_L(R[iq:iq + 1], vel[None], w[iq:iq + 1])[0]
+        return T, vel_L
