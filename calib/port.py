@@ -68,7 +68,7 @@ import numpy as np
 
 from calib.detect import Detection
 from calib.errors import CalibrationError
-from calib.stereo import T_from_opencv_rt, rotation_angle_deg
+from calib.stereo import T_from_opencv_rt, corners_collinear, rotation_angle_deg
 from recon.camera import check_intrinsic_matrix
 from recon.refraction import FlatPort, RefractiveCamera
 from scenes.boards import Board
@@ -151,12 +151,6 @@ def _normal_from_slopes(a: float, b: float) -> np.ndarray:
     return n / np.linalg.norm(n)
 
 
-def _collinear(P_B: np.ndarray) -> bool:
-    """Whether board points (N, 3) lie on one line (a view of one row of corners: no pose from it)."""
-    xy = P_B[:, :2] - P_B[:, :2].mean(axis=0)
-    return bool(np.linalg.svd(xy, compute_uv=False)[-1] < 1e-6)
-
-
 def _observations(uv_per_view, board: Board, min_corners: int):
     """(views, ids, uv) of the usable views: >= ``min_corners`` corners not all on one line.
     Accepts Detections or (N_board, 2) arrays with NaN rows."""
@@ -175,7 +169,7 @@ def _observations(uv_per_view, board: Board, min_corners: int):
                     f"pixels (NaN where not seen), got shape {uv.shape}")
             idx = np.flatnonzero(np.all(np.isfinite(uv), axis=1))
             uv = uv[idx]
-        if len(idx) >= min_corners and not _collinear(board.corners_B()[idx]):
+        if len(idx) >= min_corners and not corners_collinear(board.corners_B()[idx]):
             views.append(i)
             ids.append(np.asarray(idx, dtype=np.int64))
             uvs.append(np.asarray(uv, dtype=np.float64))
@@ -428,7 +422,7 @@ def board_pose_errors(est: PortCalibration, T_C_B_true) -> dict:
 
 
 
-def port_board_poses(board: Board, K, width: int, height: int, port: FlatPort, count: int, seed, *,
+def port_board_poses(board: Board, K, width: int, height: int, port: FlatPort | None, count: int, seed, *,
                      T_L_C=None, distance_range_m=(0.2, 0.6), tilt_range_deg=(10.0, 45.0),
                      min_visible: float = 0.4, margin_px: float = 10.0, min_clearance_m: float = 0.08,
                      lights_m=None) -> np.ndarray:
@@ -449,7 +443,9 @@ def port_board_poses(board: Board, K, width: int, height: int, port: FlatPort, c
     board : the board.
     K : (3, 3) intrinsics of the camera C the views are planned for.
     width, height : its image size, px.
-    port : its flat port (in C).
+    port : its flat port (in C), or None for a camera in air (pinhole): the
+        air stage's close, partly visible views (``scenes/calib_air.yaml``),
+        which pin the lens distortion down where the port fit needs it.
     count : poses to return.
     seed : int or numpy Generator.
     T_L_C : (4, 4) camera C in the left camera frame (default identity: C = L).
@@ -484,11 +480,15 @@ def port_board_poses(board: Board, K, width: int, height: int, port: FlatPort, c
     T_C_L = invert_transform(T_L_C)
     lights_C = None if lights_m is None else np.asarray(lights_m, float).reshape(-1, 3) @ T_C_L[:3, :3].T + T_C_L[:3, 3]
     rng = as_generator(seed)
-    cam = RefractiveCamera(K, port, width, height)
+    if port is None:
+        from recon.camera import PinholeCamera
+
+        cam, f = PinholeCamera(K, width, height), K[0, 0]
+    else:
+        cam, f = RefractiveCamera(K, port, width, height), K[0, 0] * port.n_water
     C = board.corners_B()
     W, H = board.size_m
     outline = np.array([[0, 0, 0], [W, 0, 0], [W, H, 0], [0, H, 0]], float)
-    f = K[0, 0] * port.n_water
     out, tries = [], 0
     while len(out) < count:
         tries += 1

@@ -244,8 +244,25 @@ def _image_size(image_size) -> tuple[int, int]:
     return w, h
 
 
-def _usable(det, min_corners: int) -> bool:
-    return isinstance(det, Detection) and bool(det) and len(det) >= min_corners
+def corners_collinear(P_B) -> bool:
+    """Whether board points (N, 3) (m, in B) lie on one line.
+
+    A view of one row (or column, or diagonal) of corners gives no homography:
+    OpenCV's planar initialisation (``initIntrinsicParams2D``) asserts on it,
+    and no board pose follows from it, so such views are skipped."""
+    P_B = np.asarray(P_B, dtype=np.float64)
+    if P_B.ndim != 2 or P_B.shape[1] < 2:
+        raise ValueError(f"P_B: expected (N, 3) board points, got shape {P_B.shape}")
+    if len(P_B) < 3:
+        return True
+    xy = P_B[:, :2] - P_B[:, :2].mean(axis=0)
+    return bool(np.linalg.svd(xy, compute_uv=False)[-1] < 1e-6)
+
+
+def _usable(det, min_corners: int, board: Board) -> bool:
+    """>= ``min_corners`` corners, not all on one line (see :func:`corners_collinear`)."""
+    return (isinstance(det, Detection) and bool(det) and len(det) >= min_corners
+            and not corners_collinear(board.corners_B()[det.ids]))
 
 
 def _ambiguous(det: Detection) -> bool:
@@ -308,7 +325,8 @@ def calibrate_stereo(detections_left, detections_right, board: Board, image_size
     """Calibrate a stereo pair in air from per-view board detections.
 
     1. Each camera alone: ``cv2.calibrateCameraExtended`` on every view where
-       it saw >= ``min_corners`` corners (Zhang's planar initialisation, then
+       it saw >= ``min_corners`` corners not all on one line (Zhang's planar
+       initialisation, which asserts on a one-row view, then
        Levenberg-Marquardt), with :func:`intrinsic_flags`.
     2. Both: ``cv2.stereoCalibrateExtended`` on the views both cameras saw,
        with the corners both saw, flags ``CALIB_USE_INTRINSIC_GUESS`` (the
@@ -372,7 +390,7 @@ def calibrate_stereo(detections_left, detections_right, board: Board, image_size
 
     views_lr = {}
     for name, dets in (("left", dl), ("right", dr)):
-        idx = [i for i, d in enumerate(dets) if _usable(d, min_corners)]
+        idx = [i for i, d in enumerate(dets) if _usable(d, min_corners, board)]
         if len(idx) < min_views:
             raise CalibrationError(
                 f"board detected in only {len(idx)} of {n} {name} images (need >= {min_views} with >= "
@@ -381,13 +399,13 @@ def calibrate_stereo(detections_left, detections_right, board: Board, image_size
 
     common, obj, img_l, img_r, ambiguous = [], [], [], [], 0
     for i in range(n):
-        if not (_usable(dl[i], min_corners) and _usable(dr[i], min_corners)):
+        if not (_usable(dl[i], min_corners, board) and _usable(dr[i], min_corners, board)):
             continue
         if _ambiguous(dl[i]) or _ambiguous(dr[i]):  # ids may not agree between the cameras
             ambiguous += 1
             continue
         ids, il, ir = np.intersect1d(dl[i].ids, dr[i].ids, return_indices=True)
-        if len(ids) < min_corners:
+        if len(ids) < min_corners or corners_collinear(board.corners_B()[ids]):
             continue
         common.append(i)  # float64 here; OpenCV gets float32 copies (the polish keeps full precision)
         obj.append(board.corners_B()[ids])

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from calib.detect import Detection
 from calib.errors import CalibrationError
-from calib.stereo import (StereoCalibration, T_from_opencv_rt, calibrate_stereo, opencv_rt_from_T,
+from calib.stereo import (StereoCalibration, T_from_opencv_rt, calibrate_stereo, corners_collinear, opencv_rt_from_T,
                           rotation_angle_deg, stereo_errors)
 from bsl.errors import BslError
 from recon.camera import PinholeCamera
@@ -297,3 +297,39 @@ def test_tied_focal_lengths(poses):
     assert "CALIB_SAME_FOCAL_LENGTH" in c.diagnostics.flags
     e = stereo_errors(c, SPEC)
     assert e["rotation_deg"] < 1e-5 and abs(e["left"]["fx_px"]) < 1e-4
+
+
+def test_one_row_views_are_skipped(poses):
+    """A view that saw only one row of corners (a partly visible board at the
+    image edge) makes OpenCV's planar initialisation assert; it is skipped in
+    the camera that saw it, and the result equals the calibration without it."""
+    left, right = synthetic_views(poses[:8], noise=0.0)
+    P_B = BOARD.corners_B()
+    row = np.arange(BOARD.squares[0] - 1)  # the first row of inner corners
+    assert corners_collinear(P_B[row]) and not corners_collinear(P_B[:row.size + 1])
+
+    def seen(K, T_C_B, ids):
+        return Detection(ids, project(K, None, T_C_B)[ids], True, image_size=(W, H))
+
+    one_row = seen(K_L, poses[0], row)
+    with pytest.raises(cv2.error):  # what OpenCV does with it
+        cv2.calibrateCamera([P_B[row].astype(np.float32)] + [d.object_points(BOARD).astype(np.float32)
+                                                           for d in left[1:]],
+                            [one_row.uv.astype(np.float32)] + [d.uv.astype(np.float32) for d in left[1:]],
+                            (W, H), None, None)
+    skipped = calibrate_stereo([one_row] + left[1:], right, BOARD, (W, H), zero_tangent=True)
+    without = calibrate_stereo([Detection.failed("x")] + left[1:], right, BOARD, (W, H), zero_tangent=True)
+    assert 0 not in skipped.diagnostics.views and 0 not in skipped.diagnostics.views_left
+    assert 0 in skipped.diagnostics.views_right and skipped.n_views == 7
+    np.testing.assert_allclose(skipped.K_L, without.K_L, rtol=1e-12)
+    np.testing.assert_allclose(skipped.T_L_R, without.T_L_R, atol=1e-12)
+    assert stereo_errors(skipped, SPEC)["rotation_deg"] < 1e-5
+    # each camera saw more than the row, but the corners both saw are the row: not paired
+    col = np.arange(0, len(P_B), BOARD.squares[0] - 1)  # the first column
+    l0 = seen(K_L, poses[0], np.union1d(row, [BOARD.squares[0]]))  # + one corner of the second row
+    r0 = seen(K_R, T_R_L @ poses[0], np.union1d(row, col))
+    np.testing.assert_array_equal(np.intersect1d(l0.ids, r0.ids), row)
+    c = calibrate_stereo([l0] + left[1:], [r0] + right[1:], BOARD, (W, H), zero_tangent=True)
+    assert 0 not in c.diagnostics.views and 0 in c.diagnostics.views_left and 0 in c.diagnostics.views_right
+    with pytest.raises(ValueError, match="P_B: expected"):
+        corners_collinear(np.zeros(3))

@@ -10,6 +10,10 @@ import yaml
 
 from scenes.geometry import scene_meshes
 from scenes.loader import RIGS_DIR, SceneError, dump_scene, load_scene, scene_from_dict
+from recon.camera import PinholeCamera
+from recon.refraction import RefractiveCamera
+from recon.rig import rig_from_spec
+from scenes.loader import load_rig
 from scenes.schema import BoardTarget
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -17,11 +21,21 @@ CALIB_AIR = ROOT / "scenes" / "calib_air.yaml"
 CALIB_WATER = ROOT / "scenes" / "calib_water.yaml"
 
 
+RANDOM = {CALIB_AIR: {"count": 20, "seed": 0, "distance_range_m": [0.5, 1.1], "max_tilt_deg": 40},
+          CALIB_WATER: {"count": 30, "seed": 0, "distance_range_m": [0.35, 0.7], "max_tilt_deg": 40}}
+
+
 def raw_calib(name: Path = CALIB_AIR) -> dict:
+    """A bundled calibration scene as a dict, with seeded random board poses
+    (``RANDOM``) in place of its listed ones, and a rig whose right camera is
+    the left one's twin."""
     raw = yaml.safe_load(name.read_text())
     rig = yaml.safe_load((RIGS_DIR / "rov_scanner.yaml").read_text())
     rig["right"] = copy.deepcopy(rig["left"])
     raw["rig"] = rig
+    bp = raw["sequence"]["board_poses"]
+    bp.pop("poses", None)
+    bp["random"] = dict(RANDOM[name])
     return raw
 
 
@@ -44,20 +58,35 @@ def _board(**change) -> dict:
 
 # ------------------------------------------------------------------ bundled scenes
 def test_bundled_calibration_scenes_load():
+    """Both bundled scenes list close, partly visible poses of the 12x9 board,
+    planned alternately for the left and the right camera (their centres at
+    0.25-0.6 m in air and 0.2-0.6 m in water along the planning camera's axis)."""
     air, water = load_scene(CALIB_AIR), load_scene(CALIB_WATER)
-    expect = {id(air): ((8, 6), 0.04, 0.03, 20, (0.5, 1.1)), id(water): ((12, 9), 0.025, 0.019, 30, (0.35, 0.7))}
+    rig = rig_from_spec(load_rig(RIGS_DIR / "rov_scanner.yaml"))
+    expect = {id(air): (40, (0.25, 0.6), None), id(water): (40, (0.2, 0.6), rig.left.port)}
     for s in (air, water):
-        squares, square, marker, n, (z0, z1) = expect[id(s)]
+        n, (z0, z1), port = expect[id(s)]
         b = s.targets[0]
-        assert isinstance(b, BoardTarget) and b.pattern == "charuco" and b.squares == squares
-        assert (b.square_m, b.marker_m, b.dictionary) == (square, marker, "DICT_5X5_100")
+        assert isinstance(b, BoardTarget) and b.pattern == "charuco" and b.squares == (12, 9)
+        assert (b.square_m, b.marker_m, b.dictionary) == (0.025, 0.019, "DICT_5X5_100")
         assert s.sequence.n_frames() == n and s.moving_board() == 0
+        assert s.sequence.board_poses.poses is not None and s.sequence.board_poses.random is None
         assert not s.render.laser and s.render.spp == 16 and s.render.resolution_scale == 1.0
         T = s.board_poses_L()
         assert T.shape == (n, 4, 4)
-        centre = np.array([b.squares[0] * square / 2, b.squares[1] * square / 2, 0.0])
-        d = np.linalg.norm((T[:, :3, :3] @ centre + T[:, :3, 3]), axis=1)
-        assert d.min() > 0.9 * z0 and d.max() < 1.1 * z1  # board centres in the range along z (plus lateral offset)
+        centre = np.array([b.squares[0] * b.square_m / 2, b.squares[1] * b.square_m / 2, 0.0])
+        for k, T_L_C in ((0, np.eye(4)), (1, rig.T_L_R)):  # even poses planned for the left camera, odd the right
+            T_C_B = np.linalg.inv(T_L_C) @ T[k::2]
+            z = (T_C_B[:, :3, :3] @ centre + T_C_B[:, :3, 3])[:, 2]
+            assert z.min() >= z0 - 1e-3 and z.max() <= z1 + 1e-3, (z.min(), z.max())
+            # >= 40 % of the corners inside the planning camera's image (pinhole in air; refraction in water)
+            cam = rig.left if k == 0 else rig.right
+            for P in (T_C_B[:, :3, :3] @ b.board().corners_B().T).transpose(0, 2, 1) + T_C_B[:, None, :3, 3]:
+                uv = (RefractiveCamera(cam.K, cam.port, cam.width, cam.height).project(P) if port is not None
+                      else PinholeCamera(cam.K, cam.width, cam.height).project(P))
+                inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= cam.width - 1)
+                inside &= (uv[:, 1] >= 0) & (uv[:, 1] <= cam.height - 1)
+                assert inside.mean() >= 0.4
         np.testing.assert_allclose(s.sequence.times_s()[:3], [0.0, 0.1, 0.2])
         np.testing.assert_array_equal(s.sequence.mirror_angles_rad(), np.zeros(n))
     assert air.water is None and not air.render.port and air.render.ambient_radiance > 0
@@ -181,7 +210,7 @@ def test_random_poses_do_not_depend_on_resolution_scale():
 
 
 def test_random_poses_keep_the_board_in_the_left_view_with_the_water_margin():
-    s = load_scene(CALIB_WATER)
+    s = scene_from_dict(raw_calib(CALIB_WATER))
     K, cam = s.rig.left.K(), s.rig.left
     W, H = s.targets[0].board().size_m
     corners = np.array([[0, 0, 0], [W, 0, 0], [W, H, 0], [0, H, 0]], float)
@@ -222,4 +251,5 @@ def test_static_board_uses_its_pose():
     s = scene_from_dict(raw)
     assert s.moving_board() is None and s.board_poses_L() is None
     m = scene_meshes(s)[0]
-    np.testing.assert_allclose(m.bounds, [[0, 0, 0.7], [0.32, 0.24, 0.7]], atol=1e-12)
+    W, H = s.targets[0].board().size_m
+    np.testing.assert_allclose(m.bounds, [[0, 0, 0.7], [W, H, 0.7]], atol=1e-12)
