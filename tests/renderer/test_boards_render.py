@@ -26,17 +26,28 @@ ROOT = Path(__file__).resolve().parents[2]
 CAMERAS = ("left", "right")
 
 
+AIR_BOARD = {"type": "board", "name": "charuco", "pattern": "charuco", "squares": [8, 6], "square_m": 0.04,
+             "marker_m": 0.03, "dictionary": "DICT_5X5_100", "px_per_square": 128, "albedo": 0.8}
+"""The in-air tests' board: the bundled air scene's 12x9 board (0.019 m
+markers) is not decoded at 320x256 with the whole board in view, this one is."""
+
+
 def calib_scene(name: str = "calib_air", scale: float = 0.25, spp: int = 16, count: int = 2,
                 distance_range_m=(0.45, 0.65), **change):
-    """A bundled calibration scene, small: ``count`` random poses close enough
-    for the markers to be decoded at ``scale``."""
+    """A bundled calibration scene, small: ``count`` random poses (in place of
+    the scene's listed poses) close enough for the markers to be decoded at
+    ``scale``; in air with :data:`AIR_BOARD` unless ``targets`` is given."""
     path = ROOT / "scenes" / f"{name}.yaml"
     raw = yaml.safe_load(path.read_text())
     rig = yaml.safe_load((RIGS_DIR / "rov_scanner.yaml").read_text())
     rig["right"] = copy.deepcopy(rig["left"])
     raw["rig"] = rig
     raw["render"].update(resolution_scale=scale, spp=spp)
-    raw["sequence"]["board_poses"]["random"].update(count=count, distance_range_m=list(distance_range_m))
+    if name == "calib_air":
+        raw["targets"] = [dict(AIR_BOARD)]
+    bp = raw["sequence"]["board_poses"]
+    bp.pop("poses", None)
+    bp["random"] = {"count": count, "seed": 0, "distance_range_m": list(distance_range_m), "max_tilt_deg": 40}
     for k, v in change.items():
         raw[k] = v
     return scene_from_dict(raw, path)
