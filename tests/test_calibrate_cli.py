@@ -11,8 +11,9 @@ pytestmark = pytest.mark.render
 
 
 def _board_scene(count: int, scale: float = 0.5):
+    """The bundled air scene's first ``count`` listed poses, rendered at ``scale``."""
     d = load_scene(PACKAGE_DIR / "calib_air.yaml").model_dump(mode="json")
-    d["sequence"]["board_poses"]["random"]["count"] = count
+    d["sequence"]["board_poses"]["poses"] = d["sequence"]["board_poses"]["poses"][:count]
     d["render"].update(spp=16, resolution_scale=scale)
     return scene_from_dict(d, PACKAGE_DIR / "calib_air.yaml")
 

@@ -207,6 +207,25 @@ def test_port_board_poses_for_the_right_camera():
         assert cam.in_image(cam.project(transform_points(T_R_B, DENSE.corners_B()))).mean() >= 0.4
 
 
+def test_port_board_poses_in_air_use_the_pinhole():
+    """port=None plans air views (the air scene's): >= 40 % of the corners inside the pinhole image,
+    some views partial, the centre depth in range; the same seed in water gives other poses."""
+    from calib.port import port_board_poses
+    from recon.camera import PinholeCamera
+
+    T = port_board_poses(DENSE, K, W, H, None, 8, 5, distance_range_m=(0.25, 0.6))
+    cam = PinholeCamera(K, W, H)
+    seen = []
+    for Ti in T:
+        uv = cam.project(transform_points(Ti, DENSE.corners_B()))
+        ok = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 10) & (uv[:, 0] <= W - 11)
+        ok &= (uv[:, 1] >= 10) & (uv[:, 1] <= H - 11)
+        seen.append(ok.mean())
+        assert 0.25 <= (Ti[:3, :3] @ np.array([0.15, 0.1125, 0.0]) + Ti[:3, 3])[2] <= 0.6
+    assert min(seen) >= 0.4 and min(seen) < 1.0
+    assert not np.allclose(T, port_board_poses(DENSE, K, W, H, BUNDLED, 8, 5, distance_range_m=(0.25, 0.6)))
+
+
 def test_port_board_poses_bad_input():
     from calib.port import port_board_poses
 
