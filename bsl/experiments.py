@@ -76,10 +76,12 @@ class ExperimentResult:
 
 
 def _scene(name: str, motion_seed: int | None = None):
+    """A bundled experiment scene; ``motion_seed`` replaces the seed of its random or stop-and-go motion."""
     scene = load_scene(SCENES_DIR / f"{name}.yaml")
-    if motion_seed is not None and scene.motion is not None and scene.motion.random is not None:
-        rnd = scene.motion.random.model_copy(update={"seed": int(motion_seed)})
-        scene = scene.model_copy(update={"motion": scene.motion.model_copy(update={"random": rnd})})
+    if motion_seed is not None and scene.motion is not None and scene.motion.kind in ("random", "stop_and_go"):
+        kind = scene.motion.kind
+        spec = scene.motion.params.model_copy(update={"seed": int(motion_seed)})
+        scene = scene.model_copy(update={"motion": scene.motion.model_copy(update={kind: spec})})
     return scene
 
 
@@ -137,72 +139,52 @@ def _f(x, digits=4) -> str:
 
 # ----------------------------------------------------------------------------- camera-DVL calibration (Fig. 8)
 
-CALIB_WINDOW_S = 1.0
-"""Length of one local map, s (40 scans at 40 Hz, the local map of the paper's Eq. 14). Shorter
-maps are sets of separate stripes and GICP slides on them (measured: 0.5 s maps of exact
-scans 35 mm median error from the true relative pose, 1 s maps 0.7 mm)."""
-CALIB_PERIOD_S = 1.0
-"""Spacing of the local maps, s; pairs are maps 1 and 2 apart."""
-CALIB_PASSES = 3
-"""Local maps are accumulated with the fusion estimate, which uses the extrinsic being calibrated
-(its velocity comes from the DVL): pass 1 uses the physical measurement, each further pass the
-previous result (measured: 1 s windows distort by ~6 mm with a 1 cm / 2 deg extrinsic error)."""
-CALIB_GICP = dict(coarse_resolution_m=None, max_correspondence_distance_m=0.015)
-"""GICP settings for local maps (no coarse stage: the initial guess from the fusion estimate is
-within a few mm; 1.5 cm correspondences)."""
+HOLD_MARGIN_S = 0.1
+"""Scans of a hold start this long after the rig stops and end this long before it moves."""
+CALIB_PAIR_SPACING = (1, 2, 3)
+"""Local maps paired with the ones 1, 2 and 3 holds later (all overlap: the rig keeps looking at the field)."""
+CALIB_GICP = dict(coarse_resolution_m=0.02, max_correspondence_distance_m=0.015)
+"""GICP settings for the local maps (a coarse stage: the initial guess, from DR through the
+physical-measurement extrinsic, is off by up to a few cm)."""
 
 
-def _motions(seq, scene, trajectory, T_L_D_assumed, progress: bool):
-    """GICP relative motions between local maps of ``seq``.
+def _hold_scans(scene, trajectory, seed: int, noise_px: float, progress: bool):
+    """Fast scans during the holds of a stop-and-go motion (every scan line)."""
+    windows = trajectory.hold_windows()
+    times = np.concatenate([np.arange(a + HOLD_MARGIN_S, b - HOLD_MARGIN_S, 1.0 / 40.0) for a, b in windows])
+    seq = scan_sequence(scene, SCENES_DIR, mode="fast", noise_px=noise_px, seed=seed, progress=progress,
+                        line_step=1, workers=2, trajectory=trajectory, times_s=times)
+    return seq, np.c_[windows[:, 0] + HOLD_MARGIN_S, windows[:, 1] - HOLD_MARGIN_S]
 
-    Each local map is accumulated as the paper's HF mapping does (Eq. 10-12): IMU
-    integration over the window, started from the fusion estimate (which uses
-    ``T_L_D_assumed``) at the window's start. The EKF's 4 Hz corrections would
-    otherwise jump inside a map (measured: 2.0 mm median GICP error per pair with the
-    fused poses, against 0.8 mm with exact poses).
-    """
-    from calib.dvl import bsl_motions_from_maps, local_maps
-    from recon.fusion import InitialState, fuse
+
+def _hold_motions(seq, windows, T_L_D_guess):
+    """GICP motions between the local maps of the holds (the rig is still: a map is its scans in L)."""
+    from calib.dvl import bsl_motions_from_maps, dvl_relative_motions, local_maps
     from recon.registration import GicpParams
 
-    from bsl.mapping import fusion_config, nav_extrinsics
+    def still(t):
+        return np.tile(np.eye(4), (np.size(t), 1, 1))
 
-    times = np.asarray(seq.times_s, float)
-    t0, t1 = float(times[0]) + 1.0, float(times[-1]) - CALIB_WINDOW_S - 1.0
-    starts = np.arange(t0, t1, CALIB_PERIOD_S)
-    if starts.size < 4:
-        raise ExperimentError(f"the motion is too short for camera-DVL calibration ({starts.size} local maps)")
-    ext = nav_extrinsics(scene, T_L_D_assumed)
-    st = trajectory.state(times[0])
-    fused = fuse(seq.nav, ext, InitialState(float(times[0]), st.T_W_L[0], st.velocity_world[0]), times,
-                 fusion_config(scene, "fusion"))
-    hf_config = fusion_config(scene, "imu_only")
-    maps = []
-    for a in starts:
-        b = a + CALIB_WINDOW_S
-        j = int(np.searchsorted(fused.state_t_s, a, side="right")) - 1
-        init = InitialState(float(fused.state_t_s[j]), fused.state_T_W_L[j], fused.state_velocity_W_m_s[j],
-                            fused.state_bias_gyro_rad_s[j], fused.state_bias_accel_m_s2[j])
-        q = np.union1d(times[(times >= a) & (times < b)], [0.5 * (a + b)])
-        q = q[q >= init.t_s]
-        T_q = np.asarray(fuse(seq.nav, ext, init, q, hf_config).T_W_L)
-
-        def pose(t, q=q, T_q=T_q):
-            return T_q[np.clip(np.searchsorted(q, np.asarray(t) - 1e-9), 0, q.size - 1)]
-
-        maps += local_maps(seq.scans, pose, [(a, b)])
+    maps = local_maps(seq.scans, still, windows)
     n = len(maps)
-    pairs = np.array([(i, i + d) for d in (1, 2) for i in range(n - d)])
-    bsl, skipped = bsl_motions_from_maps(maps, GicpParams(**CALIB_GICP), pairs=pairs, on_failure="skip")
-    return bsl, skipped
+    pairs = np.array([(i, i + d) for d in CALIB_PAIR_SPACING for i in range(n - d)])
+    t_maps = np.array([m.t_s for m in maps])
+    B = dvl_relative_motions(seq.nav.dvl_dr, t_maps[pairs[:, 0]], t_maps[pairs[:, 1]])
+    X = T_L_D_guess
+    init = X[None] @ B @ invert_transform(X)[None]
+    return bsl_motions_from_maps(maps, GicpParams(**CALIB_GICP), pairs=pairs, init_T_L0_L1=init, on_failure="skip")
 
 
-def dvl_calibration(out_dir, seeds: int = 5, noise_px: float = DEFAULT_NOISE_PX, duration_s: float | None = None,
-                    progress: bool = True) -> ExperimentResult:
+def dvl_calibration(out_dir, seeds: int = 5, noise_px: float = DEFAULT_NOISE_PX, progress: bool = True) -> ExperimentResult:
     """Camera-DVL calibration over ``seeds`` calibration / held-out motion pairs (Fig. 8).
 
-    Seed ``s`` uses motion seed ``100 + s`` to calibrate and ``200 + s`` to
-    evaluate. Returns the error of the calibrated ``T_L_D`` against the truth
+    The rig hovers at seeded waypoints (``scenes/experiments/dvl_calibration.yaml``,
+    a stop-and-go motion); a local map is the scans of one hold; GICP between
+    maps 1, 2 and 3 holds apart (initialised from the DR through the physical
+    extrinsic) gives the BSL motions, the DVL dead reckoning the matched DVL
+    motions; :func:`calib.dvl.calibrate_camera_dvl` estimates ``T_L_D`` and
+    the DVL scale error. Seed ``s`` uses waypoint seed ``100 + s`` to
+    calibrate and ``200 + s`` to evaluate. Returns the error of the calibrated ``T_L_D`` against the truth
     per seed (mean and spread), and on the held-out motion the Fig. 8 mean
     position error of DR mapped into the BSL frame with the calibrated and the
     physical-measurement extrinsic.
@@ -218,21 +200,15 @@ def dvl_calibration(out_dir, seeds: int = 5, noise_px: float = DEFAULT_NOISE_PX,
         X = _true_T_L_D(scene)
         physical = perturbed_extrinsic(X, 0.01, 2.0, seed=s)
         traj = _trajectory(scene)
-        t_end = None if duration_s is None else min(duration_s, traj.t_end_s)
-        seq = _sequence(scene, traj, seed=s, noise_px=noise_px, progress=progress, t_end_s=t_end, line_step=1)
-        assumed = physical
-        for _ in range(CALIB_PASSES):
-            bsl, skipped = _motions(seq, scene, traj, assumed, progress)
-            cal = calibrate_camera_dvl(bsl, seq.nav.dvl_dr, estimate_scale=True)  # the DVL's scale error moves t_L_D otherwise
-            assumed = cal.T_L_D
+        seq, windows = _hold_scans(scene, traj, s, noise_px, progress)
+        bsl, skipped = _hold_motions(seq, windows, physical)
+        cal = calibrate_camera_dvl(bsl, seq.nav.dvl_dr, estimate_scale=True)  # the DVL's scale error moves t_L_D otherwise
         e_t, e_r = _pose_error(cal.T_L_D, X)
 
         held = _scene("dvl_calibration", 200 + s)
         traj_h = _trajectory(held)
-        seq_h = _sequence(held, traj_h, seed=1000 + s, noise_px=noise_px, progress=progress, t_end_s=t_end,
-                          line_step=1)
-        # held-out maps are accumulated with the true extrinsic, so neither candidate is favoured
-        bsl_h, _ = _motions(seq_h, held, traj_h, X, progress)
+        seq_h, windows_h = _hold_scans(held, traj_h, 1000 + s, noise_px, progress)
+        bsl_h, _ = _hold_motions(seq_h, windows_h, physical)
         ev_cal = evaluate_extrinsic(cal.T_L_D, bsl_h, seq_h.nav.dvl_dr)
         ev_phy = evaluate_extrinsic(physical, bsl_h, seq_h.nav.dvl_dr)
         per_seed.append({"seed": s, "pairs": cal.n_pairs, "pairs_refused": len(skipped),

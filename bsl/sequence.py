@@ -134,7 +134,8 @@ def _fast_chunk(idx: np.ndarray) -> list:
 def scan_sequence(scene_spec: SceneSpec, base_dir=None, mode: str = "fast", t_start_s: float = 0.0,
                   t_end_s: float | None = None, noise_px: float = 0.0, seed: int = 0, progress: bool = True,
                   params: ReconstructionParams = ReconstructionParams(), scan_rate_hz: float | None = None,
-                  line_step: int = 1, workers: int = 1, trajectory=None, n_rays: int | None = None) -> ScanSequence:
+                  line_step: int = 1, workers: int = 1, trajectory=None, n_rays: int | None = None,
+                  times_s=None) -> ScanSequence:
     """Scans of ``scene_spec`` along its motion from ``t_start_s`` to ``t_end_s``.
 
     Parameters
@@ -154,6 +155,8 @@ def scan_sequence(scene_spec: SceneSpec, base_dir=None, mode: str = "fast", t_st
     workers : fast mode: processes (fork) sharing the scans.
     trajectory : a :class:`recon.trajectory.Trajectory` to use instead of the scene's motion.
     n_rays : fast mode: fan rays per scan (:class:`renderer.fast_scan.FastScanner`).
+    times_s : (K,) explicit, increasing scan times, s (instead of the scan clock over
+        ``[t_start_s, t_end_s]``; e.g. only the holds of a stop-and-go motion).
 
     Returns
     -------
@@ -190,7 +193,12 @@ def scan_sequence(scene_spec: SceneSpec, base_dir=None, mode: str = "fast", t_st
         t_end_s = traj.t_end_s if traj is not None else float(scene_spec.sequence.times_s()[-1])
     if not (np.isfinite(t_start_s) and np.isfinite(t_end_s) and t_end_s >= t_start_s):
         raise SequenceError(f"time span: expected t_start_s <= t_end_s, got [{t_start_s}, {t_end_s}] s")
-    times = scan_times(float(t_start_s), float(t_end_s), rate)
+    if times_s is None:
+        times = scan_times(float(t_start_s), float(t_end_s), rate)
+    else:
+        times = np.asarray(times_s, dtype=np.float64).reshape(-1)
+        if times.size == 0 or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+            raise SequenceError("times_s: expected finite, strictly increasing scan times")
     angles = galvo_angles_rad(scene_spec.sequence, times)
     T, _ = frame_poses(scene_spec, times, traj, base_dir)
     if T is None:

@@ -40,9 +40,11 @@ from bsl.rng import as_generator
 from recon.se3 import check_transform
 from recon.trajectory import SplineTrajectory, Trajectory, TrajectoryState, cayley_rates, cayley_to_rotation, skew
 from recon.tum import read_tum
-from scenes.schema import MotionSpec, PosesFileMotion, RandomMotion, RotationMotion, StraightMotion
+from scenes.schema import MotionSpec, PosesFileMotion, RandomMotion, RotationMotion, StopAndGoMotion, StraightMotion
 
 __all__ = [
+    "StopAndGoTrajectory",
+    "stop_and_go_waypoints",
     "ExactTrajectory",
     "MotionError",
     "RandomMotionTrajectory",
@@ -349,6 +351,91 @@ class RandomMotionTrajectory(ExactTrajectory):
         return R0 @ R_rel, p, v, a, w, al
 
 
+# ----------------------------------------------------------------------------- stop and go
+
+
+def _log_so3(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+class StopAndGoTrajectory(ExactTrajectory):
+    """Hold at each waypoint for ``hold_s``, move to the next over ``move_s``.
+
+    Waypoints are poses ``T_L0_Lk`` relative to ``T_W_L0`` (the first must be
+    the identity). Between waypoints ``k`` and ``k + 1``, with the smootherstep
+    ``s(t)`` over the move: ``R = R_k Exp(a theta_k s)`` (``a theta_k`` =
+    ``log(R_k^T R_k+1)``, a constant axis in the body frame, so ``omega_L = a
+    theta_k s'`` and ``alpha_L = a theta_k s''``) and ``p = p_k + (p_k+1 -
+    p_k) s``. Velocity and acceleration are zero at every waypoint, so the
+    trajectory is C2. Timeline: hold 0, move, hold 1, ..., hold K-1.
+    """
+
+    def __init__(self, T_W_L0, T_L0_waypoints, move_s: float, hold_s: float):
+        T_W_L0 = check_transform(T_W_L0, "T_W_L0")
+        W = np.asarray(T_L0_waypoints, dtype=np.float64)
+        if W.ndim != 3 or W.shape[1:] != (4, 4) or W.shape[0] < 2:
+            raise ValueError(f"T_L0_waypoints: expected (K >= 2, 4, 4), got {W.shape}")
+        for k in range(W.shape[0]):
+            check_transform(W[k], f"T_L0_waypoints[{k}]")
+        if not np.allclose(W[0], np.eye(4), atol=1e-12):
+            raise ValueError("T_L0_waypoints[0] must be the identity (the start pose)")
+        self.move_s = _positive(move_s, "move_s")
+        self.hold_s = _positive(hold_s, "hold_s")
+        K = W.shape[0]
+        super().__init__(T_W_L0, 0.0, K * self.hold_s + (K - 1) * self.move_s)
+        T = T_W_L0[None] @ W
+        self._R = T[:, :3, :3]
+        self._p = T[:, :3, 3]
+        self._axis_angle = np.array([_log_so3(self._R[k].T @ self._R[k + 1]) for k in range(K - 1)])
+
+    def hold_windows(self) -> np.ndarray:
+        """(K, 2) start and end of each hold, s."""
+        k = np.arange(self._R.shape[0])
+        start = k * (self.hold_s + self.move_s)
+        return np.c_[start, start + self.hold_s]
+
+    def _full(self, t):
+        period = self.hold_s + self.move_s
+        K = self._R.shape[0]
+        k = np.clip(np.floor(t / period).astype(int), 0, K - 1)
+        tau = t - k * period - self.hold_s  # time into the move after hold k (< 0: holding)
+        moving = (tau > 0) & (k < K - 1)
+        kk = np.minimum(k, K - 2)
+        s, ds, dds = smootherstep(np.where(moving, tau / self.move_s, 0.0))
+        ds, dds = ds / self.move_s, dds / self.move_s**2
+        s, ds, dds = (np.where(moving, x, 0.0) for x in (s, ds, dds))
+        phi = np.where(moving[:, None], self._axis_angle[kk], 0.0)
+        Rk = self._R[k]
+        pk = self._p[k]
+        dp = np.where(moving[:, None], self._p[np.minimum(k + 1, K - 1)] - pk, 0.0)
+        from scipy.spatial.transform import Rotation
+
+        R = Rk @ Rotation.from_rotvec(phi * s[:, None]).as_matrix()
+        return (R, pk + dp * s[:, None], dp * ds[:, None], dp * dds[:, None], phi * ds[:, None],
+                phi * dds[:, None])
+
+
+def stop_and_go_waypoints(count: int, seed, rotation_amplitude_rad=(0.26, 0.26, 0.26),
+                          translation_amplitude_m=(0.1, 0.1, 0.1), pivot_L0_m=None) -> np.ndarray:
+    """(count, 4, 4) seeded waypoints ``T_L0_Lk`` (the first the identity): a rotation about
+    ``pivot_L0_m`` (rotation vector uniform within the per-axis amplitudes, rad) then a
+    translation uniform within ``translation_amplitude_m`` (L0's axes, m)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = as_generator(seed)
+    A_r = _vec3(rotation_amplitude_rad, "rotation_amplitude_rad")
+    A_t = _vec3(translation_amplitude_m, "translation_amplitude_m")
+    c = np.zeros(3) if pivot_L0_m is None else _vec3(pivot_L0_m, "pivot_L0_m")
+    W = np.tile(np.eye(4), (int(count), 1, 1))
+    for k in range(1, int(count)):
+        R = Rotation.from_rotvec(rng.uniform(-1.0, 1.0, 3) * A_r).as_matrix()
+        W[k, :3, :3] = R
+        W[k, :3, 3] = c - R @ c + rng.uniform(-1.0, 1.0, 3) * A_t
+    return W
+
+
 # ----------------------------------------------------------------------------- timed poses
 
 
@@ -430,6 +517,10 @@ def trajectory_from_spec(motion_spec, T_W_L0, base_dir=None) -> Trajectory:
             T_W_L0, spec.duration_s, spec.seed, translation_amplitude_m=spec.translation_amplitude_m,
             rotation_amplitude_rad=np.radians(spec.rotation_amplitude_deg), frequency_hz=spec.frequency_hz,
             n_sines=spec.n_sines, ramp_s=spec.ramp_s, frame=spec.frame, pivot_L0_m=spec.pivot_m)
+    if isinstance(spec, StopAndGoMotion):
+        W = stop_and_go_waypoints(spec.waypoints, spec.seed, np.radians(spec.rotation_amplitude_deg),
+                                  spec.translation_amplitude_m, spec.pivot_m)
+        return StopAndGoTrajectory(T_W_L0, W, spec.move_s, spec.hold_s)
     if isinstance(spec, PosesFileMotion):
         path = Path(spec.file)
         if not path.is_absolute():

@@ -602,7 +602,26 @@ class PosesFileMotion(Strict):
     degree: Literal[3, 5] = 3
 
 
-MOTION_KINDS = ("straight", "rotation", "random", "poses_file")
+class StopAndGoMotion(Strict):
+    """Move, hold, move, hold: ``waypoints`` seeded poses around the start pose
+    (the first is the start pose), each held still for ``hold_s`` and joined by
+    ``move_s`` of smootherstep motion (a constant-axis rotation and a straight
+    translation, :class:`recon.motion.StopAndGoTrajectory`). A waypoint turns
+    the rig about ``pivot_m`` (in L0; None: L0's origin) by up to
+    ``rotation_amplitude_deg`` about each of L0's axes and moves it by up to
+    ``translation_amplitude_m`` along them. The calibration protocol of
+    hover-and-scan: each hold gives one local map without motion distortion."""
+
+    waypoints: Annotated[int, Field(ge=2, le=10_000)]
+    seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
+    rotation_amplitude_deg: tuple[_Deg90, _Deg90, _Deg90] = (15.0, 15.0, 15.0)
+    translation_amplitude_m: tuple[NonNegFloat, NonNegFloat, NonNegFloat] = (0.1, 0.1, 0.1)
+    pivot_m: Vec3 | None = None
+    move_s: Annotated[float, Field(gt=0, le=1e4, allow_inf_nan=False)] = 1.5
+    hold_s: Annotated[float, Field(gt=0, le=1e4, allow_inf_nan=False)] = 1.0
+
+
+MOTION_KINDS = ("straight", "rotation", "random", "poses_file", "stop_and_go")
 
 
 class MotionSpec(Strict):
@@ -612,6 +631,7 @@ class MotionSpec(Strict):
     straight: StraightMotion | None = None
     rotation: RotationMotion | None = None
     random: RandomMotion | None = None
+    stop_and_go: StopAndGoMotion | None = None
     poses_file: PosesFileMotion | None = None
 
     @model_validator(mode="after")
@@ -639,6 +659,8 @@ class MotionSpec(Strict):
             return p.duration_s + 2.0 * p.hold_s
         if isinstance(p, RandomMotion):
             return p.duration_s
+        if isinstance(p, StopAndGoMotion):
+            return p.waypoints * p.hold_s + (p.waypoints - 1) * p.move_s
         return None
 
 

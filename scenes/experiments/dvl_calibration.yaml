@@ -1,12 +1,13 @@
 # Camera-DVL calibration (paper Sec. III-B, Fig. 8): "some structured scenes".
 # A 2.4 x 2.8 x 1.4 m tank with a field of nine small tilted boxes on its
-# floor; the rig looks 45 deg down at the field from 0.9 m and orbits it
-# (seeded rotation of up to 20 deg about each axis at 0.05-0.15 Hz, about a
-# pivot on the field, plus +-0.08 m of free translation), so local maps
-# seconds apart overlap and GICP sees 3-D structure in each. The experiment
-# runs two independent motions (motion seeds): one calibrates T_L_D, the
-# other is held out to compare it with a 'physical measurement' (truth
-# perturbed by 1 cm, 2 deg).
+# floor; the rig looks 45 deg down at the field from 0.9 m and hovers at 30
+# seeded waypoints around it (turned by up to 20 deg about each axis about a
+# pivot on the field, moved by up to 0.1 m), scanning a local map during each
+# 1 s hold: no motion inside a map, 3-D structure in each, and every pair of
+# maps overlaps. Between holds the DVL dead-reckons. The experiment runs two
+# independent motions (waypoint seeds): one calibrates T_L_D, the other is
+# held out to compare it with a 'physical measurement' (truth perturbed by
+# 1 cm, 2 deg).
 # Frames: W z-up, tank floor z = 0, water surface z = 1.3 m; the rig starts
 # at (0, -0.35, 0.65) looking along +y, 45 deg down (L: x = W x).
 name: camera-DVL calibration (Fig. 8)
@@ -38,17 +39,15 @@ targets:
      pose: {position_m: [0.180, 0.311, 0.052], rotation_deg: [-1.8, -13.9, 57.7]}}
   - {type: box, name: box_8, size_m: [0.066, 0.102, 0.098], albedo: 0.6,
      pose: {position_m: [0.163, 0.488, 0.049], rotation_deg: [-15.3, -5.5, 71.8]}}
-motion:
-  random:
-    duration_s: 40.0
+motion:                        # hover and scan: 30 seeded waypoints about the box field, 1 s holds, 1.5 s moves
+  stop_and_go:
+    waypoints: 30
     seed: 1
-    translation_amplitude_m: [0.08, 0.08, 0.08]
     rotation_amplitude_deg: [20.0, 20.0, 20.0]
-    frequency_hz: [0.05, 0.15]
-    n_sines: 3
-    ramp_s: 2.0
-    frame: body
+    translation_amplitude_m: [0.1, 0.1, 0.1]
     pivot_m: [0.0, -0.035, 0.884]    # the middle of the box field, (0, 0.3, 0.05) in W
+    move_s: 1.5
+    hold_s: 1.0
 navigation: {water: fresh, surface_z_m: 1.3}
 sequence:
   sine: {amplitude_deg: 13.5, frequency_hz: 10.3, frame_rate_hz: 100.0}

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from recon.motion import (MotionError, RandomMotionTrajectory, RotationInPlaceTrajectory, StraightTrajectory,
+from recon.motion import (MotionError, RandomMotionTrajectory, RotationInPlaceTrajectory, StopAndGoTrajectory,
+                          StraightTrajectory, stop_and_go_waypoints,
                           poses_trajectory, smootherstep, trajectory_from_spec)
 from recon.se3 import rotation_about_axis
 from recon.tum import write_tum
@@ -30,6 +31,8 @@ def _trajectories():
         "random": RandomMotionTrajectory(T0, 10.0, 3, rotation_amplitude_rad=np.radians([20, 20, 20]),
                                          translation_amplitude_m=[0.3, 0.3, 0.1], frequency_hz=(0.1, 0.5),
                                          ramp_s=2.0),
+        "stop_and_go": StopAndGoTrajectory(T0, stop_and_go_waypoints(4, 2, np.radians([20, 20, 20]), [0.2, 0.1, 0.1],
+                                                                      [0.0, 0.1, 0.8]), 1.5, 1.0),
         "random_pivot": RandomMotionTrajectory(T0, 10.0, 4, rotation_amplitude_rad=np.radians([20, 20, 20]),
                                                translation_amplitude_m=[0.0, 0.0, 0.0], frequency_hz=(0.1, 0.5),
                                                ramp_s=2.0, pivot_L0_m=[0.1, -0.2, 0.8]),
@@ -40,7 +43,7 @@ def _rotvec(R):
     return Rotation.from_matrix(R).as_rotvec()
 
 
-@pytest.mark.parametrize("kind", ["straight", "rotation", "random", "random_pivot"])
+@pytest.mark.parametrize("kind", ["straight", "rotation", "random", "random_pivot", "stop_and_go"])
 def test_derivatives_match_finite_differences_of_pose(kind):
     tr = _trajectories()[kind]
     t = np.linspace(tr.t_start_s + 0.01, tr.t_end_s - 0.01, 97)
@@ -63,6 +66,19 @@ def test_derivatives_match_finite_differences_of_pose(kind):
     assert tr.pose(float(t[3])).shape == (4, 4) and tr.velocity_world(float(t[3])).shape == (3,)
 
 
+def test_stop_and_go_holds_still_at_each_waypoint():
+    W = stop_and_go_waypoints(4, 2, np.radians([20, 20, 20]), [0.2, 0.1, 0.1], [0.0, 0.1, 0.8])
+    tr = StopAndGoTrajectory(_T0(), W, 1.5, 1.0)
+    windows = tr.hold_windows()
+    np.testing.assert_allclose(windows[:, 1] - windows[:, 0], 1.0)
+    assert tr.t_end_s == pytest.approx(4 * 1.0 + 3 * 1.5)
+    for k, (a, b) in enumerate(windows):
+        t = np.linspace(a, b, 7)
+        st = tr.state(t)
+        np.testing.assert_allclose(st.T_W_L, np.broadcast_to(_T0() @ W[k], st.T_W_L.shape), atol=1e-12)
+        assert np.abs(st.velocity_world).max() < 1e-12 and np.abs(st.angular_velocity_body).max() < 1e-12
+
+
 def test_random_motion_orbits_its_pivot():
     """Without translation, the pivot (a point fixed in L0) stays at the same place in W and in L."""
     tr = _trajectories()["random_pivot"]
@@ -74,7 +90,7 @@ def test_random_motion_orbits_its_pivot():
     assert np.ptp(T[:, :3, 3], axis=0).max() > 0.05  # the camera itself moves
 
 
-@pytest.mark.parametrize("kind", ["straight", "rotation", "random", "random_pivot"])
+@pytest.mark.parametrize("kind", ["straight", "rotation", "random", "random_pivot", "stop_and_go"])
 def test_starts_and_ends_at_rest_and_is_c2(kind):
     tr = _trajectories()[kind]
     for t in (tr.t_start_s, tr.t_end_s):
