@@ -369,11 +369,23 @@ class Vehicle:
         return {"t_s": np.array(self._log["t"]), "position_W": x[:, :3], "yaw_rad": x[:, 3], "nu": x[:, 4:],
                 "thrusts_n": np.array(self._log["thrusts"]), "nu_dot": np.array(self._log["xd_plus"])[:, 4:]}
 
-    def trajectory(self, T_V_L=None) -> "VehicleTrajectory":
-        """The motion so far as a :class:`VehicleTrajectory` of the left camera ``T_W_L(t)``."""
-        x = np.array(self._log["x"])
-        xm, xp = np.array(self._log["xd_minus"]), np.array(self._log["xd_plus"])
-        return VehicleTrajectory(np.array(self._log["t"]), x[:, :3], x[:, 3], xp[:, :3], xp[:, 3],
+    def trajectory(self, T_V_L=None, since_s: float | None = None) -> "VehicleTrajectory":
+        """The motion so far as a :class:`VehicleTrajectory` of the left camera ``T_W_L(t)``.
+
+        ``since_s``: only the logged steps from the last one at or before
+        ``since_s`` on (a closed loop synthesising sensors chunk by chunk keeps
+        its cost per chunk bounded); None: the whole log."""
+        log = self._log
+        k0 = 0
+        if since_s is not None:
+            t_log = log["t"]
+            k0 = len(t_log) - 1
+            while k0 > 0 and t_log[k0] > since_s:
+                k0 -= 1
+            k0 = min(k0, len(t_log) - 2) if len(t_log) >= 2 else 0
+        x = np.array(log["x"][k0:])
+        xm, xp = np.array(log["xd_minus"][k0:]), np.array(log["xd_plus"][k0:])
+        return VehicleTrajectory(np.array(log["t"][k0:]), x[:, :3], x[:, 3], xp[:, :3], xp[:, 3],
                                  _accel_world(x, xp), _accel_world(x, xm), xp[:, 7], xm[:, 7],
                                  DEFAULT_T_V_L if T_V_L is None else T_V_L)
 

@@ -888,10 +888,11 @@ class StreamingFusion:
         """Time of the last IMU sample received (-inf before any), s."""
         return float(self._imu_t[-1]) if self._imu_t.size else -math.inf
 
-    def add(self, streams: NavStreams) -> int:
+    def add(self, streams: NavStreams, process: bool = True) -> int:
         """Append new data (times after everything received so far per stream;
-        ``dvl_dr`` ignored) and process every epoch it completes. Returns the
-        number of epochs processed."""
+        ``dvl_dr`` ignored) and, with ``process``, run every epoch it completes
+        (:meth:`process`; without it, :meth:`pose` can still map times before
+        the new epoch ends from the current anchor). Returns the number of epochs processed."""
         if not isinstance(streams, NavStreams):
             raise FusionError(f"streams: expected a NavStreams, got {type(streams).__name__}")
         if streams.imu is not None and len(streams.imu):
@@ -907,6 +908,10 @@ class StreamingFusion:
         if streams.pressure is not None and len(streams.pressure) and self.config.mode == "fusion":
             self._p = (np.concatenate([self._p[0], streams.pressure.t_s]),
                        np.concatenate([self._p[1], streams.pressure.pressure_pa]))
+        return self.process() if process else 0
+
+    def process(self) -> int:
+        """Run every epoch whose end the IMU data has reached; returns how many ran."""
         return self._run()
 
     def _imu(self) -> _Imu:
@@ -914,10 +919,12 @@ class StreamingFusion:
         imu.t, imu.y = self._imu_t, self._imu_y
         return imu
 
-    def _run(self) -> int:
+    def _ensure_context(self) -> bool:
+        if self._ctx is not None:
+            return True
         if self._imu_t.size < 2:
-            return 0
-        if self._ctx is None:
+            return False
+        if True:  # first data: the context and the first anchor
             if not self._imu_t[0] <= self.initial.t_s < self._imu_t[-1]:
                 raise FusionError(f"initial.t_s={self.initial.t_s:.6g} s lies outside the IMU data "
                                   f"[{self._imu_t[0]:.6g}, {self._imu_t[-1]:.6g}) s")
@@ -925,6 +932,11 @@ class StreamingFusion:
             self.anchor = self._ctx.anchor0
             self.covariance = self._ctx.initial_covariance()
             self._Qc = self._ctx.process_density()
+        return True
+
+    def _run(self) -> int:
+        if not self._ensure_context():
+            return 0
         ctx, cfg = self._ctx, self.config
         done = 0
         while True:
@@ -964,7 +976,7 @@ class StreamingFusion:
         """Causal estimate at ``t_s`` in [latest anchor, last IMU sample]: ``T_W_L``
         (4, 4) (HF + MF mapping from the anchor, DVL reports stamped <= t) and
         the velocity of L's origin in W (3,) m/s (HF velocity plus the MF correction)."""
-        if self._ctx is None:
+        if not self._ensure_context():
             raise FusionError("StreamingFusion.pose: no IMU data yet (at least two samples are needed)")
         a, ctx = self.anchor, self._ctx
         t_s = float(t_s)
