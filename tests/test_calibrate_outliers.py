@@ -39,7 +39,7 @@ def test_a_corner_6px_off_is_dropped_and_the_port_recovers():
 
 
 def test_study_view_count_takes_the_first_listed_poses():
-    """calib_water.yaml lists its poses: ``--views-water N`` keeps the first N of them."""
+    """calib_water.yaml and calib_air.yaml list their poses: ``--views-water N`` keeps the first N of them."""
     from bsl.calibrate import _scene_with
     from scenes.loader import PACKAGE_DIR, load_scene
 
@@ -48,7 +48,7 @@ def test_study_view_count_takes_the_first_listed_poses():
     few = _scene_with(PACKAGE_DIR / "calib_water.yaml", views=5)
     assert few.sequence.n_frames() == 5
     np.testing.assert_array_equal(few.board_poses_L(), full.board_poses_L()[:5])
-    air = _scene_with(PACKAGE_DIR / "calib_air.yaml", views=3)  # seeded poses: the count
+    air = _scene_with(PACKAGE_DIR / "calib_air.yaml", views=3)  # listed too: its first 3
     assert air.sequence.n_frames() == 3
 
 
