@@ -87,6 +87,12 @@ class NavigateSettings:
     safety_params : nav.safety.SafetyParams.
     map_voxel_m : voxel of the written map (PLY), m (0: every point).
     stop_on_collision : end the run at the first contact of the true hull.
+    local_map_range_m : scan points farther than this from the scanner stay out of
+        Algorithm 1's local map (ours: the working range for navigation; with the whole
+        3 m matching range the far floor and walls keep the centroid beyond xi = 0.6 m
+        even with a box 0.5 m ahead, and Algorithm 1 never fires), m.
+    initial_position_error_m : (3,) error added to the estimator's initial camera
+        position in W (an initialisation error; the loop then steers the estimate), m.
     gyro_bias_sigma_rad_s : the EKF's initial gyro-bias sigma (FusionConfig.sigma_bias_gyro_rad_s).
         The vehicle starts at rest, where a static initialisation gives the
         bias (the simulated gyro starts unbiased and walks ~3e-4 rad/s in 300 s).
@@ -97,7 +103,7 @@ class NavigateSettings:
 
     scan_rate_hz: float = 5.0
     resolution_scale: float = 0.125
-    line_step: int = 1
+    line_step: int = 2
     n_rays: int | None = None
     match_samples: int = 32
     noise_px: float = 0.05
@@ -113,6 +119,8 @@ class NavigateSettings:
     map_voxel_m: float = 0.01
     stop_on_collision: bool = True
     gyro_bias_sigma_rad_s: float = 3e-4
+    local_map_range_m: float = 1.2
+    initial_position_error_m: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         for name in ("scan_rate_hz", "control_rate_hz", "decision_rate_hz"):
@@ -133,6 +141,9 @@ class NavigateSettings:
             raise NavigateError(f"noise_px: expected >= 0, got {self.noise_px!r}")
         if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise NavigateError(f"duration_s: expected > 0 s, got {self.duration_s!r}")
+        e = np.asarray(self.initial_position_error_m, dtype=np.float64)
+        if e.shape != (3,) or not np.all(np.isfinite(e)):
+            raise NavigateError(f"initial_position_error_m: expected a finite (3,) vector, got {self.initial_position_error_m!r}")
         if not (0 < self.vehicle_dt_s <= 1.0 / self.control_rate_hz):
             raise NavigateError("vehicle_dt_s: expected (0, 1 / control_rate_hz]")
 
@@ -153,6 +164,8 @@ class NavigationRun:
     plan_counts : how often each safety-plan status occurred.
     streams : recon.navdata.NavStreams of the whole run. initial : recon.fusion.InitialState.
     wall_s : wall time of the loop, s; vehicle_s : vehicle time simulated, s.
+    plan_log : (t, status, direction_rad, clearance_m, yaw_est_rad) of every safety plan.
+    safety_map : the nav.safety.SafetyMap at the end (None without the safety layers).
     cpu_s : CPU time of the loop, s. trajectory : the true motion (nav.vehicle.VehicleTrajectory of ``T_W_L``).
     """
 
@@ -183,6 +196,8 @@ class NavigationRun:
     timing_s: dict = field(default_factory=dict)
     cpu_s: float = math.nan
     trajectory: object = None
+    plan_log: list = field(default_factory=list)
+    safety_map: object = None
 
     @property
     def reached_all(self) -> bool:
@@ -227,6 +242,36 @@ def _clock(t0: float, t1: float, rate_hz: float, include_start: bool) -> np.ndar
         n0 += 1
     n1 = math.floor(t1 * rate_hz + 1e-9)
     return np.arange(n0, n1 + 1) / rate_hz
+
+
+class _Precomputed:
+    """A trajectory evaluated once at a set of times (the union of one step's sensor
+    times): ``state(t)`` / ``pose(t)`` for those exact times without evaluating it again
+    (each sensor model asks for its own times; one evaluation serves all)."""
+
+    def __init__(self, traj, times_s: np.ndarray):
+        from recon.trajectory import TrajectoryState
+
+        self._TS = TrajectoryState
+        self.t = np.unique(times_s)
+        self.st = traj.state(self.t)
+        self.t_start_s, self.t_end_s = traj.t_start_s, traj.t_end_s
+
+    def _rows(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        i = np.clip(np.searchsorted(self.t, t), 0, self.t.size - 1)
+        if not np.allclose(self.t[i], t, rtol=0.0, atol=1e-12):
+            raise NavigateError("internal: a sensor asked for a time outside the step's clock")
+        return i
+
+    def state(self, t):
+        i, st = self._rows(t), self.st
+        return self._TS(st.t_s[i], st.T_W_L[i], st.velocity_world[i], st.acceleration_world[i],
+                        st.angular_velocity_body[i], st.angular_acceleration_body[i])
+
+    def pose(self, t):
+        T = self.st.T_W_L[self._rows(t)]
+        return T[0] if np.ndim(t) == 0 else T
 
 
 def _fusion_config(scene, mode: str, cfg: NavigateSettings):
@@ -326,7 +371,9 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
     yaw0 = mission.start_yaw_rad()
     veh = Vehicle(vp, position_W=start, yaw_rad=yaw0, dt_s=cfg.vehicle_dt_s)
     T_W_L0 = pose_from_state(start, yaw0) @ T_V_L
-    initial = InitialState(0.0, T_W_L0)
+    T_W_L0_est = T_W_L0.copy()
+    T_W_L0_est[:3, 3] += np.asarray(cfg.initial_position_error_m, dtype=np.float64)
+    initial = InitialState(0.0, T_W_L0_est)
     est = StreamingFusion(nav_extrinsics(scene), initial, _fusion_config(scene, "fusion", cfg))
     vel_ctl = VelocityController(vp)
     pos_ctl = PositionController(max_speed_m_s=mission.speed_m_s)
@@ -338,7 +385,8 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
     local = LocalMap(aprm.local_map_scans)
     z_set = mission.z_m()
     hh = vp.hull_size_m[2] / 2 + sprm.band_margin_m
-    safety = SafetyMap((z_set - hh, z_set + hh), start[:2], sprm) if cfg.safety else None
+    start_est = start + np.asarray(cfg.initial_position_error_m, dtype=np.float64)
+    safety = SafetyMap((z_set - hh, z_set + hh), start_est[:2], sprm) if cfg.safety else None
 
     # ---- state carried between steps
     bias_g = np.zeros(3)
@@ -349,9 +397,9 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
     out_t, out_true, out_est = [], [], []
     decisions, map_parts = [], []
     plan_counts: dict[str, int] = {}
+    plan_log: list = []
     n_scans = 0
-    p_est, yaw_est = start.copy(), yaw0
-    sp, yaw_set = start.copy(), yaw0
+    p_est, yaw_est = start_est.copy(), yaw0
     collided, t_col = False, None
     timing = {"vehicle": 0.0, "sensors": 0.0, "scans": 0.0, "fusion": 0.0, "decide": 0.0, "plan": 0.0}
     t_wall0, t_cpu0 = time.perf_counter(), time.process_time()
@@ -364,11 +412,15 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
         # 1. the vehicle moves under the current command
         c0 = time.perf_counter()
         veh.advance(t_now - veh.t_s)
-        traj = veh.trajectory(T_V_L, since_s=t_prev)
+        vtraj = veh.trajectory(T_V_L, since_s=t_prev)
         c1 = time.perf_counter()
         timing["vehicle"] += c1 - c0
         # 2. sensors over (t_prev, t_now]
         ti = _clock(t_prev, t_now, rates.imu, k == 0)
+        td = _clock(t_prev, t_now, rates.dvl, k == 0)
+        tp = _clock(t_prev, t_now, rates.pressure, k == 0)
+        ts = _clock(t_prev, t_now, cfg.scan_rate_hz, k == 0)
+        traj = _Precomputed(vtraj, np.concatenate([ti, td, tp, ts]))
         if imu_noise is not None and len(ti):
             dt0 = ti[0] - t_prev if k else 0.0
             bias_g = bias_g + imu_noise.gyro_random_walk * math.sqrt(dt0) * rngs["imu"].standard_normal(3)
@@ -378,11 +430,10 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
                                  initial_bias_accel=bias_a)
             bias_g, bias_a = np.array(imu.bias_gyro[-1]), np.array(imu.bias_accel[-1])
         else:  # a single sample (never with the default rates): no noise process to carry
-            imu = synthesize_imu(traj, T_L_I, np.r_[ti, ti[-1] + 1e-6], noise=None,
+            imu = synthesize_imu(vtraj, T_L_I, np.r_[ti, ti[-1] + 1e-6], noise=None,
                                  initial_bias_gyro=bias_g, initial_bias_accel=bias_a)
         imu_s = ImuStream(ti, np.array(imu.gyro_rad_s[:len(ti)]), np.array(imu.accel_m_s2[:len(ti)]))
         last_gyro = imu_s.gyro_rad_s[-1]
-        td = _clock(t_prev, t_now, rates.dvl, k == 0)
         dvl_s = None
         if len(td):
             d = synthesize_dvl(traj, T_L_D, td, caster, None, beams=beams)
@@ -392,7 +443,6 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
             dvl_s = DvlStream(td, v, d.valid)
             if d.valid.any():
                 last_dvl = v[np.flatnonzero(d.valid)[-1]]
-        tp = _clock(t_prev, t_now, rates.pressure, k == 0)
         p_s = synthesize_pressure(traj, tp, T_L_P, nav.surface_z_m, density, p_noise, rngs["pressure"]) \
             if len(tp) else None
         chunks["imu"].append(imu_s)
@@ -404,7 +454,6 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
         timing["sensors"] += c2 - c1
         est.add(NavStreams(imu=imu_s, dvl=dvl_s, pressure=p_s), process=False)
         # 3. scans, placed with the estimated pose at their time
-        ts = _clock(t_prev, t_now, cfg.scan_rate_hz, k == 0)
         if len(ts):
             T_true = traj.pose(ts)
             angles = galvo_angles_rad(scene.sequence, ts)
@@ -416,7 +465,8 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
                 c4 = time.perf_counter()
                 timing["scans"] += c4 - c3
                 T_est_k, _ = est.pose(float(t_k))
-                local.add(s.points_L, T_est_k)
+                near = np.linalg.norm(s.points_L, axis=1) <= cfg.local_map_range_m
+                local.add(s.points_L[near], T_est_k)
                 if len(s):
                     P_W = transform_points(T_est_k, s.points_L)
                     map_parts.append(P_W)
@@ -438,7 +488,7 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
             safety.mark_footprint(p_est[:2], yaw_est, vp.hull_size_m[:2])
         # true collision check (the hull against the true obstacles)
         st = veh.state
-        if cfg.stop_on_collision:
+        if cfg.stop_on_collision and (k1 // per_ctl) % 4 == 0:  # every 4th step (the result checks every step)
             hc = hull_clearance(st.position_W[None], [st.yaw_rad], vp.hull_size_m, pool)
             if hc["collision"][0]:
                 collided, t_col = True, t_now
@@ -461,6 +511,7 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
         if safety is not None:
             plan = safety.plan(p_est[:2], yaw_est, sp[:2])
             plan_counts[plan.status] = plan_counts.get(plan.status, 0) + 1
+            plan_log.append((t_now, plan.status, plan.direction_rad, plan.clearance_m, yaw_est))
             if plan.direction_rad is None:
                 p_cmd, y_cmd = np.array([p_est[0], p_est[1], sp[2]]), None
             else:
@@ -514,7 +565,8 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
         collision_t_s=t_col if t_col is not None else (float(log["t_s"][np.argmax(hc["collision"])])
                                                         if hc["collision"].any() else None),
         map_points_W=pts, plan_counts=plan_counts, streams=streams, initial=initial, wall_s=wall, cpu_s=cpu,
-        vehicle_s=float(veh.t_s), n_scans=n_scans, timing_s=timing, trajectory=veh.trajectory(T_V_L))
+        vehicle_s=float(veh.t_s), n_scans=n_scans, timing_s=timing, trajectory=veh.trajectory(T_V_L),
+        plan_log=plan_log, safety_map=safety)
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -669,6 +721,47 @@ Paper ({key}): RMSE DR {pr['dr']}, fusion {pr['fusion']}; MAE DR {pm['dr']}, fus
     atomic_write_bytes(out / "report.md", md.encode())
     files["report.md"] = out / "report.md"
     return files
+
+
+def avoidance_study(path, seeds, settings: NavigateSettings | None = None, progress: bool = True) -> list[dict]:
+    """Closed-loop runs over seeded random obstacle layouts (the mission's
+    ``random_layout`` with each seed; noise seed = layout seed). Returns one
+    :func:`summary` dict per layout (collisions, clearance, arrival, speed)."""
+    import dataclasses
+    import sys
+
+    base = NavigateSettings() if settings is None else settings
+    rows = []
+    for seed in seeds:
+        run = run_navigation(path, dataclasses.replace(base, layout_seed=int(seed), seed=int(seed)))
+        rows.append(summary(run))
+        if progress:
+            r = rows[-1]
+            print(f"layout {seed}: collided {r['collided']}, min clearance {r['min_clearance_m']:.3f} m "
+                  f"(boxes {r['min_obstacle_clearance_m']:.3f} m), reached {r['reached_all']} "
+                  f"(true {r['true_arrival_s']}), {r['vehicle_s']:.0f} s, {r['x_real_time_cpu']:.1f}x (CPU)",
+                  file=sys.stderr)
+    return rows
+
+
+def study_table(rows: list[dict]) -> str:
+    """A text table of :func:`avoidance_study` rows plus the totals."""
+    lines = [f"{'layout':>6} {'collided':>8} {'min clr':>8} {'boxes':>8} {'reached':>7} {'t (est)':>8} "
+             f"{'t (true)':>8} {'x rt cpu':>8}"]
+    for r in rows:
+        t_est = r["arrivals"][-1]["t_s"] if r["arrivals"] and r["arrivals"][-1]["reached"] else None
+        t_true = r["true_arrival_s"][-1] if r["true_arrival_s"] else None
+        lines.append(f"{r['layout_seed']!s:>6} {str(r['collided']):>8} {r['min_clearance_m']:8.3f} "
+                     f"{r['min_obstacle_clearance_m']:8.3f} {str(r['reached_all']):>7} "
+                     f"{'-' if t_est is None else f'{t_est:.1f}':>8} {'-' if t_true is None else f'{t_true:.1f}':>8} "
+                     f"{r['x_real_time_cpu']:8.1f}")
+    n = len(rows)
+    lines.append(f"collisions: {sum(r['collided'] for r in rows)} of {n}; min clearance "
+                 f"{min(r['min_clearance_m'] for r in rows):.3f} m (boxes "
+                 f"{min(r['min_obstacle_clearance_m'] for r in rows):.3f} m); target reached (estimate) in "
+                 f"{sum(r['reached_all'] for r in rows)} of {n}, by the true path in "
+                 f"{sum(bool(r['true_arrival_s']) and r['true_arrival_s'][-1] is not None for r in rows)} of {n}")
+    return "\n".join(lines)
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -19,15 +19,22 @@ needs on top of it; the set point Algorithm 1 (or the cruise) gives is the
    (the ray reached the point), so its cells are marked *seen*; the cells
    the hull covered (:meth:`SafetyMap.mark_footprint`) and a disc around the
    start (the layouts keep it clear) are free too.
-3. **Clearance** (:meth:`SafetyMap.plan`): a direction is *clear* when every
-   point of the straight path of ``lookahead_m`` along it keeps
+3. **Clearance** (:meth:`SafetyMap.plan`): a direction is *clear* as far as
+   the points of the straight path (up to ``lookahead_m``) along it keep
    ``r_safe = hull_radius_m + margin_m`` from every remembered obstacle cell
    (the hull's circumscribed circle plus the estimate's error and the
    cell size): the vehicle can then turn in place anywhere on it.
-4. **No moving into unseen space**: the path's cells farther than
-   ``blind_m`` from the vehicle (and, from ``lateral_from_m`` on, those
-   beside them at the hull's half width) must be seen; a clear direction that is not yet seen is
-   *looked at* first (the vehicle turns to face it without moving), and the
+4. **No moving into unseen space**: the vehicle stays ``blind_m`` behind
+   the first unseen cell of its path and ``lateral_from_m`` behind the first
+   unseen cell beside it (at the hull's circumscribed radius, where its
+   corners reach when it turns; nearer cells are exempt:
+   the cameras cannot see them). Seen cells come from the rays (2.) and from
+   the laser sheet's trace: a scan that returned points had its sheet in
+   view, so along its azimuth nothing stands at the hull's height up to its
+   nearest in-band point. A clear direction that is not yet seen is
+   *looked at* first (the vehicle turns to face the unseen cell without
+   moving; a cell that stays unseen while faced vetoes the direction for a
+   while), and the
    vehicle only translates when it faces its direction of motion within
    ``align_rad`` (the forward-looking scanner sees where it goes: it never
    backs up, except to escape when it is already closer than ``r_safe``,
@@ -63,42 +70,54 @@ class SafetyParams:
     cell_m : grid cell, m. extent_m : half side of the square grid about its centre, m.
     band_margin_m : the obstacle band is the hull's height range widened by this, m.
     hull_radius_m : the hull's circumscribed radius in the xy-plane (BlueROV2 Heavy: 0.367 m).
-    hull_half_width_m : half the hull's width (the seen test looks this far beside the path).
     margin_m : extra clearance for the estimate's error and the grid, m.
     lookahead_m : length of the path checked along a direction, m.
     blind_m : path points nearer than this need not be seen (the scanner cannot see them), m.
-    lateral_from_m : the cells beside the path (at the hull's half width) must be seen from this
-        distance on (nearer, they lie outside the cameras' field of view: 27 deg either side), m.
     align_rad : translate only when facing the direction of motion within this.
     slow_range_m, min_speed_fraction : the slow-down ramp.
     n_directions : directions tried (evenly over the circle).
     hysteresis : weight of the angle from the last chosen direction.
+    min_step_m : shortest clear and seen path that makes a direction usable, m.
+    short_penalty : cost (rad) of a direction whose usable path is zero (linear in the unusable fraction).
     start_free_m : radius of the disc around the start taken as free, m.
+    sheet_min_points, sheet_range_m : a scan with at least this many points marks its
+        sheet's azimuth seen out to this range (or to its nearest in-band point), m.
+    lateral_from_m : the cells beside the path at the hull's radius must be seen
+        from this distance along the path on, m.
+    look_limit : plans spent facing an unseen cell before its direction is vetoed
+        (it cannot be seen: occluded or out of range).
+    veto_plans : how many plans a vetoed direction stays out.
     """
 
     cell_m: float = 0.05
     extent_m: float = 12.0
     band_margin_m: float = 0.05
     hull_radius_m: float = 0.367
-    hull_half_width_m: float = 0.2875
-    margin_m: float = 0.13
+    margin_m: float = 0.1
     lookahead_m: float = 0.8
     blind_m: float = 0.45
-    lateral_from_m: float = 1.0
     align_rad: float = math.radians(15.0)
     slow_range_m: float = 0.4
     min_speed_fraction: float = 0.3
     n_directions: int = 36
     hysteresis: float = 0.3
+    min_step_m: float = 0.2
+    short_penalty: float = 0.5
     start_free_m: float = 0.5
+    sheet_min_points: int = 5
+    sheet_range_m: float = 2.0
+    lateral_from_m: float = 0.5
+    look_limit: int = 16
+    veto_plans: int = 80
 
     def __post_init__(self):
-        for name in ("cell_m", "extent_m", "hull_radius_m", "hull_half_width_m", "lookahead_m", "align_rad",
+        for name in ("cell_m", "extent_m", "hull_radius_m", "lookahead_m", "align_rad",
                      "slow_range_m", "min_speed_fraction"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise SafetyError(f"SafetyParams.{name}: expected a finite value > 0, got {v!r}")
-        for name in ("band_margin_m", "margin_m", "blind_m", "lateral_from_m", "hysteresis", "start_free_m"):
+        for name in ("band_margin_m", "margin_m", "blind_m", "hysteresis", "start_free_m",
+                     "min_step_m", "short_penalty", "sheet_range_m", "lateral_from_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise SafetyError(f"SafetyParams.{name}: expected a finite value >= 0, got {v!r}")
@@ -168,6 +187,10 @@ class SafetyMap:
         self._tree = None
         self._dirty = False
         self._last_dir: float | None = None
+        self._last_status: str | None = None
+        self._plans = 0
+        self._looked = 0
+        self._veto: dict[float, int] = {}
         self.mark_disc(c, p.start_free_m)
 
     # ------------------------------------------------------------------ grid helpers
@@ -250,7 +273,29 @@ class SafetyMap:
         xy = o[:2] + s[:, None] * (P[k, :2] - o[:2])
         i, j, ok = self._cells(xy)
         self.seen[i[ok], j[ok]] = True
+        self._mark_sheet(P, o, in_band)
         return int(in_band.sum()), total
+
+    def _mark_sheet(self, P: np.ndarray, o: np.ndarray, in_band: np.ndarray) -> None:
+        """The laser sheet's trace in the band: a scan that returned points had its
+        (near-vertical) sheet inside the cameras' view, and the sheet lights every
+        height of the band beyond ~0.26 m (fan +-35 deg): along its azimuth there is
+        no obstacle at the hull's height up to the nearest in-band point (or
+        ``sheet_range_m``). Marked from the camera out, one cell wide."""
+        p = self.params
+        if len(P) < p.sheet_min_points:
+            return
+        rel = P[:, :2] - o[:2]
+        az = math.atan2(float(np.median(rel[:, 1])), float(np.median(rel[:, 0])))
+        r_max = p.sheet_range_m
+        if in_band.any():
+            r_max = min(r_max, float(np.hypot(rel[in_band, 0], rel[in_band, 1]).min()) - p.cell_m)
+        if r_max <= 0:
+            return
+        r = np.arange(0.0, r_max + 1e-9, p.cell_m / 2)
+        xy = o[:2] + r[:, None] * np.array([math.cos(az), math.sin(az)])
+        i, j, ok = self._cells(xy)
+        self.seen[i[ok], j[ok]] = True
 
     def _obstacle_tree(self):
         if self._dirty or self._tree is None:
@@ -280,6 +325,17 @@ class SafetyMap:
     def plan(self, position_xy, yaw_rad: float, goal_xy, arrive_m: float = 0.03) -> Plan:
         """Choose how to move from the (estimated) position towards ``goal_xy`` (module docstring).
 
+        For each direction the path of ``min(lookahead_m, distance to goal)``
+        is checked point by point: its *clear* prefix keeps ``r_safe`` from
+        every obstacle cell, its *seen* prefix ends ``blind_m`` before the first
+        unseen point beyond ``blind_m`` (the vehicle stays that far behind
+        unseen space). A direction whose clear prefix reaches ``min_step_m``
+        (or the goal) is usable; the allowed step is the shorter prefix.
+        Directions are ranked by their angle from the goal direction, plus
+        ``hysteresis`` times their angle from the last choice (1 while turning
+        to it: a turn is finished unless its direction stops being clear), plus
+        ``short_penalty`` times the unusable fraction of the path.
+
         Parameters
         ----------
         position_xy, goal_xy : (2,) in W, m. yaw_rad : the estimated heading.
@@ -294,54 +350,92 @@ class SafetyMap:
                               p.min_speed_fraction, 1.0))
         dist = float(np.hypot(*(goal - pos)))
         if dist <= arrive_m:
-            return Plan("arrived", None, False, 0.0, speed, d0)
+            return self._chosen(Plan("arrived", None, False, 0.0, speed, d0))
         g = math.atan2(goal[1] - pos[1], goal[0] - pos[0])
-        dirs = g + 2 * math.pi * np.arange(p.n_directions) / p.n_directions
-        dirs = _wrap(dirs)
-        cost = np.abs(_wrap(dirs - g))
-        if self._last_dir is not None:
-            cost = cost + p.hysteresis * np.abs(_wrap(dirs - self._last_dir))
-        order = np.argsort(cost, kind="stable")
-        dirs = dirs[order]
+        dirs = _wrap(g + 2 * math.pi * np.arange(p.n_directions) / p.n_directions)
         length = min(p.lookahead_m, dist)
-        s = np.arange(1, int(math.ceil(length / (p.cell_m / 2))) + 1) * (p.cell_m / 2)
-        s = np.minimum(s, length)
+        h = p.cell_m / 2
+        s = np.minimum(np.arange(1, int(math.ceil(length / h)) + 1) * h, length)
         u = np.c_[np.cos(dirs), np.sin(dirs)]                       # (D, 2)
         path = pos + s[None, :, None] * u[:, None, :]                # (D, S, 2)
         D, S = path.shape[:2]
         clr = self.clearance(path.reshape(-1, 2)).reshape(D, S)
+        seen = self.is_seen(path.reshape(-1, 2)).reshape(D, S)
+
+        def prefix(ok):  # (D,) path length of the leading run of True along s, m
+            first = np.where((~ok).any(axis=1), (~ok).argmax(axis=1), S)
+            return np.where(first > 0, s[np.maximum(first - 1, 0)], 0.0)
+
         escape = d0 < r_safe
-        if escape:   # already too close: accept paths along which the clearance does not shrink
-            ok_clear = np.all(np.diff(np.c_[np.full(D, d0), clr], axis=1) >= -1e-9, axis=1) & (clr[:, -1] > d0)
+        if escape:   # already too close: paths along which the clearance does not shrink, through seen cells
+            grow = np.diff(np.c_[np.full(D, d0), clr], axis=1) >= -1e-9
+            clear_len = prefix(grow & seen)
         else:
-            ok_clear = np.all(clr >= r_safe, axis=1)
-        far = s > p.blind_m
+            clear_len = prefix(clr >= r_safe)
+        unseen_far = ~seen & (s > p.blind_m)[None, :]
+        first_unseen = np.where(unseen_far.any(axis=1), s[unseen_far.argmax(axis=1)], np.inf)
+        seen_len = np.minimum(first_unseen - p.blind_m, length)
         nrm = np.c_[-u[:, 1], u[:, 0]]
-        seen_ok = np.ones(D, dtype=bool)
-        if far.any():
-            seen_ok = self.is_seen(path[:, far].reshape(-1, 2)).reshape(D, -1).all(axis=1)
-        lat = s >= p.lateral_from_m
-        if lat.any():
-            side = np.array([-p.hull_half_width_m, p.hull_half_width_m])
-            pts = path[:, lat, None, :] + side[None, None, :, None] * nrm[:, None, None, :]
-            seen_ok &= self.is_seen(pts.reshape(-1, 2)).reshape(D, -1).all(axis=1)
+        lat = p.hull_radius_m + p.cell_m / 2  # the hull's corners reach this far when it turns
+        lat_pts = path[:, :, None, :] + np.array([-1.0, 1.0])[None, None, :, None] * lat \
+            * nrm[:, None, None, :]                                   # (D, S, 2, 2)
+        lat_seen = self.is_seen(lat_pts.reshape(-1, 2)).reshape(D, S, 2)
+        unseen_lat = ~lat_seen.all(axis=2) & (s > p.lateral_from_m)[None, :]
+        first_lat = np.where(unseen_lat.any(axis=1), s[unseen_lat.argmax(axis=1)], np.inf)
+        seen_len = np.minimum(seen_len, first_lat - p.lateral_from_m)
+        need = min(p.min_step_m, length)
+        usable = clear_len >= need - 1e-9
+        self._plans += 1
+        for key in [k for k, until in self._veto.items() if until <= self._plans]:
+            del self._veto[key]
+        if self._veto:
+            vetoed = np.array([any(abs(float(_wrap(d - v))) < math.pi / p.n_directions for v in self._veto)
+                               for d in dirs])
+            usable &= ~vetoed
+        cost = np.abs(_wrap(dirs - g)) + p.short_penalty * (1.0 - np.minimum(clear_len, seen_len) / length)
+        if self._last_dir is not None:
+            w = 1.0 if self._last_status in ("turn", "look") else p.hysteresis
+            cost = cost + w * np.abs(_wrap(dirs - self._last_dir))
+        best_open = float(dirs[int(np.argmax(clr.min(axis=1)))])  # the most open direction
         if escape:
-            # near points too: backing away must go through seen cells
-            pts = path[:, :, None, :] + np.array([-p.hull_half_width_m, 0.0, p.hull_half_width_m])[None, None, :,
-                                                                                                      None] * nrm[:, None, None, :]
-            seen_ok = self.is_seen(pts.reshape(-1, 2)).reshape(D, -1).all(axis=1)
-            k = np.flatnonzero(ok_clear & seen_ok)
-            if k.size:
-                return Plan("escape", float(dirs[k[0]]), True, float(s[-1]), p.min_speed_fraction, d0)
-            return Plan("blocked", None, False, 0.0, 0.0, d0)
-        cand = np.flatnonzero(ok_clear)
-        if cand.size == 0:
-            return Plan("blocked", None, False, 0.0, 0.0, d0)
-        k = int(cand[0])
+            cand = np.flatnonzero(usable)
+            if cand.size:
+                k = int(cand[np.argmin(cost[cand])])
+                return self._chosen(Plan("escape", float(dirs[k]), True, float(clear_len[k]), p.min_speed_fraction,
+                                         d0))
+            if d0 >= p.hull_radius_m + p.cell_m:  # turning in place cannot touch a remembered obstacle: look
+                return self._chosen(Plan("blocked", best_open, False, 0.0, 0.0, d0))
+            return self._chosen(Plan("blocked", None, False, 0.0, 0.0, d0))
+        cand = np.flatnonzero(usable)
+        if cand.size == 0:  # nothing clear: turn to the most open direction to see more
+            return self._chosen(Plan("blocked", best_open, False, 0.0, 0.0, d0))
+        k = int(cand[np.argmin(cost[cand])])
         direction = float(dirs[k])
-        self._last_dir = direction
-        if not seen_ok[k]:
-            return Plan("look", direction, False, 0.0, speed, d0)
+        step = float(min(clear_len[k], seen_len[k]))
+        if step < need - 1e-9:
+            # face the first unseen cell that blocks this direction, to see it
+            if first_unseen[k] - p.blind_m <= first_lat[k] - p.lateral_from_m:
+                target = path[k, int(np.searchsorted(s, first_unseen[k]))]
+            else:
+                js = int(np.searchsorted(s, first_lat[k]))
+                side = int(np.argmin(lat_seen[k, js]))
+                target = lat_pts[k, js, side]
+            look = math.atan2(target[1] - pos[1], target[0] - pos[0])
+            if abs(float(_wrap(look - yaw_rad))) <= p.align_rad:
+                self._looked += 1
+                if self._looked >= p.look_limit:  # facing it does not show it: give the direction up
+                    self._veto[direction] = self._plans + p.veto_plans
+                    self._looked = 0
+            plan = self._chosen(Plan("look", look, False, 0.0, speed, d0))
+            self._last_dir = direction  # the hysteresis follows the path direction, not the look
+            return plan
+        self._looked = 0
         if abs(float(_wrap(direction - yaw_rad))) > p.align_rad:
-            return Plan("turn", direction, False, 0.0, speed, d0)
-        return Plan("go", direction, True, float(s[-1]), speed, d0)
+            return self._chosen(Plan("turn", direction, False, 0.0, speed, d0))
+        return self._chosen(Plan("go", direction, True, step, speed, d0))
+
+    def _chosen(self, plan: Plan) -> Plan:
+        self._last_status = plan.status
+        if plan.direction_rad is not None:
+            self._last_dir = plan.direction_rad
+        return plan

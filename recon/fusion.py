@@ -980,6 +980,11 @@ class StreamingFusion:
             raise FusionError("StreamingFusion.pose: no IMU data yet (at least two samples are needed)")
         a, ctx = self.anchor, self._ctx
         t_s = float(t_s)
+        tol = 1e-9 * max(1.0, abs(t_s))
+        if a.t - tol <= t_s < a.t:
+            t_s = a.t
+        if self._imu_t[-1] < t_s <= self._imu_t[-1] + tol:
+            t_s = float(self._imu_t[-1])
         if not a.t <= t_s <= self._imu_t[-1]:
             raise FusionError(f"StreamingFusion.pose: t={t_s:.6g} s lies outside [{a.t:.6g}, "
                               f"{self._imu_t[-1]:.6g}] s (latest anchor to last IMU sample)")

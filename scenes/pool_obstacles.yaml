@@ -33,7 +33,7 @@ targets:
     name: obstacle_2
     size_m: [0.4, 0.4, 0.8]
     albedo: 0.6
-    pose: {position_m: [1.3, 0.3, 0.4], rotation_deg: [0.0, 0.0, 40.0]}
+    pose: {position_m: [1.1, 0.2, 0.4], rotation_deg: [0.0, 0.0, 40.0]}
 navigation:
   water: fresh
   surface_z_m: 1.4

@@ -294,3 +294,21 @@ def test_bad_input_raises():
         Vehicle().command([1.0, 2.0])
     np.testing.assert_allclose(invert_transform(pose_from_state([1, 2, 3], 0.3)) @ pose_from_state([1, 2, 3], 0.3),
                                np.eye(4), atol=1e-15)
+
+
+def test_trajectory_since_equals_the_whole_log_on_its_tail():
+    v = Vehicle()
+    rng = np.random.default_rng(3)
+    for _ in range(12):
+        v.command(rng.uniform(-20, 20, 4) * [1, 1, 1, 0.2])
+        v.advance(0.05)
+    full = v.trajectory()
+    tail = v.trajectory(since_s=0.31)
+    assert tail.t_start_s <= 0.31 < tail.t_start_s + v.dt_s + 1e-12 and tail.t_end_s == full.t_end_s
+    t = np.linspace(0.31, full.t_end_s, 37)
+    a, b = full.state(t), tail.state(t)
+    np.testing.assert_allclose(b.T_W_L, a.T_W_L, atol=1e-12)
+    np.testing.assert_allclose(b.velocity_world, a.velocity_world, atol=1e-12)
+    np.testing.assert_allclose(b.acceleration_world, a.acceleration_world, atol=1e-10)
+    with pytest.raises(ValueError):
+        tail.state(0.2)  # before the tail
