@@ -1,0 +1,103 @@
+"""The closed navigation loop (bsl.navigate): a short run on the estimate, its outputs, the CLI hook."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from bsl.navigate import (NavigateError, NavigateSettings, _clock, add_parser, mission_path_for, run_navigation,
+                          write_outputs)
+from recon.scan import read_ply
+from recon.tum import read_tum
+
+ROOT = Path(__file__).resolve().parents[1]
+ERROR_Y = 0.08
+
+
+def test_clock_stamps_n_over_rate_in_the_half_open_step():
+    np.testing.assert_allclose(_clock(0.0, 0.25, 12.0, True), np.arange(0, 4) / 12.0)
+    np.testing.assert_allclose(_clock(0.25, 0.5, 12.0, False), np.arange(4, 7) / 12.0)
+    np.testing.assert_allclose(_clock(0.125, 0.25, 400.0, False), np.arange(51, 101) / 400.0)
+    assert _clock(0.1, 0.15, 5.0, False).size == 0
+
+
+def test_mission_file_is_found_beside_the_scene(tmp_path):
+    assert mission_path_for(ROOT / "scenes" / "pool_cruise.yaml").name == "pool_cruise.mission.yaml"
+    assert mission_path_for(ROOT / "scenes" / "pool_cruise.mission.yaml").name == "pool_cruise.mission.yaml"
+    with pytest.raises(NavigateError):
+        mission_path_for(ROOT / "scenes" / "plane_1m.yaml")
+
+
+def test_bad_settings_raise():
+    with pytest.raises(NavigateError):
+        NavigateSettings(control_rate_hz=7.0)  # not on the 400 Hz clock
+    with pytest.raises(NavigateError):
+        NavigateSettings(decision_rate_hz=3.0)  # does not divide the control rate
+    with pytest.raises(NavigateError):
+        NavigateSettings(initial_position_error_m=(0.0, 1.0))
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """A short mission in the empty cruise pool: one target 0.4 m ahead, the estimator
+    started ERROR_Y off in y (so the estimate and the truth differ by a known offset)."""
+    d = tmp_path_factory.mktemp("mission")
+    mission = {"scene": str(ROOT / "scenes" / "pool_cruise.yaml"),
+               "start": {"position_m": [-1.0, 0.0, 0.5], "yaw_deg": 0.0},
+               "targets": {"radius_m": 0.1, "centres_m": [[-0.6, 0.1]]}, "timeout_s": 25.0, "speed_m_s": 0.1}
+    path = d / "short.mission.yaml"
+    path.write_text(yaml.safe_dump(mission))
+    run = run_navigation(path, NavigateSettings(initial_position_error_m=(0.0, ERROR_Y, 0.0)))
+    return run, d
+
+
+def test_short_loop_steers_the_estimate_not_the_truth(short_run):
+    run, _ = short_run
+    assert run.reached_all and not run.collided
+    t_arr = run.arrivals[0].t_s
+    i = int(np.argmin(np.abs(run.t_s - t_arr)))
+    p_est, p_true = run.T_W_V_est[i, :3, 3], run.T_W_V_true[i, :3, 3]
+    # the mission ends when the *estimate* is in the target ...
+    assert np.hypot(p_est[0] + 0.6, p_est[1] - 0.1) <= 0.1 + 1e-9
+    # ... and the estimate keeps its initial offset (the sensors never see the true position)
+    np.testing.assert_allclose(p_est - p_true, [0.0, ERROR_Y, 0.0], atol=0.015)
+    # so the true vehicle stops ERROR_Y short of the target in y
+    assert np.hypot(p_true[0] + 0.6, p_true[1] - (0.1 - ERROR_Y)) <= 0.1 + 0.015
+    assert run.n_scans > 10 and len(run.map_points_W) > 100 and len(run.decisions) >= 4
+
+
+def test_outputs_are_written_and_readable(short_run):
+    run, d = short_run
+    out = d / "out"
+    files = write_outputs(run, out)
+    for name in ("trajectory_true.tum", "trajectory_est.tum", "trajectory_dr.tum", "map.ply", "decisions.jsonl",
+                 "summary.json", "topdown.png", "report.md"):
+        assert files[name].is_file() and files[name].stat().st_size > 0
+    t, T = read_tum(out / "trajectory_est.tum")
+    np.testing.assert_allclose(t, run.t_s, atol=1e-6)
+    np.testing.assert_allclose(T[:, :3, 3], run.T_W_L_est[:, :3, 3], atol=1e-6)
+    rows = [json.loads(line) for line in (out / "decisions.jsonl").read_text().splitlines()]
+    assert len(rows) == len(run.decisions) and {"t_s", "status", "distance_m", "plan"} <= set(rows[0])
+    assert len(read_ply(out / "map.ply").points) > 10
+    assert (out / "topdown.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["collided"] is False and set(summ["trajectory_rmse_xyz_m"]) == {"fusion (closed loop)",
+                                                                                "dead reckoning"}
+    assert "Tables VII / VIII" in (out / "report.md").read_text()
+
+
+def test_cli_parser_registers_navigate(tmp_path):
+    parser = argparse.ArgumentParser(prog="bsl")
+    sub = parser.add_subparsers(dest="command")
+    add_parser(sub)
+    args = parser.parse_args(["navigate", "scenes/pool_obstacles.yaml", "--out", str(tmp_path), "--layout-seed", "3",
+                              "--duration", "20"])
+    assert args.layout_seed == 3 and args.duration == 20.0 and callable(args.func)
+    bad = parser.parse_args(["navigate", str(ROOT / "scenes" / "plane_1m.yaml"), "--out", str(tmp_path)])
+    with pytest.raises(NavigateError):
+        bad.func(bad)
+    assert not any(tmp_path.iterdir())  # nothing half-written
