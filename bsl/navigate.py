@@ -91,6 +91,8 @@ class NavigateSettings:
         Algorithm 1's local map (ours: the working range for navigation; with the whole
         3 m matching range the far floor and walls keep the centroid beyond xi = 0.6 m
         even with a box 0.5 m ahead, and Algorithm 1 never fires), m.
+    max_yaw_rate_rad_s : yaw-rate limit of the heading loop (the safety layers turn the
+        vehicle in place to look before it moves), rad/s.
     initial_position_error_m : (3,) error added to the estimator's initial camera
         position in W (an initialisation error; the loop then steers the estimate), m.
     gyro_bias_sigma_rad_s : the EKF's initial gyro-bias sigma (FusionConfig.sigma_bias_gyro_rad_s).
@@ -121,6 +123,7 @@ class NavigateSettings:
     gyro_bias_sigma_rad_s: float = 3e-4
     local_map_range_m: float = 1.2
     initial_position_error_m: tuple = (0.0, 0.0, 0.0)
+    max_yaw_rate_rad_s: float = 0.5
 
     def __post_init__(self):
         for name in ("scan_rate_hz", "control_rate_hz", "decision_rate_hz"):
@@ -376,7 +379,7 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
     initial = InitialState(0.0, T_W_L0_est)
     est = StreamingFusion(nav_extrinsics(scene), initial, _fusion_config(scene, "fusion", cfg))
     vel_ctl = VelocityController(vp)
-    pos_ctl = PositionController(max_speed_m_s=mission.speed_m_s)
+    pos_ctl = PositionController(max_speed_m_s=mission.speed_m_s, max_yaw_rate=cfg.max_yaw_rate_rad_s)
     timeout = mission.timeout_s if cfg.duration_s is None else min(cfg.duration_s, mission.timeout_s)
     cruise = mission.cruise(0.0)
     cruise.timeout_s = timeout

@@ -93,7 +93,7 @@ class SafetyParams:
     extent_m: float = 12.0
     band_margin_m: float = 0.05
     hull_radius_m: float = 0.367
-    margin_m: float = 0.1
+    margin_m: float = 0.15
     lookahead_m: float = 0.8
     blind_m: float = 0.45
     align_rad: float = math.radians(15.0)

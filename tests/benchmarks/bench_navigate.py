@@ -1,0 +1,62 @@
+"""Speed of the closed navigation loop (bsl.navigate) in fast scan mode, and the avoidance study.
+
+Run: ``python -m tests.benchmarks.bench_navigate`` (speed; ``make bench``) or
+``python -m tests.benchmarks.bench_navigate --study [SEEDS]`` (the avoidance
+study over seeded random layouts: collisions, minimum clearance, success rate;
+~20-30 s of CPU per layout). Prints figures; asserts nothing.
+
+Speed: ``duration_s`` of vehicle time in ``scenes/pool_obstacles.yaml`` (its
+own three boxes) with the default sensing of :class:`bsl.navigate.NavigateSettings`:
+fast scans at 5 Hz (every 8th scan of the paper's 40 Hz clock), cameras at
+0.125 of the rig's resolution with every 2nd row kept (~60 points per
+scan), IMU / DVL / pressure at 400 / 12 / 60 Hz, EKF epochs at 4 Hz,
+Algorithm 1 at 4 Hz, control at 8 Hz. "x real time" is vehicle time over
+wall time and over the loop's CPU time (the loop runs on one core; on a
+machine shared with other jobs the wall time counts theirs too).
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+if "numpy" not in sys.modules:
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
+
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run(duration_s: float = 60.0) -> dict:
+    """Time one closed loop; prints x real time (wall and CPU) and where the time goes."""
+    from bsl.navigate import NavigateSettings, run_navigation
+
+    s = NavigateSettings(duration_s=duration_s)
+    r = run_navigation(ROOT / "scenes" / "pool_obstacles.yaml", s)
+    print(f"closed loop, pool_obstacles, {r.vehicle_s:.0f} s of vehicle time, {r.n_scans} fast scans at "
+          f"{s.scan_rate_hz:g} Hz (x{s.resolution_scale:g} resolution, every {s.line_step}. row), "
+          f"control {s.control_rate_hz:g} Hz, Algorithm 1 {s.decision_rate_hz:g} Hz")
+    print(f"wall {r.wall_s:.1f} s: {r.real_time_factor:.1f}x real time; CPU {r.cpu_s:.1f} s: "
+          f"{r.cpu_real_time_factor:.1f}x real time")
+    tot = sum(r.timing_s.values())
+    print("wall time by stage: " + ", ".join(f"{k} {v:.1f} s ({100 * v / tot:.0f} %)" for k, v in r.timing_s.items()))
+    return {"x_real_time": r.real_time_factor, "x_real_time_cpu": r.cpu_real_time_factor,
+            "timing_s": dict(r.timing_s)}
+
+
+def study(seeds=tuple(range(10))) -> list[dict]:
+    """The avoidance study (paper Sec. VI-E2) over seeded random layouts; prints the table."""
+    from bsl.navigate import avoidance_study, study_table
+
+    rows = avoidance_study(ROOT / "scenes" / "pool_obstacles.yaml", seeds)
+    print(study_table(rows))
+    return rows
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--study":
+        seeds = [int(x) for x in sys.argv[2].split(",")] if len(sys.argv) > 2 else list(range(10))
+        study(seeds)
+    else:
+        run()
