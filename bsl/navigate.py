@@ -55,8 +55,9 @@ import numpy as np
 
 from bsl.errors import BslError
 
-__all__ = ["NavigateError", "NavigateSettings", "NavigationRun", "add_parser", "cmd_navigate",
-           "mission_path_for", "run_navigation", "write_outputs"]
+__all__ = ["NavigateError", "NavigateSettings", "NavigationRun", "add_parser", "avoidance_study", "cmd_navigate",
+           "mission_path_for", "render_stretch", "run_navigation", "study_table", "summary", "topdown_figure",
+           "trajectory_comparison", "write_outputs"]
 
 TICK_HZ = 400.0
 """The loop's clock: every time is an integer number of ticks of 1 / 400 s (the IMU rate)."""
@@ -311,7 +312,7 @@ def run_navigation(path, settings: NavigateSettings | None = None, progress: boo
     """
     import sys
 
-    from bsl.mapping import fusion_config, nav_extrinsics
+    from bsl.mapping import nav_extrinsics
     from nav.cruise import Guidance, load_mission, true_arrivals
     from nav.layout import hull_clearance, mission_scene, pool_geometry
     from nav.obstacle import AvoidanceParams, LocalMap, decide
@@ -726,6 +727,31 @@ Paper ({key}): RMSE DR {pr['dr']}, fusion {pr['fusion']}; MAE DR {pm['dr']}, fus
     return files
 
 
+def render_stretch(run: NavigationRun, t_start_s: float, t_end_s: float, out_dir, progress: bool = False) -> Path:
+    """Render the scans of a stretch of a run's *true* motion (Mitsuba, the
+    scene's render settings, :func:`bsl.sequence.scan_sequence` with
+    ``mode="render"`` at the run's scan rate), reconstruct them and place them
+    with the run's *estimated* poses (interpolated at the scan times): the
+    rendered counterpart of the fast scans. Writes ``rendered_map.ply`` into
+    ``out_dir``; minutes per second of motion (short stretches)."""
+    from bsl.sequence import scan_sequence
+    from eval.trajectory import interpolate_poses
+    from recon.scan import write_ply
+    from recon.se3 import transform_points
+
+    t0, t1 = float(t_start_s), float(t_end_s)
+    if not (math.isfinite(t0) and math.isfinite(t1) and run.t_s[0] <= t0 < t1 <= run.t_s[-1]):
+        raise NavigateError(f"render stretch [{t_start_s}, {t_end_s}] s: expected t_start < t_end within the "
+                            f"run's [{run.t_s[0]:.2f}, {run.t_s[-1]:.2f}] s")
+    seq = scan_sequence(run.scene, mode="render", t_start_s=t0, t_end_s=t1, progress=progress,
+                        scan_rate_hz=run.settings.scan_rate_hz, trajectory=run.trajectory)
+    T_est = interpolate_poses(run.t_s, run.T_W_L_est, seq.times_s)
+    parts = [transform_points(T, sc.points_L) for T, sc in zip(T_est, seq.scans) if len(sc)]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return write_ply(out / "rendered_map.ply", np.concatenate(parts) if parts else np.zeros((0, 3)))
+
+
 def avoidance_study(path, seeds, settings: NavigateSettings | None = None, progress: bool = True) -> list[dict]:
     """Closed-loop runs over seeded random obstacle layouts (the mission's
     ``random_layout`` with each seed; noise seed = layout seed). Returns one
@@ -776,8 +802,12 @@ def cmd_navigate(args) -> int:
         raise NavigateError(f"--duration: expected > 0 s, got {args.duration}")
     settings = NavigateSettings(scan_rate_hz=args.scan_rate, duration_s=args.duration, seed=args.seed,
                                 layout_seed=args.layout_seed, safety=not args.no_safety)
+    if (args.render_from is None) != (args.render_to is None):
+        raise NavigateError("--render-from and --render-to go together")
     run = run_navigation(args.scene, settings, progress=not args.quiet)
     write_outputs(run, args.out)
+    if args.render_from is not None:
+        render_stretch(run, args.render_from, args.render_to, args.out, progress=not args.quiet)
     for a, ta in zip(run.arrivals, run.true_arrival_s):
         print(f"target {a.index + 1}: {'reached' if a.reached else 'given up'} at {a.t_s:.1f} s"
               + ("" if ta is None else f" (true path: {ta:.1f} s)"))
@@ -799,6 +829,9 @@ def add_parser(subparsers):
     p.add_argument("--scan-rate", type=float, default=NavigateSettings.scan_rate_hz,
                    help="fast scans per second")
     p.add_argument("--no-safety", action="store_true", help="Algorithm 1 only, without our safety layers")
+    p.add_argument("--render-from", type=float, default=None,
+                   help="also render the scans of the true motion from this time (s) ...")
+    p.add_argument("--render-to", type=float, default=None, help="... to this time (s): rendered_map.ply")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_navigate)
     return p

@@ -924,14 +924,14 @@ class StreamingFusion:
             return True
         if self._imu_t.size < 2:
             return False
-        if True:  # first data: the context and the first anchor
-            if not self._imu_t[0] <= self.initial.t_s < self._imu_t[-1]:
-                raise FusionError(f"initial.t_s={self.initial.t_s:.6g} s lies outside the IMU data "
-                                  f"[{self._imu_t[0]:.6g}, {self._imu_t[-1]:.6g}) s")
-            self._ctx = _Context(self._imu(), self.extrinsics, self.initial, self.config, float(self._imu_t[-1]))
-            self.anchor = self._ctx.anchor0
-            self.covariance = self._ctx.initial_covariance()
-            self._Qc = self._ctx.process_density()
+        # first data: the context and the first anchor
+        if not self._imu_t[0] <= self.initial.t_s < self._imu_t[-1]:
+            raise FusionError(f"initial.t_s={self.initial.t_s:.6g} s lies outside the IMU data "
+                              f"[{self._imu_t[0]:.6g}, {self._imu_t[-1]:.6g}) s")
+        self._ctx = _Context(self._imu(), self.extrinsics, self.initial, self.config, float(self._imu_t[-1]))
+        self.anchor = self._ctx.anchor0
+        self.covariance = self._ctx.initial_covariance()
+        self._Qc = self._ctx.process_density()
         return True
 
     def _run(self) -> int:

@@ -101,3 +101,27 @@ def test_cli_parser_registers_navigate(tmp_path):
     with pytest.raises(NavigateError):
         bad.func(bad)
     assert not any(tmp_path.iterdir())  # nothing half-written
+
+
+def test_render_stretch_checks_its_span(short_run, tmp_path):
+    from bsl.navigate import render_stretch
+
+    run, _ = short_run
+    with pytest.raises(NavigateError):
+        render_stretch(run, 2.0, 1.0, tmp_path)
+    with pytest.raises(NavigateError):
+        render_stretch(run, 0.0, run.t_s[-1] + 5.0, tmp_path)
+
+
+@pytest.mark.render
+@pytest.mark.slow
+def test_render_stretch_places_rendered_scans_like_the_fast_ones(short_run, tmp_path):
+    from bsl.navigate import render_stretch
+
+    run, _ = short_run
+    P = read_ply(render_stretch(run, 1.0, 1.4, tmp_path)).points
+    assert len(P) > 10
+    # rendered points lie on the pool surfaces the fast scans saw: near the fast map
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(run.map_points_W).query(P)
+    assert np.median(d) < 0.05
