@@ -633,6 +633,18 @@ def topdown_figure(run: NavigationRun):
     return fig
 
 
+def true_miss_m(run: NavigationRun) -> list[float]:
+    """For each arrival (on the estimate): the *true* distance of the vehicle from
+    that target's centre at the arrival time, m (the estimate's error decides
+    whether the truth is inside the circle too)."""
+    out = []
+    for a in run.arrivals:
+        i = int(np.argmin(np.abs(run.t_s - a.t_s)))
+        c = run.mission.targets.centres_m[a.index]
+        out.append(float(np.hypot(run.T_W_V_true[i, 0, 3] - c[0], run.T_W_V_true[i, 1, 3] - c[1])))
+    return out
+
+
 def summary(run: NavigationRun) -> dict:
     """JSON-ready figures of a run."""
     return {
@@ -642,7 +654,7 @@ def summary(run: NavigationRun) -> dict:
         "n_scans": run.n_scans, "n_decisions": len(run.decisions),
         "n_avoid": sum(d["status"] == "avoid" for d in run.decisions),
         "arrivals": [{"target": a.index + 1, "t_s": a.t_s, "reached": a.reached} for a in run.arrivals],
-        "true_arrival_s": run.true_arrival_s, "reached_all": run.reached_all,
+        "true_arrival_s": run.true_arrival_s, "reached_all": run.reached_all, "true_miss_m": true_miss_m(run),
         "collided": run.collided, "collision_t_s": run.collision_t_s,
         "min_clearance_m": run.min_clearance_m, "min_obstacle_clearance_m": run.min_obstacle_clearance_m,
         "plan_counts": run.plan_counts, "timing_s": run.timing_s,
@@ -690,9 +702,9 @@ def write_outputs(run: NavigationRun, out_dir) -> dict[str, Path]:
     key = "target_cruising" if len(run.mission.targets.centres_m) > 1 else "obstacle_avoid"
     pr, pm = PAPER_TABLE_VII_RMSE_M[key], PAPER_TABLE_VIII_MAE_M[key]
     arr = "\n".join(f"- target {a.index + 1}: {'reached' if a.reached else 'given up'} at {a.t_s:.1f} s "
-                    f"(estimate); true path entered it at "
+                    f"(estimate; the true vehicle {miss:.3f} m from the centre then); true path entered it at "
                     f"{'never' if ta is None else f'{ta:.1f} s'}"
-                    for a, ta in zip(run.arrivals, run.true_arrival_s)) or "- none reached"
+                    for a, ta, miss in zip(run.arrivals, run.true_arrival_s, true_miss_m(run))) or "- none reached"
     s = run.settings
     md = f"""# Navigation run: {run.scene.name}
 
@@ -776,14 +788,15 @@ def avoidance_study(path, seeds, settings: NavigateSettings | None = None, progr
 def study_table(rows: list[dict]) -> str:
     """A text table of :func:`avoidance_study` rows plus the totals."""
     lines = [f"{'layout':>6} {'collided':>8} {'min clr':>8} {'boxes':>8} {'reached':>7} {'t (est)':>8} "
-             f"{'t (true)':>8} {'x rt cpu':>8}"]
+             f"{'t (true)':>8} {'true miss':>9} {'x rt cpu':>8}"]
     for r in rows:
         t_est = r["arrivals"][-1]["t_s"] if r["arrivals"] and r["arrivals"][-1]["reached"] else None
         t_true = r["true_arrival_s"][-1] if r["true_arrival_s"] else None
+        miss = r["true_miss_m"][-1] if r["true_miss_m"] and r["reached_all"] else None
         lines.append(f"{r['layout_seed']!s:>6} {str(r['collided']):>8} {r['min_clearance_m']:8.3f} "
                      f"{r['min_obstacle_clearance_m']:8.3f} {str(r['reached_all']):>7} "
                      f"{'-' if t_est is None else f'{t_est:.1f}':>8} {'-' if t_true is None else f'{t_true:.1f}':>8} "
-                     f"{r['x_real_time_cpu']:8.1f}")
+                     f"{'-' if miss is None else f'{miss:.3f}':>9} {r['x_real_time_cpu']:8.1f}")
     n = len(rows)
     lines.append(f"collisions: {sum(r['collided'] for r in rows)} of {n}; min clearance "
                  f"{min(r['min_clearance_m'] for r in rows):.3f} m (boxes "

@@ -1,7 +1,10 @@
 """Collision-free navigation (paper Sec. V): obstacle detection and avoidance
 (Algorithm 1, :mod:`nav.obstacle`), a BlueROV2-like vehicle model with its
 velocity and position controllers (:mod:`nav.vehicle`), target-area cruising
-(:mod:`nav.cruise`) and seeded obstacle layouts (:mod:`nav.layout`).
+(:mod:`nav.cruise`), seeded obstacle layouts (:mod:`nav.layout`) and our
+safety layers around Algorithm 1 (:mod:`nav.safety`: obstacle memory, seen
+space, clearance planner). The closed loop that joins them with the sensors
+and the estimator is :mod:`bsl.navigate` (``bsl navigate``).
 
 Frames (``DESIGN.md``): W is the z-up world; V is the vehicle body frame
 (x forward, y left, z up, origin at the vehicle's reference point); H is the
