@@ -141,9 +141,11 @@ def _f(x, digits=4) -> str:
 
 HOLD_MARGIN_S = 0.1
 """Scans of a hold start this long after the rig stops and end this long before it moves."""
-CALIB_PAIR_SPACING = (1, 2, 3)
-"""Local maps paired with the ones 1, 2 and 3 holds later (all overlap: the rig keeps looking at the field)."""
-CALIB_GICP = dict(coarse_resolution_m=0.02, max_correspondence_distance_m=0.015)
+CALIB_PAIR_SPACING = (1,)
+"""Each local map is paired with the next hold's (measured: adding pairs 2 and 3 holds apart made
+T_L_D worse, 4.3 -> 6.9 mm on one seed: their DR intervals are longer and share DR segments, so
+their errors are larger and correlated)."""
+CALIB_GICP = dict(coarse_resolution_m=0.02, max_correspondence_distance_m=0.015, min_fitness=0.15)
 """GICP settings for the local maps (a coarse stage: the initial guess, from DR through the
 physical-measurement extrinsic, is off by up to a few cm)."""
 
@@ -173,6 +175,27 @@ def _hold_motions(seq, windows, T_L_D_guess):
     X = T_L_D_guess
     init = X[None] @ B @ invert_transform(X)[None]
     return bsl_motions_from_maps(maps, GicpParams(**CALIB_GICP), pairs=pairs, init_T_L0_L1=init, on_failure="skip")
+
+
+HELDOUT_MAX_ANGLE_MISMATCH_DEG = 0.5
+"""Held-out pairs whose BSL and DR rotation angles differ by more than this are GICP failures
+(the angle of a relative rotation does not depend on the extrinsic, so the test favours neither
+candidate) and are left out of the Fig. 8 comparison."""
+
+
+def _consistent(bsl, dr):
+    """The pairs of ``bsl`` whose rotation angle agrees with the DR's (see HELDOUT_MAX_ANGLE_MISMATCH_DEG)."""
+    from calib.dvl import RelativeMotions, dvl_relative_motions
+    from scipy.spatial.transform import Rotation
+
+    B = dvl_relative_motions(dr, bsl.t0_s, bsl.t1_s)
+
+    def angle(T):
+        return np.degrees(np.linalg.norm(Rotation.from_matrix(T[:, :3, :3]).as_rotvec(), axis=1))
+
+    keep = np.abs(angle(bsl.T_L0_L1) - angle(B)) <= HELDOUT_MAX_ANGLE_MISMATCH_DEG
+    cov = None if bsl.covariance is None else bsl.covariance[keep]
+    return RelativeMotions(bsl.t0_s[keep], bsl.t1_s[keep], bsl.T_L0_L1[keep], cov), int((~keep).sum())
 
 
 def dvl_calibration(out_dir, seeds: int = 5, noise_px: float = DEFAULT_NOISE_PX, progress: bool = True) -> ExperimentResult:
@@ -208,7 +231,7 @@ def dvl_calibration(out_dir, seeds: int = 5, noise_px: float = DEFAULT_NOISE_PX,
         held = _scene("dvl_calibration", 200 + s)
         traj_h = _trajectory(held)
         seq_h, windows_h = _hold_scans(held, traj_h, 1000 + s, noise_px, progress)
-        bsl_h, _ = _hold_motions(seq_h, windows_h, physical)
+        bsl_h, _ = _consistent(_hold_motions(seq_h, windows_h, physical)[0], seq_h.nav.dvl_dr)
         ev_cal = evaluate_extrinsic(cal.T_L_D, bsl_h, seq_h.nav.dvl_dr)
         ev_phy = evaluate_extrinsic(physical, bsl_h, seq_h.nav.dvl_dr)
         per_seed.append({"seed": s, "pairs": cal.n_pairs, "pairs_refused": len(skipped),
