@@ -2,7 +2,7 @@
 (paper Sec. V and VI-E), and the ``bsl navigate`` command.
 
 One loop, on one clock (``t = ticks / 400 Hz``, the IMU rate), every
-``1 / control_rate_hz`` (20 Hz):
+``1 / control_rate_hz`` (8 Hz):
 
 1. the vehicle model (:class:`nav.vehicle.Vehicle`) advances under the
    thrust commanded in the previous step (the *true* motion);
@@ -28,12 +28,15 @@ One loop, on one clock (``t = ticks / 400 Hz``, the IMU rate), every
    the velocity loops on the DVL velocity and the gyroscope's yaw rate.
 
 Sensing rate (decimated for speed, documented in :class:`NavigateSettings`):
-scans at ``scan_rate_hz`` = 10 Hz (every 4th scan of the paper's 40 Hz
-clock), cameras at ``resolution_scale`` = 0.125 of the rig's (160 x 128 px:
-one point per image row, ~30-60 points per scan after matching, the
-paper's scans hold ~320), 32 epipolar samples in the matching. The local
-map keeps the paper's 40 scans (4 s at 10 Hz). The navigation sensors run
-at the scene's rates (400 / 12 / 60 Hz).
+scans at ``scan_rate_hz`` = 5 Hz (every 8th scan of the paper's 40 Hz
+clock; a fast scan plus its matching costs ~5-10 ms of CPU whatever the
+resolution, so the scan count sets the speed), cameras at
+``resolution_scale`` = 0.125 of the rig's (160 x 128 px), every 2nd image
+row kept (``line_step``): up to 64 points per scan (the paper's scans hold
+~320), 32 epipolar samples in the matching. The local map keeps the paper's
+40 scans (8 s at 5 Hz) of the points within ``local_map_range_m`` of the
+scanner. The navigation sensors run at the scene's rates (400 / 12 / 60 Hz);
+Algorithm 1 and the EKF epochs at 4 Hz.
 
 What is the paper's and what is ours: Algorithm 1 and its constants, the
 cruise on the fused estimate, PID velocity loops on DVL / gyro and the

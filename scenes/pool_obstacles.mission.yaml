@@ -1,6 +1,7 @@
 # Mission for pool_obstacles.yaml (nav.cruise.MissionSpec): reach one target area
 # past the boxes. With random_layout, nav.layout.mission_scene replaces the scene's
-# boxes by a seeded layout (pass another seed per run for a set of layouts).
+# boxes by a seeded layout (pass another seed per run for a set of layouts):
+# `bsl navigate scenes/pool_obstacles.yaml --layout-seed N` (without it the scene's own boxes).
 scene: pool_obstacles.yaml
 start: {position_m: [-2.0, -0.5, 0.4], yaw_deg: 0.0}
 targets:
