@@ -378,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--noise-px", type=float, default=0.05, help="centreline noise of the fast scans, px")
     ex.add_argument("-q", "--quiet", action="store_true")
     ex.set_defaults(func=cmd_experiment)
+    from bsl.navigate import add_parser as add_navigate_parser  # light: heavy imports happen in its handler
+
+    add_navigate_parser(sub)
     return p
 
 
