@@ -27,7 +27,7 @@ needs on top of it; the set point Algorithm 1 (or the cruise) gives is the
 4. **No moving into unseen space**: the vehicle stays ``blind_m`` behind
    the first unseen cell of its path and ``lateral_from_m`` behind the first
    unseen cell beside it (at the hull's circumscribed radius, where its
-   corners reach when it turns; nearer cells are exempt:
+   corners reach when it turns, and at ``r_safe``; nearer cells are exempt:
    the cameras cannot see them). Seen cells come from the rays (2.) and from
    the laser sheet's trace: a scan that returned points had its sheet in
    view, so along its azimuth nothing stands at the hull's height up to its
@@ -82,7 +82,7 @@ class SafetyParams:
     start_free_m : radius of the disc around the start taken as free, m.
     sheet_min_points, sheet_range_m : a scan with at least this many points marks its
         sheet's azimuth seen out to this range (or to its nearest in-band point), m.
-    lateral_from_m : the cells beside the path at the hull's radius must be seen
+    lateral_from_m : the cells beside the path (at the hull's radius and at r_safe) must be seen
         from this distance along the path on, m.
     look_limit : plans spent facing an unseen cell before its direction is vetoed
         (it cannot be seen: occluded or out of range).
@@ -106,7 +106,7 @@ class SafetyParams:
     start_free_m: float = 0.5
     sheet_min_points: int = 5
     sheet_range_m: float = 2.0
-    lateral_from_m: float = 0.5
+    lateral_from_m: float = 0.35
     look_limit: int = 16
     veto_plans: int = 80
 
@@ -376,10 +376,11 @@ class SafetyMap:
         first_unseen = np.where(unseen_far.any(axis=1), s[unseen_far.argmax(axis=1)], np.inf)
         seen_len = np.minimum(first_unseen - p.blind_m, length)
         nrm = np.c_[-u[:, 1], u[:, 0]]
-        lat = p.hull_radius_m + p.cell_m / 2  # the hull's corners reach this far when it turns
-        lat_pts = path[:, :, None, :] + np.array([-1.0, 1.0])[None, None, :, None] * lat \
-            * nrm[:, None, None, :]                                   # (D, S, 2, 2)
-        lat_seen = self.is_seen(lat_pts.reshape(-1, 2)).reshape(D, S, 2)
+        # beside the path: out to where the hull's corners reach when it turns, and out to r_safe
+        # (an unseen obstacle there would make the clearance test blind)
+        offs = np.array([-r_safe, -(p.hull_radius_m + p.cell_m / 2), p.hull_radius_m + p.cell_m / 2, r_safe])
+        lat_pts = path[:, :, None, :] + offs[None, None, :, None] * nrm[:, None, None, :]   # (D, S, 4, 2)
+        lat_seen = self.is_seen(lat_pts.reshape(-1, 2)).reshape(D, S, len(offs))
         unseen_lat = ~lat_seen.all(axis=2) & (s > p.lateral_from_m)[None, :]
         first_lat = np.where(unseen_lat.any(axis=1), s[unseen_lat.argmax(axis=1)], np.inf)
         seen_len = np.minimum(seen_len, first_lat - p.lateral_from_m)
