@@ -19,7 +19,7 @@ def _board_scene(count: int, scale: float = 0.5):
 
 
 def _one_error_line(capsys) -> str:
-    err = [l for l in capsys.readouterr().err.strip().splitlines() if l.startswith("bsl:")]
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if line.startswith("bsl:")]
     assert len(err) == 1, err
     return err[0]
 
