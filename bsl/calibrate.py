@@ -136,6 +136,12 @@ def calibrate_port_dataset(ds: Dataset, air=None, progress: bool = True, air_dat
     from recon.refraction import FlatPort
 
     t0 = time.perf_counter()
+    if air_dataset is not None:
+        wa = (air_dataset.rig.left.width, air_dataset.rig.left.height)
+        ww = (ds.rig.left.width, ds.rig.left.height)
+        if wa != ww:
+            raise CalibrationError(f"the air dataset's images are {wa[0]}x{wa[1]} px but the water dataset's "
+                                   f"{ww[0]}x{ww[1]}: render both at the same resolution")
     dets = detect_all(ds, progress=progress)
     air_dets = detect_all(air_dataset, progress=progress) if air_dataset is not None else None
     board = board_of(ds)
@@ -178,6 +184,18 @@ def calibrate_port_dataset(ds: Dataset, air=None, progress: bool = True, air_dat
     return PortResult(out, errs, detection_accuracy(ds, dets), time.perf_counter() - t0,
                       joint if air_dets is not None else None, joint_errs if air_dets is not None else None,
                       stereo, stereo_errs)
+
+
+def bundle_calibration(air, bundle):
+    """The air-stage :class:`calib.stereo.StereoCalibration` ``air`` with the
+    stereo bundle's lenses and ``T_L_R`` (``bundle``: the
+    :class:`calib.port.StereoPortCalibration` of
+    :func:`calibrate_port_dataset`), for the calibrated rig and its exports;
+    the bundle's ports go in as ``ports=bundle.ports``."""
+    from dataclasses import replace
+
+    return replace(air, K_L=bundle.K_L, dist_L=bundle.dist_L, K_R=bundle.K_R, dist_R=bundle.dist_R,
+                   T_L_R=bundle.T_L_R)
 
 
 def air_intrinsics_from_rig(rig_spec, resolution_scale: float = 1.0):
@@ -516,11 +534,8 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     # the estimated rig: the stereo bundle of air + water views (both lenses, T_L_R and ports, consistent
     # with each other), + T_L_I in the Kalibr export
     T_L_I_est = imu.T_L_I
-    from dataclasses import replace
-
-    b = port.stereo
-    calibrated = replace(stereo.calibration, K_L=b.K_L, dist_L=b.dist_L, K_R=b.K_R, dist_R=b.dist_R, T_L_R=b.T_L_R)
-    written = write_stereo_outputs(out / "calibration", calibrated, air_scene.rig, ports=b.ports, T_L_I=T_L_I_est)
+    written = write_stereo_outputs(out / "calibration", bundle_calibration(stereo.calibration, port.stereo),
+                                   air_scene.rig, ports=port.stereo.ports, T_L_I=T_L_I_est)
     n = ImuNoise()
     export_kalibr_imu(out / "calibration" / "imu_kalibr.yaml", accelerometer_noise_density=n.accel_noise_density,
                       accelerometer_random_walk=n.accel_random_walk, gyroscope_noise_density=n.gyro_noise_density,

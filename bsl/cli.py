@@ -145,6 +145,19 @@ def cmd_calibrate(args) -> int:
         print(cal.stereo_table(r))
         print(f"calibration: {written['rig'].resolve()} (+ stereo_opencv.yaml, camchain_kalibr.yaml)")
         return 0
+    if args.air_dataset is not None:  # air stage from its images, then fixed, joint and stereo bundle fits
+        if args.air:
+            raise cal.CalibrationError("bsl calibrate port: give --air (a rig from the air stage) or --air-dataset "
+                                       "(the air-stage board images), not both")
+        air_ds = open_dataset(args.air_dataset)
+        st = cal.calibrate_stereo_dataset(air_ds, zero_tangent=not args.tangential)
+        r = cal.calibrate_port_dataset(ds, air=st.calibration, air_dataset=air_ds)
+        print(cal.stereo_table(st))
+        print(cal.port_table(r))
+        written = cal.write_stereo_outputs(args.out, cal.bundle_calibration(st.calibration, r.stereo),
+                                           air_ds.scene.rig, ports=r.stereo.ports)
+        print(f"calibration (stereo bundle): {written['rig'].resolve()} (+ stereo_opencv.yaml, camchain_kalibr.yaml)")
+        return 0
     air = cal.air_intrinsics_from_rig(load_rig(args.air), ds.scene.render.resolution_scale) if args.air else None
     r = cal.calibrate_port_dataset(ds, air=air)
     print(cal.port_table(r))
@@ -318,8 +331,11 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("dataset", nargs="?", help="board dataset (stereo, port)")
     ca.add_argument("--out", required=True)
     ca.add_argument("--air", help="rig YAML from the air stage (port, imu); default: the rendering rig")
+    ca.add_argument("--air-dataset", help="port: the air-stage board dataset; re-runs the air stage on it and fits "
+                                          "both ports, lenses and T_L_R in one stereo bundle over the air and water "
+                                          "views (written as the calibrated rig)")
     ca.add_argument("--tangential", action="store_true",
-                    help="stereo/study: also estimate tangential distortion p1, p2 (default: radial k1, k2)")
+                    help="stereo/port/study: also estimate tangential distortion p1, p2 (default: radial k1, k2)")
     ca.add_argument("--views-air", type=int, help="study: board views in air (default: the scene's)")
     ca.add_argument("--views-water", type=int, help="study: board views in water (default: the scene's)")
     ca.set_defaults(func=cmd_calibrate)
