@@ -1,6 +1,7 @@
 """Wall time of each calibration on its default data set (and its errors):
-runs `bsl calibrate study` into a temporary folder (about 10 min on 2 cores:
-rendering dominates)."""
+runs `bsl calibrate study` into a temporary folder (rendering dominates: 29 min
+on 2 cores shared with other jobs, docs/notes.md; the camera-IMU figure includes
+rendering its 400-frame sequence)."""
 from __future__ import annotations
 
 import json
