@@ -17,7 +17,8 @@ def _scene(dist):
     d = load_scene(PACKAGE_DIR / "calib_air.yaml").model_dump(mode="json")
     for cam in ("left", "right"):
         d["rig"][cam]["distortion"] = list(dist)
-    d["sequence"]["board_poses"]["random"]["count"] = 2
+    bp = d["sequence"]["board_poses"]
+    bp["poses"] = bp["poses"][:2]  # the scene's first two listed views
     d["render"].update(spp=16, resolution_scale=0.5)
     return scene_from_dict(d, PACKAGE_DIR / "calib_air.yaml")
 
