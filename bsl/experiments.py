@@ -405,7 +405,8 @@ def free_motion(out_dir, seed: int = 0, noise_px: float = DEFAULT_NOISE_PX, dura
         rows.append([label, *(f"{x:.4f}" for x in r), "-" if pr is None else " / ".join(f"{x:.3f}" for x in pr),
                      *(f"{x:.4f}" for x in a), "-" if pm is None else " / ".join(f"{x:.3f}" for x in pm),
                      str(m.n_scans), "-" if not d.size else f"{1e3 * d.mean():.1f}"])
-    plots = write_trajectory_plots(out, errs, prefix="free_motion")
+    # IMU only drifts by tens of metres: drawn with the others it would hide them
+    plots = write_trajectory_plots(out, {k: v for k, v in errs.items() if k != "IMU only"}, prefix="free_motion")
     table = render_table(["method", "RMSE X m", "Y", "Z", "paper RMSE X/Y/Z", "MAE X m", "Y", "Z", "paper MAE X/Y/Z",
                           "scans mapped", "map mean distance mm"], rows, [False] + [True] * 10, markdown=True,
                          title=f"Tables VII / VIII (free motion, {span:.0f} s): trajectory errors per axis")
