@@ -94,7 +94,9 @@ def test_true_arrivals_in_order():
 
 
 def test_mission_file_holds_the_papers_targets():
-    ref = yaml.safe_load((ROOT.parent / "shared" / "reference" / "rov_scanner_parameters.yaml").read_text())
+    from tests.reference import load_reference
+
+    ref = load_reference()
     ct = ref["experiments"]["cruise_targets"]
     m, scene = load_mission(MISSION)
     assert m.targets.radius_m == ct["radius_m"]

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from nav.cruise import load_mission
 from nav.layout import (LayoutError, hull_clearance, mission_scene, pool_geometry, random_box_layout,
@@ -16,7 +15,9 @@ from scenes.geometry import scene_meshes
 from scenes.loader import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
-REF = yaml.safe_load((ROOT.parent / "shared" / "reference" / "rov_scanner_parameters.yaml").read_text())
+from tests.reference import load_reference  # noqa: E402
+
+REF = load_reference()
 HULL = VehicleParams().hull_size_m
 
 

@@ -14,7 +14,7 @@ from nav.obstacle import (AvoidanceParams, LocalMap, ObstacleError, candidate_co
 from recon.se3 import rotation_about_axis, transform_from, transform_points
 
 ROOT = Path(__file__).resolve().parents[2]
-REFERENCE = ROOT.parent / "shared" / "reference" / "rov_scanner_parameters.yaml"
+from tests.reference import REFERENCE  # noqa: E402
 STEP = 0.01  # grid spacing: two samples per 0.02 m voxel, placed symmetrically in it
 
 

@@ -16,7 +16,7 @@ from renderer.dvl import dvl_true_velocity
 from renderer.imu import synthesize_imu
 
 ROOT = Path(__file__).resolve().parents[2]
-REFERENCE = ROOT.parent / "shared" / "reference" / "rov_scanner_parameters.yaml"
+from tests.reference import REFERENCE  # noqa: E402
 
 
 def table_ii(name):

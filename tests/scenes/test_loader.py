@@ -18,7 +18,7 @@ from scenes.water import WATER_PRESETS
 ROOT = Path(__file__).resolve().parents[2]
 PLANE = ROOT / "scenes" / "plane_1m.yaml"
 RIG = RIGS_DIR / "rov_scanner.yaml"
-REFERENCE = ROOT.parent / "shared" / "reference" / "rov_scanner_parameters.yaml"
+from tests.reference import REFERENCE  # noqa: E402
 
 # The paper's figures as printed (Tables I and II; shared/reference/rov_scanner_parameters.yaml).
 TABLE_I = {"resolution_px": (1280, 1024), "wavelength_nm": 450, "power_mw": 400, "fan_angle_deg": 35,
@@ -91,7 +91,6 @@ class TestBundled:
         np.testing.assert_allclose(T[:3, :3], TABLE_II_T_L_R[:3, :3], rtol=0, atol=1e-3)
         np.testing.assert_array_equal(T[:3, 3], TABLE_II_T_L_R[:3, 3])  # exactly as printed
 
-    @pytest.mark.skipif(not REFERENCE.is_file(), reason=f"reference table not available at {REFERENCE}")
     def test_constants_are_the_reference_table(self):
         ref = yaml.safe_load(REFERENCE.read_text())
         hw = ref["hardware"]
