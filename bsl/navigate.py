@@ -848,6 +848,6 @@ def add_parser(subparsers):
     p.add_argument("--render-from", type=float, default=None,
                    help="also render the scans of the true motion from this time (s) ...")
     p.add_argument("--render-to", type=float, default=None, help="... to this time (s): rendered_map.ply")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_navigate)
     return p
