@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from bsl.datasets import Dataset
+from bsl.errors import BslError
 from eval.planes import Plane, fit_plane, match_planes, pairwise_angles_deg, segment_planes
 from eval.surface import ErrorStats, distance_to_mesh
 from recon.reconstruct import ReconstructionParams, reconstruct_frame
@@ -45,8 +46,19 @@ def save_reconstruction(scans: list[Scan], out) -> Path:
 
 
 # ---------------------------------------------------------------- planes
+class MovingRigError(BslError):
+    """A static-scene evaluation asked of a dataset whose rig moves."""
+
+
+def _static(ds: Dataset) -> None:
+    if getattr(ds.scene, "motion", None) is not None:
+        raise MovingRigError(f"{ds.root}: the rig moves in this dataset; its scans are in different frames "
+                             "(use 'bsl map' for mobile mapping and its evaluation)")
+
+
 def true_planes_L(ds: Dataset, names=None) -> dict[str, Plane]:
     """Plane targets of the scene as planes in L (normal towards the rig)."""
+    _static(ds)
     T_L_W = invert_transform(ds.scene.rig_pose.as_matrix())
     out = {}
     for i, t in enumerate(ds.scene.targets):
@@ -65,6 +77,7 @@ def surface_errors(ds: Dataset, points_L: np.ndarray) -> np.ndarray:
     """Per point, the error against the true surface (m): signed distance to
     the nearest plane target (positive towards the rig) when every target is a
     plane, else the unsigned distance to the nearest target mesh."""
+    _static(ds)
     if len(points_L) == 0:
         return np.zeros(0)
     targets = ds.scene.targets

@@ -84,3 +84,19 @@ def test_evaluate_planes_on_plane_scene(dataset):
     assert ev.fitted[0].rms_m < 1e-3
     n = ev.fitted[0].normal
     assert np.degrees(np.arccos(abs(n[2]))) < 0.1  # the true normal is the z axis
+
+
+def test_static_evaluations_refuse_a_moving_rig():
+    """Plane evaluation merges scans in L: a moving rig's scans are in different frames, so it refuses."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from bsl.pipeline import MovingRigError, surface_errors, true_planes_L
+    from scenes.loader import PACKAGE_DIR, load_scene
+
+    ds = SimpleNamespace(root=PACKAGE_DIR, scene=load_scene(PACKAGE_DIR / "motion_pool.yaml"))
+    with pytest.raises(MovingRigError, match="the rig moves"):
+        true_planes_L(ds)
+    with pytest.raises(MovingRigError, match="bsl map"):
+        surface_errors(ds, np.zeros((3, 3)))
