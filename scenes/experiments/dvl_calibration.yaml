@@ -1,6 +1,6 @@
 # Camera-DVL calibration (paper Sec. III-B, Fig. 8): "some structured scenes".
 # A 2.4 x 2.8 x 1.4 m tank with a field of nine small tilted boxes on its
-# floor; the rig looks 45 deg down at the field from 0.9 m and hovers at 60
+# floor; the rig looks 45 deg down at the field from 0.9 m and hovers at 80
 # seeded waypoints around it (turned by up to 20 deg about each axis about a
 # pivot on the field, moved by up to 0.1 m), scanning a local map during each
 # 1 s hold: no motion inside a map, 3-D structure in each, and every pair of
@@ -39,9 +39,9 @@ targets:
      pose: {position_m: [0.180, 0.311, 0.052], rotation_deg: [-1.8, -13.9, 57.7]}}
   - {type: box, name: box_8, size_m: [0.066, 0.102, 0.098], albedo: 0.6,
      pose: {position_m: [0.163, 0.488, 0.049], rotation_deg: [-15.3, -5.5, 71.8]}}
-motion:                        # hover and scan: 60 seeded waypoints about the box field, 1 s holds, 1.2 s moves
+motion:                        # hover and scan: 80 seeded waypoints about the box field, 1 s holds, 1.2 s moves
   stop_and_go:
-    waypoints: 60
+    waypoints: 80
     seed: 1
     rotation_amplitude_deg: [20.0, 20.0, 20.0]
     translation_amplitude_m: [0.1, 0.1, 0.1]
