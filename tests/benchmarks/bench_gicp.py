@@ -32,12 +32,12 @@ import numpy as np  # noqa: E402
 import small_gicp  # noqa: E402
 
 from calib.dvl import (RelativeMotions, bsl_motions_from_maps, calibrate_camera_dvl, dvl_relative_motions,  # noqa: E402
-                       evaluate_extrinsic, local_maps, perturbed_extrinsic)
+                       evaluate_extrinsic, perturbed_extrinsic)
 from recon.registration import GicpParams, prepare_cloud, register, register_prepared  # noqa: E402
 from recon.se3 import invert_transform, rotation_about_axis, transform_from  # noqa: E402
 from scenes.loader import PACKAGE_DIR, scene_from_dict  # noqa: E402
 from tests.benchmarks.timing import best_time  # noqa: E402
-from tests.calib.test_dvl import (T_L_D_TRUE, _calibration_field_scene, _orbit, add_noise, bsl_pairs,  # noqa: E402
+from tests.calib.test_dvl import (T_L_D_TRUE, add_noise, bsl_pairs,  # noqa: E402
                                   dead_reckoning, motion, pose_error)
 from tests.recon.test_registration import T_W_BASE, TANK_WITH_BOXES, Sweeper  # noqa: E402
 
@@ -132,32 +132,12 @@ def _calibration() -> None:
 
 
 def _end_to_end() -> None:
-    from recon.reconstruct import scan_from_centrelines, stripe_axis
-    from recon.rig import rig_from_spec
-    from renderer.dvl import DvlNoise, synthesize_dvl_dead_reckoning
-    from renderer.fast_scan import FastScanner
-    from renderer.groundtruth import SceneRaycaster
-    from scenes.geometry import scene_meshes
+    from tests.calib.test_dvl import end_to_end_inputs
 
-    scene = _calibration_field_scene()
-    X = scene.rig.T_L_D.as_matrix()
-    rig = rig_from_spec(scene.rig, 0.125)
-    caster = SceneRaycaster(scene_meshes(scene))
-    n_maps, win, period = 12, 0.6, 1.2
-    traj = _orbit(n_maps * period + 1.0, seed=2)
-    scanner = FastScanner(rig, caster, stripe_axis(rig), n_rays=160)
-    starts = 0.25 + period * np.arange(n_maps)
-    n_per = int(round(win * 40.0))
-    times = (starts[:, None] + np.arange(n_per)[None] / 40.0).ravel()
-    angles = np.deg2rad(7.0) * -np.cos(np.pi * (times - np.repeat(starts, n_per)) / win)
     t0 = time.perf_counter()
-    scans = []
-    for k, (t, a) in enumerate(zip(times, angles)):
-        fs = scanner.scan(traj.pose(t), a, 0.02, k)
-        scans.append(scan_from_centrelines(rig, fs.left.uv, fs.right.uv, frame=k, timestamp_s=float(t)))
+    e = end_to_end_inputs()
     t1 = time.perf_counter()
-    maps = local_maps(scans, traj, np.c_[starts, starts + win])
-    dr = synthesize_dvl_dead_reckoning(traj, X, np.arange(0.0, traj.t_end_s, 1 / 12), caster, DvlNoise(), 3)
+    X, traj, scans, maps, dr, n_maps = e["X"], e["traj"], e["scans"], e["maps"], e["dr"], e["n_maps"]
     physical = perturbed_extrinsic(X, 0.01, 2.0, seed=0)
     pairs = np.array([(i, i + d) for d in (1, 2) for i in range(n_maps - d)])
     t_maps = np.array([mp.t_s for mp in maps])
@@ -170,9 +150,8 @@ def _end_to_end() -> None:
     t4 = time.perf_counter()
     A_true = np.array([invert_transform(traj.pose(a)) @ traj.pose(b) for a, b in zip(bsl.t0_s, bsl.t1_s)])
     g = np.array([pose_error(a, t) for a, t in zip(bsl.T_L0_L1, A_true)])
-    print(f"\nend to end: {len(scans)} fast scans {t1 - t0:.1f} s ({(t1 - t0) / len(scans) * 1e3:.0f} ms/scan), "
-          f"local maps + DR {t2 - t1:.2f} s, GICP {len(pairs)} pairs {t3 - t2:.2f} s "
-          f"({len(skipped)} refused), calibration x2 {t4 - t3:.2f} s")
+    print(f"\nend to end: {len(scans)} fast scans + local maps + DR {t1 - t0:.1f} s, "
+          f"GICP {len(pairs)} pairs {t3 - t2:.2f} s ({len(skipped)} refused), calibration x2 {t4 - t3:.2f} s")
     print(f"  GICP error per pair: median {np.median(g[:, 0]) * 1e3:.2f} mm / {np.median(g[:, 1]):.3f} deg, "
           f"max {g[:, 0].max() * 1e3:.2f} mm / {g[:, 1].max():.3f} deg")
     for kw, r in res.items():

@@ -348,20 +348,16 @@ def _orbit(duration_s, seed):
     return poses_trajectory(ts, T_W_P[None] @ osc.pose(ts) @ (invert_transform(T_W_P) @ T_W_base)[None])
 
 
-@pytest.mark.slow
-def test_end_to_end_fast_scans_and_dead_reckoning():
-    """Fast scans (160x128 cameras, 0.02 px centreline noise) over 0.6 s galvo sweeps every
-    1.2 s; local maps accumulated with the true in-window motion (standing in for the IMU's
-    short-term mapping); GICP between maps 1 and 2 apart, initialised from the DR through a
-    'physical measurement'; the renderer's DVL dead reckoning with its default noise (this
-    seed draws a scale error of about 1 %). T_L_D within <= 5 mm and <= 0.2 deg."""
+def end_to_end_inputs():
+    """Fast scans (160x128 cameras, 0.02 px centreline noise) over 0.6 s galvo sweeps every 1.2 s
+    of the orbit about the calibration field, local maps with the true in-window motion, and the
+    renderer's DVL dead reckoning (default noise). Shared with bench_gicp. Returns a dict."""
     from recon.reconstruct import scan_from_centrelines, stripe_axis
     from recon.rig import rig_from_spec
     from renderer.dvl import DvlNoise, synthesize_dvl_dead_reckoning
     from renderer.fast_scan import FastScanner
     from renderer.groundtruth import SceneRaycaster
     from scenes.geometry import scene_meshes
-    from calib.dvl import bsl_motions_from_maps
 
     scene = _calibration_field_scene()
     X = scene.rig.T_L_D.as_matrix()
@@ -381,6 +377,18 @@ def test_end_to_end_fast_scans_and_dead_reckoning():
         scans.append(scan_from_centrelines(rig, fs.left.uv, fs.right.uv, frame=k, timestamp_s=float(t)))
     maps = local_maps(scans, traj, np.c_[starts, starts + win])
     dr = synthesize_dvl_dead_reckoning(traj, X, np.arange(0.0, traj.t_end_s, 1 / 12), caster, DvlNoise(), 3)
+    return {"X": X, "traj": traj, "scans": scans, "maps": maps, "dr": dr, "n_maps": n_maps}
+
+
+@pytest.mark.slow
+def test_end_to_end_fast_scans_and_dead_reckoning():
+    """End-to-end inputs (:func:`end_to_end_inputs`); GICP between maps 1 and 2 apart, initialised
+    from the DR through a 'physical measurement' (this seed draws a DVL scale error of about 1 %).
+    T_L_D within <= 5 mm and <= 0.2 deg."""
+    from calib.dvl import bsl_motions_from_maps
+
+    e = end_to_end_inputs()
+    X, traj, maps, dr, n_maps = e["X"], e["traj"], e["maps"], e["dr"], e["n_maps"]
 
     physical = perturbed_extrinsic(X, 0.01, 2.0, seed=0)
     pairs = np.array([(i, i + d) for d in (1, 2) for i in range(n_maps - d)])
