@@ -2,7 +2,6 @@
 files, and show the paper's qualitative results against the simulator's truth."""
 import json
 
-import numpy as np
 import pytest
 
 from bsl import experiments as E
