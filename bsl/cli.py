@@ -276,7 +276,7 @@ def cmd_map(args) -> int:
 
 
 def cmd_experiment(args) -> int:
-    from bsl.experiments import EXPERIMENTS, run_experiment
+    from bsl.experiments import EXPERIMENTS, calibrated_T_L_D, run_experiment
 
     names = list(EXPERIMENTS) if args.name == "all" else [args.name]
     for name in names:
@@ -288,13 +288,9 @@ def cmd_experiment(args) -> int:
         if name == "free-motion" and args.duration is not None:
             kw["duration_s"] = args.duration
         if name == "plane-linear":
-            cal = Path(args.out) / "dvl-calibration" / "T_L_D_calibrated.json"
-            if cal.exists():
-                import json
-
-                import numpy as np
-
-                kw["T_L_D_calibrated"] = np.array(json.loads(cal.read_text())["T_L_D"])
+            cal = Path(args.out) / "dvl-calibration"
+            if (cal / "T_L_D_calibrated.json").exists():  # from this run's (or an earlier) dvl-calibration
+                kw["T_L_D_calibrated"] = calibrated_T_L_D(cal)
         res = run_experiment(name, args.out, **kw)
         print(res.table)
         print(f"written: {(Path(args.out) / name).resolve()}\n")

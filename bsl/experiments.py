@@ -31,7 +31,6 @@ Every run writes ``results.json``, ``table.md``, maps (PLY), trajectories
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -105,9 +104,9 @@ def _true_T_L_D(scene) -> np.ndarray:
 
 def _pose_error(T_a, T_b) -> tuple[float, float]:
     """(translation m, rotation deg) between two poses."""
-    D = invert_transform(T_a) @ T_b
-    c = np.clip((np.trace(D[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
-    return float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3])), math.degrees(math.acos(c))
+    from calib.stereo import rotation_angle_deg
+
+    return float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3])), rotation_angle_deg(T_a[:3, :3].T @ T_b[:3, :3])
 
 
 def _out(out_dir) -> Path:

@@ -1000,11 +1000,9 @@ def calibrate_port_stereo(air_left, air_right, air_board: Board, water_left, wat
 
     rows = np.arange(n_res)
     col_of = []
-    off = 0
     for m, cam in order:
         vi = obs[m, cam][2]
         col_of.append(ng + (0 if m == "water" else 6 * Vw) + 6 * vi.repeat(2))
-        off += vi.size * 2
     col_of = np.concatenate(col_of)
 
     def jac(x):

@@ -84,14 +84,7 @@ class MitsubaStereo:
 
     def set_vertices(self, shape_id: str, vertices_mm: np.ndarray) -> None:
         """Move a mesh: new (N, 3) vertex positions (scene units), same N and faces."""
-        import drjit as dr
-
-        key = f"{shape_id}.vertex_positions"
-        v = np.asarray(vertices_mm, np.float32)
-        if dr.width(self.params[key]) != v.size:
-            raise ValueError(f"{shape_id}: expected {dr.width(self.params[key]) // 3} vertices, got {v.shape}")
-        self.params[key] = dr.ravel(self.mi.TensorXf(v))
-        self.params.update()
+        self.set_meshes({shape_id: vertices_mm})
 
     def set_meshes(self, vertices_mm: dict) -> None:
         """Move several meshes in one update: ``{shape_id: (N, 3) vertices (scene units)}``."""

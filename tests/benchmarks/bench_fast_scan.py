@@ -32,17 +32,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from tests.benchmarks.timing import best_cpu  # noqa: E402
 
-
-def best_cpu(fn, repeats: int) -> float:
-    """Best CPU time of this process over ``repeats`` calls of ``fn`` (s): on a
-    machine shared with other jobs wall time measures the others as well."""
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.process_time()
-        fn()
-        best = min(best, time.process_time() - t0)
-    return best
 
 
 def _children_cpu() -> float:

@@ -23,29 +23,17 @@ import numpy as np  # noqa: E402
 
 from recon.fusion import MODES, FusionConfig, InitialState, NavExtrinsics, fuse  # noqa: E402
 from recon.navdata import NavStreams  # noqa: E402
-from recon.se3 import orthonormalize_rotation  # noqa: E402
 from recon.trajectory import exciting_trajectory  # noqa: E402
 from renderer.dvl import DvlNoise, synthesize_dvl  # noqa: E402
 from renderer.imu import ImuNoise, imu_timestamps, synthesize_imu  # noqa: E402
 from renderer.pressure import PressureNoise, synthesize_pressure  # noqa: E402
 from tests.benchmarks.timing import best_time  # noqa: E402
+from tests.recon.test_fusion import T_L_D, T_L_I, T_L_P  # noqa: E402  (Table II, as the tests use them)
 
 DURATION_S = 60.0
 
 
-def _table_ii(M):
-    T = np.array(M, dtype=float)
-    T[:3, :3] = orthonormalize_rotation(T[:3, :3])
-    return T
-
-
 def _setup(seed: int = 0):
-    T_L_I = _table_ii([[0.9959, -0.0885, 0.0195, 0.0312], [0.0163, -0.0364, -0.9992, 0.0530],
-                       [0.0891, 0.9954, -0.0348, -0.0479], [0, 0, 0, 1]])
-    T_L_D = _table_ii([[-0.2092, 0.9687, -0.1338, 0.1582], [-0.0672, 0.1222, 0.9902, 0.0222],
-                       [0.9756, 0.2161, -0.0396, -0.3546], [0, 0, 0, 1]])
-    T_L_P = np.eye(4)
-    T_L_P[:3, 3] = [0.05, -0.10, -0.20]
     base = np.diag([1.0, -1.0, -1.0, 1.0])
     base[2, 3] = -1.0
     traj = exciting_trajectory(DURATION_S, seed, rotation_amplitude_deg=15.0, rotation_freq_hz=(0.1, 0.4),

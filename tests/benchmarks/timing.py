@@ -12,3 +12,14 @@ def best_time(fn, repeats: int) -> float:
         fn()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def best_cpu(fn, repeats: int) -> float:
+    """Best CPU time of this process over ``repeats`` calls of ``fn`` (s): on a
+    machine shared with other jobs wall time measures the others as well."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t0)
+    return best
