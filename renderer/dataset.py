@@ -6,10 +6,27 @@ Layout::
                           "files": {relpath: sha256}, "frames": {"000000": [relpath, ...]},
                           "complete": bool}
     root/<relpath>       every file listed in "files" (frame files and static files)
+    root/.manifest.journal
+                         only while a run is going or after one was killed: what was
+                         recorded since manifest.json was last written (see below)
 
-Every file is written atomically, and the manifest is rewritten (atomically)
-only after a frame's files are on disk, so an interrupted frame is simply
-redone on resume.
+Every file is written atomically. A frame is recorded, once its files are
+on disk, by appending one fsync'd JSON line to ``.manifest.journal``
+(constant cost per frame, whatever the number of frames before it); the
+manifest itself is rewritten only when the run finishes, when the writer is
+closed, and when a run resumes (the journal is then folded into it and
+removed). :func:`read_manifest` (and so ``bsl verify`` and
+:func:`open_dataset`) reads the manifest with the journal applied, so a
+dataset looks the same to readers at every moment as if the manifest were
+rewritten after each frame. An interrupted frame (files written, its line not,
+or half a line: kill -9, power loss) is simply redone on resume.
+
+The journal: the first line ``{"journal": "bsl-dataset-journal/1",
+"manifest_sha256": ...}`` names the manifest it continues (a journal whose
+manifest was replaced, i.e. already folded in, is ignored); each further line
+is ``{"frame": "000042", "files": [[relpath, sha256], ...]}`` or
+``{"static": [[relpath, sha256], ...]}``. A last line without its newline or
+unreadable (a write cut short) is ignored.
 """
 
 from __future__ import annotations
@@ -58,6 +75,9 @@ __all__ = [
 
 FORMAT = "bsl-dataset/1"
 MANIFEST = "manifest.json"
+JOURNAL = ".manifest.journal"
+"""What was recorded since the manifest was last written (one JSON line per frame); not listed in it."""
+JOURNAL_FORMAT = "bsl-dataset-journal/1"
 LOCK = ".bsl-lock"
 """The writer's lock file in a dataset folder (not listed in the manifest)."""
 _RESERVED = ("format", "files", "frames", "complete")
@@ -323,21 +343,91 @@ def _manifest_bytes(manifest: dict) -> bytes:
     return (json.dumps(manifest, indent=1, sort_keys=True, allow_nan=False) + "\n").encode("utf-8")
 
 
-def read_manifest(root) -> dict:
-    """Load and check ``root/manifest.json``.
+def _journal_line(entry: dict) -> bytes:
+    return (json.dumps(entry, separators=(",", ":"), allow_nan=False) + "\n").encode("utf-8")
 
-    Returns
-    -------
-    dict
-        The manifest ("format", header fields, "files", "frames", "complete").
 
-    Raises
-    ------
-    DatasetError
-        If it is missing, not JSON, or not a "bsl-dataset/1" manifest.
-    """
-    path = Path(root) / MANIFEST
-    raw = _read_bytes(path, "dataset manifest")
+def _journal_header(manifest_sha256: str) -> bytes:
+    return _journal_line({"journal": JOURNAL_FORMAT, "manifest_sha256": manifest_sha256})
+
+
+def _pairs(value, path: Path, line: int) -> list:
+    if not isinstance(value, list) or not all(isinstance(p, list) and len(p) == 2 and isinstance(p[1], str)
+                                              for p in value):
+        raise DatasetError(f"{path}: line {line} lists no [file, sha256] pairs")
+    return [(_check_relpath(rel), sha) for rel, sha in value]
+
+
+def _journal_entries(root: Path, raw: bytes | None, manifest_sha256: str) -> list | None:
+    """The entries of ``root``'s journal (``raw``: its bytes) that continue the manifest whose sha256 is
+    ``manifest_sha256``: a list of ``("frame", key, pairs)`` / ``("static", None, pairs)``; None when there
+    is no journal, it was cut short before its first line, or it continues an earlier manifest (one it was
+    folded into)."""
+    if raw is None:
+        return None
+    path = root / JOURNAL
+    lines = raw.split(b"\n")[:-1]  # what follows the last newline is a write cut short
+    parsed = []
+    for i, ln in enumerate(lines):
+        try:
+            parsed.append(json.loads(ln.decode("utf-8")))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            if i == len(lines) - 1:  # the last line, garbled by a crash (e.g. zeros after a power loss)
+                break
+            raise DatasetError(f"{path}: line {i + 1} is not JSON (the journal is corrupt); "
+                               f"delete {path} and run the same command again to redo its frames") from None
+    if not parsed:
+        return None
+    head = parsed[0]
+    if not isinstance(head, dict) or head.get("journal") != JOURNAL_FORMAT \
+            or not isinstance(head.get("manifest_sha256"), str):
+        raise DatasetError(f"{path}: not a {JOURNAL_FORMAT} journal")
+    if head["manifest_sha256"] != manifest_sha256:
+        return None
+    out = []
+    for i, e in enumerate(parsed[1:], start=2):
+        if isinstance(e, dict) and set(e) == {"frame", "files"} and isinstance(e["frame"], str) \
+                and len(e["frame"]) == 6 and e["frame"].isdigit():
+            out.append(("frame", e["frame"], _pairs(e["files"], path, i)))
+        elif isinstance(e, dict) and set(e) == {"static"}:
+            out.append(("static", None, _pairs(e["static"], path, i)))
+        else:
+            raise DatasetError(f"{path}: line {i} is not a frame or static entry")
+    return out
+
+
+def _apply(files: dict, frames: dict, entry: tuple, owners: dict | None = None) -> None:
+    """Record one journal entry in the manifest's ``files`` / ``frames`` tables (``owners``: relpath ->
+    frame key, kept up to date when given). A frame's entry replaces its previous file list."""
+    kind, key, pairs = entry
+    if kind == "frame":
+        rels = [rel for rel, _ in pairs]
+        for old in frames.get(key, []):
+            if old not in rels:
+                files.pop(old, None)
+                if owners is not None:
+                    owners.pop(old, None)
+        frames[key] = rels
+        if owners is not None:
+            owners.update((rel, key) for rel in rels)
+    files.update(pairs)
+
+
+def _read_optional(path: Path) -> bytes | None:
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise DatasetError(f"cannot read {path}: {exc.strerror or exc}") from None
+
+
+def _load(root: Path) -> tuple[dict, str, list | None, bool]:
+    """(manifest with the journal applied, sha256 of manifest.json, the journal's entries or None,
+    whether a journal file exists)."""
+    path = root / MANIFEST
+    jraw = _read_optional(root / JOURNAL)  # the journal before the manifest: a journal folded in meanwhile
+    raw = _read_bytes(path, "dataset manifest")  # then continues an earlier manifest and is ignored
     try:
         m = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -347,7 +437,29 @@ def read_manifest(root) -> dict:
         raise DatasetError(f"dataset manifest {path} has format {got!r}; expected {FORMAT!r}")
     if not isinstance(m.get("files"), dict) or not isinstance(m.get("frames"), dict):
         raise DatasetError(f"dataset manifest {path} lacks 'files'/'frames' tables")
-    return m
+    sha = hashlib.sha256(raw).hexdigest()
+    entries = _journal_entries(root, jraw, sha)
+    for e in entries or ():
+        _apply(m["files"], m["frames"], e)
+        m["complete"] = False
+    return m, sha, entries, jraw is not None
+
+
+def read_manifest(root) -> dict:
+    """Load and check ``root/manifest.json``, with what a run recorded since in ``root/.manifest.journal``.
+
+    Returns
+    -------
+    dict
+        The manifest ("format", header fields, "files", "frames", "complete"),
+        as the manifest file will be once the run finishes or resumes.
+
+    Raises
+    ------
+    DatasetError
+        If it is missing, not JSON, or not a "bsl-dataset/1" manifest, or the journal is corrupt.
+    """
+    return _load(Path(root))[0]
 
 
 def _file_ok(root: Path, relpath: str, sha: str | None) -> bool:
@@ -454,6 +566,29 @@ def _check_relpath(rel) -> str:
 
 
 # ---------------------------------------------------------------------- writer
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _datasync(fd: int) -> None:
+    (getattr(os, "fdatasync", None) or os.fsync)(fd)
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        dfd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dfd)
+    except OSError:
+        pass
+    finally:
+        os.close(dfd)
+
+
 class DatasetWriter:
     """Write a dataset folder frame by frame, resuming an interrupted run.
 
@@ -473,6 +608,11 @@ class DatasetWriter:
       without a manifest -> ``DatasetError``;
     * the lock held by a live run -> :class:`DatasetLockedError` (naming the
       lock and the owner's pid).
+
+    Each frame is recorded by one fsync'd line of ``root/.manifest.journal``
+    (its cost does not grow with the frames before it); the manifest is
+    rewritten with the journal folded in on resume (a killed run's journal),
+    by :meth:`finish` and by :meth:`close`.
 
     Use it as a context manager (or call :meth:`close`): a folder it created
     and never wrote to is removed again. A write that finds the disk full
@@ -505,6 +645,10 @@ class DatasetWriter:
         self.frames: dict[str, list[str]] = {}
         self.complete = False
         self.resumed = False
+        self._owners: dict[str, str] = {}  # frame file -> its frame's key
+        self._manifest_sha: str | None = None  # of manifest.json as this writer last wrote or read it
+        self._journal_fd: int | None = None
+        self._unfolded = 0  # journal entries not yet folded into manifest.json
 
         self.replaced = False
         self.took_over_from: int | None = None
@@ -576,9 +720,16 @@ class DatasetWriter:
                 pass
 
     def close(self) -> None:
-        """Release the lock (removing the lock file); a folder this writer
-        created and never wrote to is removed. Idempotent; also on ``with`` exit."""
+        """Fold the journal into the manifest (when it can: a full disk leaves the journal, which
+        readers and the next run apply), release the lock (removing the lock file); a folder this
+        writer created and never wrote to is removed. Idempotent; also on ``with`` exit."""
+        if not getattr(self, "_closed", True) and getattr(self, "_unfolded", 0):
+            try:
+                self._save()
+            except (OSError, BslError):
+                pass
         self._closed = True
+        self._close_journal()
         fd, self._lock_fd = getattr(self, "_lock_fd", None), None
         if fd is not None:
             try:  # unlink while still holding it: a waiting opener re-checks the inode
@@ -606,7 +757,7 @@ class DatasetWriter:
             if tmp.is_file():
                 tmp.unlink()
         if (self.root / MANIFEST).exists():
-            m = read_manifest(self.root)
+            m, sha, entries, journal = _load(self.root)
             old_header = {k: v for k, v in m.items() if k not in ("files", "frames", "complete")}
             if old_header != self.header and m["frames"]:
                 n = len(m["frames"])
@@ -618,12 +769,19 @@ class DatasetWriter:
                     if p.is_file():
                         p.unlink()
                 (self.root / MANIFEST).unlink()
+                self._remove_journal()
                 self.replaced = True
                 return
             self.files = dict(m["files"])
             self.frames = {k: list(v) for k, v in m["frames"].items()}
+            self._owners = {r: k for k, rs in self.frames.items() for r in rs}
             self.complete = bool(m.get("complete", False))
+            self._manifest_sha = sha
             self.resumed = True
+            if entries:  # a killed run's journal: fold it in (the manifest as it would have been)
+                self._save()
+            elif journal:  # cut short before its first entry, or already folded in
+                self._remove_journal()
         elif any(p.name != LOCK for p in self.root.iterdir()):
             raise DatasetError(f"{self.root} is not empty and holds no {MANIFEST}; "
                                "choose another --out or delete it")
@@ -649,19 +807,20 @@ class DatasetWriter:
         rels = self.frames.get(self.frame_key(index))
         return rels is not None and all(self.file_done(r) for r in rels)
 
-    def _write_files(self, files: dict, owner: str | None) -> list[str]:
+    def _write_files(self, files: dict, owner: str | None) -> list[tuple[str, str]]:
+        """Write ``files`` atomically; their (relpath, sha256) pairs, to be recorded by :meth:`_record`."""
         if not isinstance(files, dict) or not files:
             raise DatasetError("nothing to write: files must be a non-empty dict {relpath: bytes}")
         rels = [_check_relpath(r) for r in files]
-        owners = {r: k for k, rs in self.frames.items() for r in rs}
         for rel in rels:
-            if owners.get(rel, owner) != owner:
-                raise DatasetError(f"dataset file {rel} already belongs to frame {owners[rel]}")
+            if self._owners.get(rel, owner) != owner:
+                raise DatasetError(f"dataset file {rel} already belongs to frame {self._owners[rel]}")
         for rel, data in zip(rels, files.values()):
             if not isinstance(data, (bytes, bytearray, memoryview)):
                 raise DatasetError(f"dataset file {rel}: expected bytes, got {type(data).__name__}")
         if self._closed:
             raise DatasetError(f"the dataset writer of {self.root} is closed")
+        pairs = []
         try:
             if not (self.root / MANIFEST).exists():  # every file on disk belongs to a manifest's folder
                 self._save()
@@ -669,22 +828,91 @@ class DatasetWriter:
                 path = self.root / rel
                 path.parent.mkdir(parents=True, exist_ok=True)
                 atomic_write_bytes(path, bytes(data))
-                self.files[rel] = hashlib.sha256(data).hexdigest()
+                pairs.append((rel, hashlib.sha256(data).hexdigest()))
         except OSError as exc:
             if not disk_full(exc):
                 raise
-            what = f"frame {owner}" if owner is not None else "the dataset's static files"
-            done = sum(1 for k in self.frames if k != owner)
-            raise DiskFullError(exc.errno, f"{self.root}: {what} not written: no space left on the device "
-                                f"({os.strerror(exc.errno)}); the {done} frame(s) already written are kept: "
-                                "free space and run the same command again to resume") from None
-        return rels
+            raise self._full(exc, owner) from None
+        return pairs
+
+    def _full(self, exc: OSError, owner: str | None) -> DiskFullError:
+        what = f"frame {owner}" if owner is not None else "the dataset's static files"
+        done = sum(1 for k in self.frames if k != owner)
+        return DiskFullError(exc.errno, f"{self.root}: {what} not written: no space left on the device "
+                             f"({os.strerror(exc.errno)}); the {done} frame(s) already written are kept: "
+                             "free space and run the same command again to resume")
+
+    # ------------------------------------------------------------------ journal
+    def _record(self, entry: tuple, owner: str | None) -> None:
+        """Append ``entry`` (files already on disk) to the journal, fsync'd, then apply it in memory.
+        A failed append is cut back off the journal: the entry is not recorded."""
+        kind, key, pairs = entry
+        line = _journal_line({"frame": key, "files": [list(p) for p in pairs]} if kind == "frame"
+                             else {"static": [list(p) for p in pairs]})
+        try:
+            fd = self._open_journal()
+            size = os.fstat(fd).st_size
+            try:
+                _write_all(fd, line)
+                _datasync(fd)
+            except BaseException:
+                try:
+                    os.ftruncate(fd, size)
+                except OSError:
+                    pass
+                raise
+        except OSError as exc:
+            if not disk_full(exc):
+                raise
+            raise self._full(exc, owner) from None
+        _apply(self.files, self.frames, entry, self._owners)
+        self.complete = False
+        self._unfolded += 1
+
+    def _open_journal(self) -> int:
+        if self._journal_fd is not None:
+            return self._journal_fd
+        if self._manifest_sha is None or not (self.root / MANIFEST).exists():
+            self._save()
+        path = self.root / JOURNAL
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND | os.O_CLOEXEC,
+                     0o666 & ~current_umask())
+        try:
+            _write_all(fd, _journal_header(self._manifest_sha))
+            _datasync(fd)
+            _fsync_dir(self.root)
+        except BaseException:
+            os.close(fd)
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+            raise
+        self._journal_fd = fd
+        return fd
+
+    def _close_journal(self) -> None:
+        fd, self._journal_fd = getattr(self, "_journal_fd", None), None
+        if fd is not None:
+            os.close(fd)
+
+    def _remove_journal(self) -> None:
+        self._close_journal()
+        try:
+            os.unlink(self.root / JOURNAL)
+        except FileNotFoundError:
+            pass
+        self._unfolded = 0
 
     def _save(self) -> None:
+        """Write the manifest (atomically) as the journal has it so far, then remove the journal."""
         self._created_root = False  # it holds a dataset now
         try:
             self.root.mkdir(parents=True, exist_ok=True)
-            atomic_write_bytes(self.root / MANIFEST, _manifest_bytes(self.manifest()))
+            data = _manifest_bytes(self.manifest())
+            atomic_write_bytes(self.root / MANIFEST, data)
+            self._manifest_sha = hashlib.sha256(data).hexdigest()
+            self._remove_journal()  # a crash before this: the journal names the old manifest, ignored
         except OSError as exc:
             if not disk_full(exc):
                 raise
@@ -693,7 +921,7 @@ class DatasetWriter:
                                 "to resume") from None
 
     def write_frame(self, index: int, files: dict) -> None:
-        """Write one frame's files atomically, then record them in the manifest.
+        """Write one frame's files atomically, then record them (one journal line: constant cost).
 
         Parameters
         ----------
@@ -704,13 +932,8 @@ class DatasetWriter:
             created) -> file contents. Replaces the frame's previous file list.
         """
         key = self.frame_key(index)
-        rels = self._write_files(files, owner=key)
-        for old in self.frames.get(key, []):
-            if old not in rels:
-                self.files.pop(old, None)
-        self.frames[key] = rels
-        self.complete = False
-        self._save()
+        pairs = self._write_files(files, owner=key)
+        self._record(("frame", key, pairs), key)
 
     def write_static(self, files: dict) -> None:
         """Write per-dataset files (ground truth, scene.yaml, ...), recorded in "files" only.
@@ -720,12 +943,12 @@ class DatasetWriter:
         files : dict of str -> bytes
             Relative POSIX path -> file contents.
         """
-        self._write_files(files, owner=None)
-        self.complete = False
-        self._save()
+        pairs = self._write_files(files, owner=None)
+        self._record(("static", None, pairs), None)
 
     def finish(self) -> None:
-        """Mark the dataset complete (rewrites the manifest with ``complete=True``)."""
+        """Mark the dataset complete: rewrites the manifest with ``complete=True``, the journal folded in
+        (and removed)."""
         self.complete = True
         self._save()
 

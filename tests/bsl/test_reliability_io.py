@@ -223,6 +223,14 @@ render:
 """
 
 
+def _recorded(out):
+    """The dataset's manifest as readers see it: manifest.json with the writer's journal applied (a live or
+    killed run records its frames in ``.manifest.journal`` and rewrites manifest.json when it ends)."""
+    from renderer.dataset import read_manifest
+
+    return read_manifest(out)
+
+
 def _tree(root):
     """{relpath: bytes} of every file under ``root`` (the lock and temporary files included)."""
     return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
@@ -268,7 +276,7 @@ def test_render_on_a_full_disk_is_one_line_and_the_rerun_resumes_to_the_same_byt
         assert main(["render", str(scene), "--out", str(out), "-q"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(out) in err[0] and "frame 000002" in err[0] and "no space left" in err[0]
-    assert sorted(json.loads((out / "manifest.json").read_text())["frames"]) == ["000000", "000001"]
+    assert sorted(_recorded(out)["frames"]) == ["000000", "000001"]
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp") or p.name == ".bsl-lock"]
     assert main(["render", str(scene), "--out", str(out), "-q"]) == 0
     assert "3 frames rendered, 2 already done" in capsys.readouterr().out
@@ -328,13 +336,13 @@ def test_kill_9_mid_frame_then_the_same_command_gives_the_same_bytes(tiny, tmp_p
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline and a.poll() is None:
             try:
-                if json.loads((out / "manifest.json").read_text())["frames"]:
+                if _recorded(out)["frames"]:
                     break
-            except (OSError, ValueError, KeyError):
+            except (OSError, ValueError, KeyError, BslError):  # no manifest yet
                 pass
             time.sleep(0.02)
         os.kill(a.pid, signal.SIGSTOP)  # frozen in its next frame, holding the lock
-        m = json.loads((out / "manifest.json").read_text())
+        m = _recorded(out)
         assert not m["complete"] and 1 <= len(m["frames"]) < 5
         b = _bsl("render", str(scene), "--out", str(out), "-q")
         _, err_b = b.communicate(timeout=240)
@@ -383,7 +391,7 @@ def test_a_really_full_disk_then_more_space_resumes_to_the_same_bytes(tiny, tmp_
         assert r.returncode == 1
         err = [ln for ln in r.stderr.splitlines() if ln.startswith("bsl:")]
         assert len(err) == 1 and str(out) in err[0] and "no space left" in err[0] and "Traceback" not in r.stderr
-        m = json.loads((out / "manifest.json").read_text())
+        m = _recorded(out)
         assert 0 < len(m["frames"]) < 5 and not m["complete"]
         assert not [p for p in out.rglob("*") if p.name.endswith(".tmp") or p.name == ".bsl-lock"]
         subprocess.run(["mount", "-o", "remount,size=8m", str(mnt)], check=True)

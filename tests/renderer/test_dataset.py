@@ -111,10 +111,11 @@ def test_manifest_layout(tmp_path):
     assert m["frames"] == {"000000": ["left/000000.png", "right/000000.png"]}
     assert set(m["files"]) == {"gt/points.npz", "scene.yaml", "left/000000.png", "right/000000.png"}
     assert m["files"]["scene.yaml"] == sha256_file(root / "scene.yaml")
+    w.finish()  # the journal folded into the manifest file
+    m = read_manifest(root)
+    assert m["complete"] is True and not (root / ".manifest.journal").exists()
     raw = (root / "manifest.json").read_text()
     assert raw == json.dumps(m, indent=1, sort_keys=True) + "\n"
-    w.finish()
-    assert read_manifest(root)["complete"] is True
     assert verify_dataset(root) == []
     assert not [p for p in root.rglob("*.tmp")]
 
@@ -124,6 +125,7 @@ def test_resume_after_interruption(tmp_path):
     w = DatasetWriter(root, HEADER)
     for i in range(3):
         w.write_frame(i, frame_files(i))
+    w.close()  # the interrupted run is gone (its lock with it)
     # Simulate interruption: the manifest only got as far as 2 frames, frame 2's
     # files are on disk but unrecorded; frame 1 has a corrupted file.
     m = read_manifest(root)
@@ -131,7 +133,6 @@ def test_resume_after_interruption(tmp_path):
         m["files"].pop(rel)
     (root / "manifest.json").write_text(json.dumps(m, indent=1, sort_keys=True))
     (root / "left/000001.png").write_bytes(b"truncated")
-    w.close()  # the interrupted run is gone (its lock with it)
 
     w2 = DatasetWriter(root, dict(HEADER))
     assert w2.resumed
@@ -317,3 +318,150 @@ def test_full_disk_mid_run_keeps_the_frames_and_resumes(tmp_path, monkeypatch):
         w.write_frame(2, frame_files(2))
         w.finish()
     assert verify_dataset(root) == [] and sorted(read_manifest(root)["frames"]) == ["000000", "000001", "000002"]
+
+
+# ---------------------------------------------------------------------- the journal: O(1) per frame, kill -9
+from renderer.dataset import JOURNAL  # noqa: E402
+
+_WRITER = ("import sys; from tests.renderer.test_dataset import HEADER, frame_files; "
+           "from renderer.dataset import DatasetWriter; w = DatasetWriter(sys.argv[1], HEADER); "
+           "[w.write_frame(i, frame_files(i)) for i in range(int(sys.argv[2]))]; "
+           "print('written', flush=True); sys.stdin.readline()")
+
+
+def _killed_after(root, n):
+    """A real process that writes frames 0..n-1 into ``root``, then is killed with SIGKILL (no close)."""
+    p = subprocess.Popen([sys.executable, "-c", _WRITER, str(root), str(n)], cwd=ROOT, stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "written"
+    finally:
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=30)
+        p.stdin.close()
+        p.stdout.close()
+    assert p.returncode == -signal.SIGKILL
+
+
+def _tree(root):
+    return {q.relative_to(root).as_posix(): q.read_bytes() for q in sorted(root.rglob("*")) if q.is_file()}
+
+
+def _uninterrupted(root, n):
+    with DatasetWriter(root, HEADER) as w:
+        for i in range(n):
+            w.write_frame(i, frame_files(i))
+        w.finish()
+    return _tree(root)
+
+
+def test_the_manifest_file_is_not_rewritten_per_frame(tmp_path):
+    root = tmp_path / "ds"
+    with DatasetWriter(root, HEADER) as w:
+        w.write_frame(0, frame_files(0))
+        ino = os.stat(root / "manifest.json").st_ino  # atomic_write_bytes replaces it: a new inode
+        for i in range(1, 4):
+            w.write_frame(i, frame_files(i))
+        assert os.stat(root / "manifest.json").st_ino == ino
+        assert len((root / JOURNAL).read_bytes().splitlines()) == 1 + 4  # its header, a line per frame
+        assert sorted(read_manifest(root)["frames"]) == [f"{i:06d}" for i in range(4)]  # readers see them
+        assert verify_dataset(root) == []
+    assert not (root / JOURNAL).exists()  # folded in by close()
+    assert sorted(json.loads((root / "manifest.json").read_text())["frames"]) == [f"{i:06d}" for i in range(4)]
+
+
+def test_kill_9_with_a_truncated_last_journal_line_resumes_to_the_same_bytes(tmp_path):
+    reference = _uninterrupted(tmp_path / "ref", 5)
+    root = tmp_path / "ds"
+    _killed_after(root, 3)
+    raw = (root / JOURNAL).read_bytes()
+    assert len(raw.splitlines()) == 4 and raw.endswith(b"\n")
+    assert json.loads((root / "manifest.json").read_text())["frames"] == {}  # only the journal has them
+    (root / JOURNAL).write_bytes(raw[:-25])  # frame 2's line cut short (killed inside the append)
+    m = read_manifest(root)
+    assert sorted(m["frames"]) == ["000000", "000001"] and not m["complete"]
+    assert verify_dataset(root) == []
+    with DatasetWriter(root, HEADER) as w:
+        assert w.resumed and w.took_over_from is not None
+        assert not (root / JOURNAL).exists()  # folded into the manifest on resume
+        assert sorted(json.loads((root / "manifest.json").read_text())["frames"]) == ["000000", "000001"]
+        assert [w.frame_done(i) for i in range(5)] == [True, True, False, False, False]
+        for i in range(2, 5):
+            w.write_frame(i, frame_files(i))
+        w.finish()
+    got = _tree(root)
+    assert sorted(got) == sorted(reference) and [k for k in got if got[k] != reference[k]] == []
+
+
+@pytest.mark.parametrize("tail", [b"\x00" * 40, b"\x00" * 40 + b"\n", b'{"frame":"0000'])
+def test_a_garbled_last_journal_line_is_ignored(tmp_path, tail):
+    root = tmp_path / "ds"
+    _killed_after(root, 2)
+    with open(root / JOURNAL, "ab") as f:
+        f.write(tail)  # e.g. zeros where the data of a power loss never arrived
+    assert sorted(read_manifest(root)["frames"]) == ["000000", "000001"]
+    with DatasetWriter(root, HEADER) as w:
+        assert [w.frame_done(i) for i in range(3)] == [True, True, False]
+        w.write_frame(2, frame_files(2))
+        w.finish()
+    assert verify_dataset(root) == [] and sorted(read_manifest(root)["frames"]) == ["000000", "000001", "000002"]
+
+
+def test_a_corrupt_journal_line_before_the_last_is_one_line_naming_it(tmp_path):
+    root = tmp_path / "ds"
+    _killed_after(root, 3)
+    lines = (root / JOURNAL).read_bytes().splitlines(keepends=True)
+    lines[2] = b"not json\n"
+    (root / JOURNAL).write_bytes(b"".join(lines))
+    for call in (lambda: read_manifest(root), lambda: DatasetWriter(root, HEADER)):
+        with pytest.raises(DatasetError) as ei:
+            call()
+        assert str(root / JOURNAL) in str(ei.value) and "line 3" in str(ei.value) and "\n" not in str(ei.value)
+
+
+def test_a_journal_already_folded_into_the_manifest_is_ignored(tmp_path):
+    """Killed between writing the final manifest and removing the journal: the journal names the earlier
+    manifest, so readers and the next run ignore it (applying it again would be harmless too)."""
+    root = tmp_path / "ds"
+    w = DatasetWriter(root, HEADER)
+    for i in range(3):
+        w.write_frame(i, frame_files(i))
+    stale = (root / JOURNAL).read_bytes()
+    w.finish()
+    w.close()
+    final = (root / "manifest.json").read_bytes()
+    (root / JOURNAL).write_bytes(stale)
+    m = read_manifest(root)
+    assert m["complete"] is True and sorted(m["frames"]) == ["000000", "000001", "000002"]
+    with DatasetWriter(root, HEADER) as w:
+        assert all(w.frame_done(i) for i in range(3)) and not (root / JOURNAL).exists()
+        w.finish()
+    assert (root / "manifest.json").read_bytes() == final
+
+
+def test_a_failed_journal_append_records_nothing(tmp_path, monkeypatch):
+    """A full disk while appending a frame's line: cut back off the journal, the frame is not recorded,
+    the frames before it are kept, a rerun resumes."""
+    import renderer.dataset as dsm
+
+    root = tmp_path / "ds"
+    real = dsm.os.write
+    with DatasetWriter(root, HEADER) as w:
+        w.write_frame(0, frame_files(0))
+        before = (root / JOURNAL).read_bytes()
+
+        def short_write(fd, data):  # half the line gets out, then the disk is full
+            if fd == w._journal_fd:
+                monkeypatch.setattr(dsm.os, "write", lambda fd, data: (_ for _ in ()).throw(
+                    OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))))
+                return real(fd, bytes(data)[: len(data) // 2])
+            return real(fd, data)
+        monkeypatch.setattr(dsm.os, "write", short_write)
+        with pytest.raises(DiskFullError) as ei:
+            w.write_frame(1, frame_files(1))
+        monkeypatch.setattr(dsm.os, "write", real)
+        assert "frame 000001" in str(ei.value) and "1 frame(s) already written are kept" in str(ei.value)
+        assert (root / JOURNAL).read_bytes() == before and sorted(w.frames) == ["000000"]
+    assert sorted(read_manifest(root)["frames"]) == ["000000"]
+    with DatasetWriter(root, HEADER) as w:
+        assert w.frame_done(0) and not w.frame_done(1)
