@@ -8,7 +8,8 @@
 2. Ray's overhead per task on a local instance (2 actors): an empty task, and a
    task returning a frame's worth of bytes (the driver writes the files).
 3. The driver's serial work per frame: ``DatasetWriter.write_frame`` with the
-   manifest of a 10,000-frame dataset (the manifest is rewritten per frame).
+   manifest of a 10,000-frame dataset (a frame is one journal line: the cost
+   no longer grows with the frames before it; see bench_manifest).
 4. The model: wall(F, M) = setup + F * max(t_frame / (M * k), t_driver + t_ray),
    k = frames in flight per machine's CPUs (one machine renders one frame at
    a time with all its cores: k = 1), per-frame cost from row 1 at full
@@ -150,9 +151,9 @@ def model(frames: int, t_frame: float, t_write: tuple, t_task: float, t_setup: f
     One machine: ``bsl render`` in one process, render and write in turn:
     ``sum_f (t_frame + t_write(f))``. M > 1 machines on Ray: they render in
     parallel while the driver writes one frame at a time, so each frame costs
-    ``max(t_frame / M, t_write(f) + t_task)``. ``t_write(f)`` grows linearly
-    from ``t_write[0]`` (empty manifest) to ``t_write[1]`` at ``frames`` (the
-    manifest is rewritten per frame)."""
+    ``max(t_frame / M, t_write(f) + t_task)``. ``t_write(f)`` goes linearly
+    from ``t_write[0]`` (empty manifest) to ``t_write[1]`` at ``frames`` (about
+    equal since the writer appends a journal line per frame)."""
     f = np.arange(frames)
     tw = t_write[0] + (t_write[1] - t_write[0]) * f / max(1, frames - 1)
     out = {}
