@@ -1,8 +1,10 @@
 """Turbidity study: stripe contrast, centreline error and plane reconstruction
 against the water's attenuation, and a single-scattering model to compare with.
 
-Everything here is analysis (numpy, matplotlib): the rendering loop that
-feeds it is :mod:`bsl.turbidity`. Frames and units: the camera frame ``L``
+Everything here is analysis (numpy, matplotlib) and the study's definition
+(:func:`study_cells`, :func:`run_study`); the rendering that feeds it is
+:mod:`renderer.turbidity`, handed to :func:`run_study` by ``bsl study
+turbidity`` (a peer package: eval does not import the renderer). Frames and units: the camera frame ``L``
 (OpenCV), metres, pixels at the rendered resolution, radiance in
 W m^-2 sr^-1, attenuation ``c = a + b`` in 1/m; ``c_range`` = ``c`` times the
 range (camera to target along the optical axis), dimensionless.
@@ -73,7 +75,8 @@ from base.fmt import fmt_num
 from base.jsonio import dumps_strict
 
 __all__ = ["Water", "SheetSetup", "hg_phase", "single_scatter_model", "stripe_contrast", "centreline_errors",
-           "plane_errors", "analyse_cell", "model_comparison", "write_outputs", "GLOW_OFFSETS_PX"]
+           "plane_errors", "analyse_cell", "analyse_rendered", "model_comparison", "write_outputs", "GLOW_OFFSETS_PX",
+           "water_ladder", "study_cells", "run_study"]
 
 GLOW_OFFSETS_PX = (6, 16)
 """Background window beside the stripe, px at the rendered resolution (inclusive)."""
@@ -535,3 +538,103 @@ def write_outputs(rows: list[dict], settings: dict, out_dir) -> dict:
 
 def water_dict(w: Water) -> dict:
     return asdict(w)
+
+
+# ----------------------------------------------------------------------------- the study
+
+CONTINUOUS_C_PER_M = (1.0, 1.5, 3.0)
+"""Extra attenuations (1/m) between the presets, turbid's albedo b/c and g."""
+FULL = {"ranges_m": (0.5, 0.85, 1.25, 2.0), "scale": 0.5, "spp": 16, "angles_deg": (-5.0, 5.0), "quick": False}
+QUICK = {"ranges_m": (0.5, 1.0), "waters": ("clear", "turbid"), "scale": 0.25, "spp": 4, "angles_deg": (-5.0, 5.0),
+         "quick": True}
+"""Two galvo angles per cell: the plane is fitted to two stripes (one alone is a curve)."""
+OUTPUTS = ("table.csv", "table.json", "report.md", "error_vs_attenuation.png", "contrast_vs_attenuation.png")
+
+
+def water_ladder(names=None, continuous_c_per_m=CONTINUOUS_C_PER_M) -> list:
+    """The presets of :mod:`scenes.water` (``names``: a subset, in ladder order) and the continuous axis,
+    sorted by ``c``: a list of :class:`Water`."""
+    from scenes.water import WATER_PRESETS
+
+    out = [Water(n, **WATER_PRESETS[n]) for n in (names or WATER_PRESETS)]
+    t = WATER_PRESETS["turbid"]
+    albedo = t["scattering_per_m"] / (t["absorption_per_m"] + t["scattering_per_m"])
+    for c in continuous_c_per_m:
+        out.append(Water(f"c={c:g}", absorption_per_m=c * (1 - albedo), scattering_per_m=c * albedo, hg_g=t["hg_g"]))
+    return sorted(out, key=lambda w: w.c_per_m)
+
+
+def study_cells(quick: bool = False, seed: int = 0) -> tuple[list[dict], dict]:
+    """The cells of the study (``quick``: the small smoke version: 2 waters x 2 ranges, 320x256, 4 spp;
+    else the ladder x 0.5-2.0 m, 640x512, 16 spp) and its settings. A cell: ``water`` (:class:`Water`),
+    ``range_m``, ``scale`` (resolution scale), ``spp``, ``angles_deg`` (galvo), ``seed``."""
+    cfg = QUICK if quick else FULL
+    waters = water_ladder(cfg.get("waters"), () if quick else CONTINUOUS_C_PER_M)
+    cells = [{"water": w, "range_m": float(z), "scale": cfg["scale"], "spp": cfg["spp"],
+              "angles_deg": tuple(cfg["angles_deg"]), "seed": seed} for w in waters for z in cfg["ranges_m"]]
+    return cells, dict(cfg, seed=seed)
+
+
+def analyse_rendered(rendered, cell: dict) -> dict:
+    """The table row of one rendered cell (:class:`renderer.turbidity.RenderedCell`: ``scene``, ``rig``,
+    ``integrator``, ``black_level_dn``, ``frames`` with ``radiance`` / ``dn`` / ``uv_true`` per camera,
+    ``seconds``): both centreline methods on both images of every frame, the refractive reconstruction,
+    :func:`analyse_cell`, the single-scattering model, :func:`flatten`; ``seconds``: render and analysis."""
+    import time
+
+    from recon.centreline import extract_centreline
+    from recon.reconstruct import ReconstructionParams, scan_from_centrelines, stripe_axis
+
+    t0 = time.perf_counter()
+    rig = rendered.rig
+    axis = stripe_axis(rig)
+    glow_side = 1 if rig.laser.T_L_G[0, 3] >= 0 else -1
+    frames = []
+    for f in rendered.frames:
+        dn = f.dn
+        cls = {m: {c: extract_centreline(dn[c], m, axis=axis) for c in ("left", "right")} for m in METHODS}
+
+        def reconstruct(m, cls=cls):
+            return scan_from_centrelines(rig, cls[m]["left"], cls[m]["right"],
+                                         ReconstructionParams(method=m)).points_L
+
+        frames.append(analyse_cell(f.radiance["left"], dn["left"], f.uv_true["left"],
+                                   lambda m, cls=cls: cls[m]["left"].uv, reconstruct, glow_side,
+                                   rendered.black_level_dn["left"]))
+    water, scene, laser = cell["water"], rendered.scene, rig.laser
+    setup = SheetSetup(galvo_m=tuple(laser.T_L_G[:3, 3]), focal_px=float(rig.left.K[0, 0]),
+                       n_water=float(rig.left.port.n_water), power_w=laser.power_w, fan_rad=laser.fan_angle_rad,
+                       sheet_sigma_rad=laser.sheet_sigma_rad, albedo=float(scene.targets[0].albedo))
+    settings = {"integrator": rendered.integrator, "width": rig.left.width, "height": rig.left.height,
+                "spp": scene.render.spp}
+    record = {"water": water, "range_m": cell["range_m"], "settings": settings, "frames": frames,
+              "model": single_scatter_model(water, cell["range_m"], setup),
+              "model_far": single_scatter_model(water, cell["range_m"], setup, FAR_OFFSETS_PX),
+              "plane": (np.array([0.0, 0.0, cell["range_m"]]), (0.0, 0.0, 1.0))}
+    row = flatten(record)
+    row["seconds"] = rendered.seconds + time.perf_counter() - t0
+    return row
+
+
+def run_study(out, run_cells, quick: bool = False, workers: int = 0, seed: int = 0, progress: bool = True) -> Path:
+    """Run the turbidity study and write its outputs (:data:`OUTPUTS`) into ``out``, replaced as a whole,
+    only when complete.
+
+    ``run_cells(cells, analyse, workers=, progress=)`` renders the cells and returns ``analyse(rendered,
+    cell)`` of each, in order: :func:`renderer.turbidity.run_cells` (passed in by the caller: eval does not
+    import its peer ``renderer``). Returns the path of ``report.md``."""
+    import time
+
+    from base.atomic import replace_outputs
+
+    cells, cfg = study_cells(quick, seed)
+    t0 = time.perf_counter()
+    rows = run_cells(cells, analyse_rendered, workers=workers, progress=progress)
+    first = rows[0]
+    settings = {"rig": "rov_scanner", "albedo": 0.5, "width": first["width"], "height": first["height"],
+                "spp": first["spp"], "integrator": first["integrator"], "angles_deg": list(cfg["angles_deg"]),
+                "noise": True, "seed": seed, "quick": quick, "ranges_m": list(cfg["ranges_m"]),
+                "wall_s": time.perf_counter() - t0, "workers": workers}
+    with replace_outputs(out, OUTPUTS) as stage:
+        write_outputs(rows, settings, stage)
+    return Path(out) / "report.md"

@@ -186,11 +186,42 @@ def test_cli_bad_workers(tmp_path):
     assert not out.exists()
 
 
+def test_run_study_hands_every_cell_to_the_renderer_and_writes_the_outputs(tmp_path):
+    """The study without rendering: a stand-in for renderer.turbidity.run_cells gets the cells and the
+    analysis, its rows become the table; the outputs replace the earlier ones as a whole."""
+    from eval.turbidity import OUTPUTS, analyse_rendered, run_study, study_cells
+
+    seen = {}
+
+    def fake_run_cells(cells, analyse, workers=0, progress=True):
+        seen.update(cells=cells, analyse=analyse, workers=workers, progress=progress)
+        return [row(water=c["water"].name, range_m=c["range_m"], c_per_m=c["water"].c_per_m,
+                    c_range=c["water"].c_per_m * c["range_m"], spp=c["spp"]) for c in cells]
+
+    out = tmp_path / "study"
+    out.mkdir()
+    (out / "table.csv").write_text("an earlier run")
+    (out / "mine.txt").write_text("kept")
+    report = run_study(out, fake_run_cells, quick=True, workers=3, seed=5, progress=False)
+    cells, cfg = study_cells(quick=True, seed=5)
+    assert [(c["water"].name, c["range_m"]) for c in seen["cells"]] == [(c["water"].name, c["range_m"]) for c in cells]
+    assert [(c["water"].name, c["range_m"]) for c in cells] == [("clear", 0.5), ("clear", 1.0), ("turbid", 0.5),
+                                                                 ("turbid", 1.0)]
+    assert all(c["seed"] == 5 and c["spp"] == 4 and c["scale"] == 0.25 for c in cells)
+    assert seen["analyse"] is analyse_rendered and seen["workers"] == 3 and seen["progress"] is False
+    assert report == out / "report.md" and sorted(p.name for p in out.iterdir()) == sorted([*OUTPUTS, "mine.txt"])
+    data = json.loads((out / "table.json").read_text())
+    assert [(r["water"], r["range_m"]) for r in data["rows"]] == [("clear", 0.5), ("clear", 1.0), ("turbid", 0.5),
+                                                                   ("turbid", 1.0)]
+    assert data["settings"]["seed"] == 5 and data["settings"]["workers"] == 3 and data["settings"]["quick"] is True
+
+
 @pytest.mark.slow
 def test_quick_study_end_to_end(tmp_path):
-    from bsl.turbidity import run_study
+    from eval.turbidity import run_study
+    from renderer.turbidity import run_cells
 
-    report = run_study(tmp_path / "q", quick=True, progress=False)
+    report = run_study(tmp_path / "q", run_cells, quick=True, progress=False)
     data = json.loads((report.parent / "table.json").read_text())
     rows = {(r["water"], r["range_m"]): r for r in data["rows"]}
     assert set(rows) == {("clear", 0.5), ("clear", 1.0), ("turbid", 0.5), ("turbid", 1.0)}

@@ -1,0 +1,157 @@
+"""The turbidity study's rendering: one cell (water x range) of stereo pairs on the plane target.
+
+Per cell one stereo pair per galvo angle is rendered with the scene's default
+integrator (:mod:`renderer.scene_builder`) and exposed through the rig's
+sensor model (:func:`render_cell`); the analysis (centrelines, reconstruction,
+measures) is :mod:`eval.turbidity`, which defines the study and runs it through
+:func:`run_cells`. Cells are independent: they run on
+:func:`renderer.parallel.run_tasks` (``workers``: local processes; 0 runs them
+in this process).
+
+Only a band of columns around the true stripe (``CROP_MARGIN_PX`` each side) is
+rendered (Mitsuba film crop); the rest of the image is black before the sensor
+model, which adds its noise everywhere. The measurements look at most 16 px
+beside the stripe, the extractor's windows 26 px.
+"""
+from __future__ import annotations
+
+import copy
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CROP_MARGIN_PX", "PLANE_SCENE", "RenderedCell", "RenderedFrame", "cell_scene", "render_cell", "run_cells"]
+
+PLANE_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "plane_1m.yaml"
+CAMERAS = ("left", "right")
+CROP_MARGIN_PX = 48
+"""Columns rendered beyond the true stripe on each side (the background window is 6-16 px)."""
+
+
+def cell_scene(water, range_m: float, scale: float, spp: int, angles_deg, seed: int = 0, noise: bool = True):
+    """The bundled plane scene with this water (anything with ``absorption_per_m``, ``scattering_per_m``,
+    ``hg_g``, e.g. :class:`eval.turbidity.Water`), the plane at ``range_m`` (m, along the optical axis) and
+    the rig at the origin (``T_W_L`` = identity)."""
+    import yaml
+
+    from scenes.loader import scene_from_dict
+
+    raw = yaml.safe_load(PLANE_SCENE.read_text())
+    raw = copy.deepcopy(raw)
+    raw["water"] = {"absorption_per_m": water.absorption_per_m, "scattering_per_m": water.scattering_per_m,
+                    "hg_g": water.hg_g}
+    raw["seed"] = int(seed)
+    raw.pop("rig_pose", None)
+    raw["targets"][0]["pose"]["position_m"][2] = float(range_m)
+    raw["sequence"] = {"galvo_angles_deg": [float(a) for a in angles_deg]}
+    raw["render"] = {"spp": int(spp), "resolution_scale": float(scale), "noise": bool(noise)}
+    return scene_from_dict(raw, PLANE_SCENE)
+
+
+def _crop_columns(uv_list, width: int, margin: int = CROP_MARGIN_PX) -> tuple[int, int]:
+    """Columns ``[lo, hi)`` holding every true stripe pixel of ``uv_list`` plus ``margin``
+    (the whole width when no stripe is visible)."""
+    u = np.concatenate([np.asarray(uv, float).reshape(-1, 2)[:, 0] for uv in uv_list])
+    u = u[np.isfinite(u)]
+    if len(u) == 0:
+        return 0, width
+    return max(int(np.floor(u.min())) - margin, 0), min(int(np.ceil(u.max())) + margin + 1, width)
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    """One galvo angle of a cell: per camera (``"left"``, ``"right"``) the radiance at the film
+    ((H, W) float32, W m^-2 sr^-1; zero outside the rendered crop), the raw DN ((H, W) uint16, sensor
+    noise everywhere) and the true stripe pixels ((N, 2), NaN hidden)."""
+
+    angle_rad: float
+    radiance: dict
+    dn: dict
+    uv_true: dict
+
+
+@dataclass(frozen=True)
+class RenderedCell:
+    """A rendered cell: the scene (:class:`scenes.schema.SceneSpec`), the rendered cameras
+    (:class:`recon.rig.StereoRig`, rig at the origin), the integrator's name, each camera's black level (DN),
+    one :class:`RenderedFrame` per galvo angle, and the seconds it took."""
+
+    scene: object
+    rig: object
+    integrator: str
+    black_level_dn: dict
+    frames: tuple
+    seconds: float
+
+
+def render_cell(water, range_m: float, scale: float, spp: int, angles_deg, seed: int = 0,
+                threads: int = 0) -> RenderedCell:
+    """Render one cell: :func:`cell_scene`, one cropped stereo pair per galvo angle, exposed through the
+    rig's sensors (render and noise seeds of :mod:`renderer.render_dataset`: frame ``k``, camera 0/1)."""
+    from renderer.groundtruth import true_stripe
+    from renderer.mitsuba_scene import MitsubaStereo
+    from renderer.render_dataset import noise_rng, prepare, render_seed
+    from renderer.scene_builder import laser_to_world
+
+    t0 = time.perf_counter()
+    scene = cell_scene(water, range_m, scale, spp, angles_deg, seed)
+    prep = prepare(scene)
+    rig = prep.rig
+    truths = [true_stripe(rig, prep.T_W_L, a, prep.caster) for a in prep.angles]
+    crops = {c: _crop_columns([getattr(t, f"uv_{c}") for t in truths], rig.camera(c).width) for c in CAMERAS}
+    scene_dict = copy.deepcopy(prep.scene_dict)
+    for c, (lo, hi) in crops.items():
+        film = scene_dict[c]["film"]
+        film.update(crop_offset_x=lo, crop_offset_y=0, crop_width=hi - lo, crop_height=film["height"])
+    stereo = MitsubaStereo(scene_dict, threads=threads)
+    frames = []
+    for k, a in enumerate(prep.angles):
+        stereo.set_laser_pose(laser_to_world(prep.T_W_L, rig, a))
+        img = {}
+        for i, c in enumerate(CAMERAS):
+            cam = rig.camera(c)
+            full = np.zeros((cam.height, cam.width), np.float32)      # outside the crop: no light
+            lo, hi = crops[c]
+            full[:, lo:hi] = stereo.render(c, prep.scene.render.spp, render_seed(scene.seed, k, i))
+            img[c] = full
+        dn = {c: prep.sensors[c].expose(img[c], noise_rng(scene.seed, k, i), noise=scene.render.noise)
+              for i, c in enumerate(CAMERAS)}
+        frames.append(RenderedFrame(angle_rad=float(a), radiance=img, dn=dn,
+                                    uv_true={c: getattr(truths[k], f"uv_{c}") for c in CAMERAS}))
+    return RenderedCell(scene=prep.scene, rig=rig, integrator=prep.scene_dict["integrator"]["type"],
+                        black_level_dn={c: prep.sensors[c].black_level_dn for c in CAMERAS},
+                        frames=tuple(frames), seconds=time.perf_counter() - t0)
+
+
+def _analysis(analyse):
+    return analyse
+
+
+def _cell_task(analyse, cell: dict):
+    """Render one cell and hand it to ``analyse`` (a module-level task for renderer.parallel.run_tasks)."""
+    from renderer.parallel import worker_threads
+
+    rendered = render_cell(cell["water"], cell["range_m"], cell["scale"], cell["spp"], cell["angles_deg"],
+                           cell["seed"], threads=worker_threads())
+    return analyse(rendered, cell)
+
+
+def run_cells(cells: list, analyse, workers: int = 0, progress: bool = True, desc: str = "turbidity cells") -> list:
+    """``analyse(render_cell(...), cell)`` for every cell (dicts with ``water``, ``range_m``, ``scale``,
+    ``spp``, ``angles_deg``, ``seed``), in the cells' order. ``analyse`` is a module-level function (it is
+    sent to the worker processes) returning something picklable; ``workers``: local processes (0: this
+    process); ``progress``: a progress bar on stderr."""
+    from tqdm import tqdm
+
+    from renderer.parallel import run_tasks
+
+    out: list = [None] * len(cells)
+    bar = tqdm(total=len(cells), desc=desc, unit="cell", disable=not progress, file=sys.stderr)
+    for i, result in run_tasks(_cell_task, cells, setup=_analysis, setup_args=(analyse,), workers=workers):
+        out[i] = result
+        bar.update(1)
+    bar.close()
+    return out
