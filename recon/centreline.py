@@ -18,10 +18,11 @@ Pipeline (vectorised over all lines; the only full-image pass is one
    ``min(I[v], max(I[v-1], I[v+1]))``, which a firefly cannot win. With
    several peaks on a line the **brightest** is kept (in raw intensity, like
    subtracting a per-line median would); the others are not reported.
-   Then, for turbid water (both below: "Noisy stripes", "One-sided background"):
-   blocks of lines with a jittering peak are median-filtered along the stripe
-   (and the coarse location repeated), and a one-sided background step at the
-   stripe is measured and subtracted.
+   Then, for turbid water (below: "Noisy stripes", "Weak stripes", "One-sided
+   background"): blocks of lines with a jittering peak are median-filtered
+   along the stripe (and the coarse location repeated), blocks without a
+   per-line stripe are searched for a faint one and averaged along it, and a
+   one-sided background step at the stripe is measured and subtracted.
 2. **Local window.** A median across ``median_lines`` neighbouring lines
    (along the stripe) removes fireflies inside the window. For a straight
    stripe of any tilt the median keeps the profile symmetric: no bias. The
@@ -165,6 +166,34 @@ Noisy stripes (``max_median_lines``)
     along the lines (``_correlation_factor``). Clear water (``r`` of a few
     per cent) is not filtered.
 
+Weak stripes (``max_mean_lines``)
+    In very turbid water the stripe can be at a per-pixel SNR of ~2 (peak ~1 DN
+    above a halo, ~0.6 DN of read + shot noise, Monte-Carlo fireflies): the
+    per-line brightest pixel is noise and no line is kept by the passes above.
+    Blocks of 32 lines whose coarse columns do not follow each other (the
+    ``steady`` test of "Noisy stripes"; a frame where every block is steady
+    skips this pass, so clear and turbid frames are unchanged) are searched
+    for a faint stripe: their pixels are clipped at ``+-weak_clip`` pixel
+    sigmas about the line's trimmed-mean level (fireflies), and per 32-line
+    sub-block the mean profile along each slope of -0.5..0.5 px/line (steps of
+    1/16), over the sub-block and 2 sub-blocks either side (160 lines, a
+    straight line through them), is filtered with a zero-mean ridge kernel
+    (``-G''``, 1.5 px); the largest response in robust noise sigmas (>= 6,
+    and confirmed by a neighbouring sub-block) gives the stripe's column
+    there. A local straight-line fit through those columns is the track.
+    From the measured per-line SNR (peak height above the flanks over the
+    pixel noise) the along-stripe window is ``n = (weak_snr / SNR)^2``
+    lines (odd, at most ``max_mean_lines``); each line is replaced, in +-26 px
+    around the track, by the mean of the ``n`` clipped lines around it, each
+    shifted (linear interpolation) by the track's offset between the two
+    lines: the stripe is averaged along itself, which keeps it straight and
+    symmetric (no bias from the tilt); the window shrinks symmetrically at
+    the ends of a run. The methods then run on these lines as on any other
+    (the coarse column is the track's); Steger's threshold accounts for the
+    correlation along the lines. The price: positions are averages over up
+    to ``max_mean_lines`` lines (depth detail along the stripe is smoothed
+    over that length), and the pass costs ~0.5-1 s on a 640x512 frame.
+
 Scan direction (``axis``)
     ``"rows"``: one point per row (near-vertical stripe); ``"columns"``: one
     per column. ``None``: :func:`detect_axis`, which compares the gradient
@@ -268,6 +297,15 @@ class CentrelineParams:
         "Noisy stripes" in the module docstring); ``median_lines`` disables.
     height_noise : float
         Target relative line-to-line noise of the peak height, > 0.
+    max_mean_lines : int
+        Weak stripes (per-pixel SNR of a few, see "Weak stripes" in the module
+        docstring): the longest window, in lines, of the mean along the
+        stripe; 1 disables the pass.
+    weak_snr : float
+        Weak stripes: the window is ``(weak_snr / per-line SNR)^2`` lines.
+    weak_clip : float
+        Weak stripes: pixels are clipped at this many pixel-noise sigmas about
+        their line's level before averaging (fireflies).
     """
 
     threshold_sigma: float = 6.0
@@ -293,6 +331,9 @@ class CentrelineParams:
     step_lines: int = 16
     max_median_lines: int = 21
     height_noise: float = 0.1
+    max_mean_lines: int = 129
+    weak_snr: float = 20.0
+    weak_clip: float = 3.0
 
     def __post_init__(self) -> None:
         def real(name, lo=None, hi=None, lo_open=False, optional=False):
@@ -350,6 +391,9 @@ class CentrelineParams:
             raise ValueError(f"CentrelineParams.max_median_lines: expected an odd integer >= median_lines "
                              f"({self.median_lines}), got {self.max_median_lines}")
         real("height_noise", 0.0, lo_open=True)
+        integer("max_mean_lines", 1)
+        real("weak_snr", 0.0, lo_open=True)
+        real("weak_clip", 0.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -874,6 +918,220 @@ def _step_background(img: np.ndarray, c0: np.ndarray, p: CentrelineParams, is_in
     return out, step, lo
 
 
+# ----------------------------------------------------------------------------- weak stripes
+
+_WEAK_SUB = 32           # lines per detection sub-block of a weak block
+_WEAK_SLOPES = np.arange(-0.5, 0.5 + 1e-9, 1.0 / 16)   # stripe slopes (px per line) searched per sub-block
+_WEAK_SPAN = 2          # detection: sub-blocks either side aligned with the sub-block's own
+_WEAK_Z = 6.0            # detection: ridge response of a sub-block in robust noise sigmas
+_WEAK_RIDGE_SIGMA = 1.5  # scale (px) of the ridge filter of the detection (a matched filter for a thin stripe)
+_TRUNC_STD = 0.7897      # std of a normal distribution trimmed by 5 % at each end, in sigmas
+
+
+def _trimmed_mean_last(a: np.ndarray, trim: float) -> np.ndarray:
+    """Mean over the last axis after dropping ``floor(trim n)`` values at each end."""
+    n = a.shape[-1]
+    k = int(trim * n)
+    if k == 0:
+        return a.mean(axis=-1)
+    s = np.sort(a, axis=-1)
+    return s[..., k:n - k].mean(axis=-1)
+
+
+def _pixel_noise(blk: np.ndarray) -> float:
+    """Pixel noise sigma of (n, W) lines from the differences of neighbouring pixels: trimmed standard
+    deviation (5 % at each end, continuous for quantised data, unlike a MAD), / sqrt(2)."""
+    d = np.sort(np.diff(blk, axis=1).ravel())
+    k = len(d) // 20
+    d = d[k:len(d) - k]
+    return float(np.std(d)) / (_TRUNC_STD * math.sqrt(2.0))
+
+
+def _ridge_kernel(sigma: float) -> np.ndarray:
+    """Zero-mean ridge filter ``-G''`` (px offsets +-ceil(4 sigma)), unit norm."""
+    r = int(math.ceil(4.0 * sigma))
+    k = -_gauss_derivs(np.arange(-r, r + 1, dtype=np.float64), sigma)[2]
+    k -= k.mean()
+    return k / np.sqrt(np.sum(k * k))
+
+
+def _detect_weak(wz: np.ndarray, sig_pix: np.ndarray, v0: int, v1: int):
+    """Stripe in the clipped lines ``wz[v0:v1]``, per sub-block of ``_WEAK_SUB`` lines: the slope (of
+    ``_WEAK_SLOPES``) and column of the largest ridge response of the mean profile along that slope
+    over the sub-block and ``_WEAK_SPAN`` sub-blocks either side (a straight line through them).
+
+    Returns arrays per sub-block: centre line, column (sub-pixel), slope, z (response in robust noise
+    sigmas), peak height above the flanks, pixel noise sigma."""
+    H, W = wz.shape
+    kern = _ridge_kernel(_WEAK_RIDGE_SIGMA)
+    rk = len(kern) // 2
+    cols = np.arange(W)
+    B = _WEAK_SUB
+    starts = [s0 for s0 in range(v0, v1, B) if min(s0 + B, v1) - s0 >= B // 2]
+    if not starts:
+        return None
+    P, centres = [], []
+    for s0 in starts:                                        # slope-aligned mean profiles (S, W) per sub-block
+        s1 = min(s0 + B, v1)
+        n = s1 - s0
+        jc = 0.5 * (n - 1)
+        sh = np.rint(_WEAK_SLOPES[:, None] * (np.arange(n) - jc)[None, :]).astype(np.int64)
+        idx = np.clip(cols[None, None, :] + sh[:, :, None], 0, W - 1)
+        P.append(np.take_along_axis(wz[s0:s1][None], idx, axis=2).mean(axis=1))
+        centres.append(s0 + jc)
+    P = np.stack(P)                                          # (nb, S, W)
+    nb = len(starts)
+    shift_per_block = np.rint(_WEAK_SLOPES * B).astype(np.int64)                # (S,)
+    out = []
+    for b in range(nb):
+        acc = np.zeros_like(P[0])
+        cnt = 0
+        for i in range(-_WEAK_SPAN, _WEAK_SPAN + 1):
+            if 0 <= b + i < nb:
+                idx = np.clip(cols[None, :] + (i * shift_per_block)[:, None], 0, W - 1)
+                acc += np.take_along_axis(P[b + i], idx, axis=1)
+                cnt += 1
+        prof = acc / cnt
+        r = np.apply_along_axis(np.convolve, 1, prof, kern[::-1], mode="same")
+        r[:, :rk + 1] = 0.0
+        r[:, W - rk - 1:] = 0.0                                                 # incomplete kernel
+        med = np.median(r, axis=1, keepdims=True)
+        sr = _MAD_TO_SIGMA * np.median(np.abs(r - med), axis=1, keepdims=True)
+        zz = np.where(sr > 0, (r - med) / np.where(sr > 0, sr, 1.0), 0.0)
+        si, k = np.unravel_index(int(np.argmax(zz)), zz.shape)
+        rr, pr = r[si], prof[si]
+        a, bb, c = rr[max(k - 1, 0)], rr[k], rr[min(k + 1, W - 1)]
+        curv = a - 2 * bb + c
+        du = float(np.clip(0.5 * (a - c) / curv, -0.5, 0.5)) if curv < 0 else 0.0
+        fl = np.r_[pr[max(k - 10, 0):max(k - 3, 0)], pr[k + 4:k + 11]]
+        hgt = pr[k] - (np.median(fl) if fl.size else 0.0)
+        s0 = starts[b]
+        out.append((centres[b], k + du, _WEAK_SLOPES[si], zz[si, k], hgt,
+                    float(np.median(sig_pix[s0:min(s0 + B, v1)]))))
+    return np.array(out, dtype=np.float64).T
+
+
+def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
+    """Aggregate weak stripes along the stripe (module docstring, "Weak stripes").
+
+    Returns (image or None, weak-line mask (H,), coarse columns (H,), lines per aggregate (H,))."""
+    H, W = img.shape
+    none = (None, None, None, None)
+    Bh = _STEP_BAND
+    if p.max_mean_lines <= 1 or H < 2 * _NOISE_BLOCK or W < 2 * Bh + 1:
+        return none
+    nblk = H // _NOISE_BLOCK
+    size = H // nblk
+    steady = np.mean(np.abs(np.diff(c0[:nblk * size].reshape(nblk, size), axis=1)) <= 2, axis=1) >= 0.5
+    if steady.all():                                        # the cheap test: every block has a stripe per line
+        return none
+    # the unsteady lines, clipped at +-weak_clip pixel sigmas about their trimmed-mean level (fireflies)
+    lines = np.arange(H)
+    weak_line = ~steady[np.minimum(lines // size, nblk - 1)]
+    wz = img.astype(np.float64)
+    wl0 = np.flatnonzero(weak_line)
+    level = _trimmed_mean_last(wz[wl0], 0.25)
+    sig_pix = np.zeros(H)
+    for k in np.flatnonzero(~steady):
+        v0, v1 = k * size, (H if k == nblk - 1 else (k + 1) * size)
+        sig_pix[v0:v1] = _pixel_noise(wz[v0:v1])
+    cl = p.weak_clip * sig_pix[wl0, None]
+    wz[wl0] = np.clip(wz[wl0], level[:, None] - cl, level[:, None] + cl)
+    # runs of unsteady blocks -> sub-block detections
+    det = []
+    k = 0
+    while k < nblk:
+        if steady[k]:
+            k += 1
+            continue
+        k1 = k
+        while k1 < nblk and not steady[k1]:
+            k1 += 1
+        v0, v1 = k * size, (H if k1 == nblk else k1 * size)
+        d = _detect_weak(wz, sig_pix, v0, v1)
+        if d is not None:
+            det.append(d)
+        k = k1
+    if not det:
+        return none
+    vc, uc, sl, z, hgt, sig = np.concatenate(det, axis=1)
+    good = z >= _WEAK_Z
+    # continuity: a detection needs another within 2 sub-blocks that agrees with the slopes
+    idx = np.flatnonzero(good)
+    keep = np.zeros(len(vc), bool)
+    for a in idx:
+        for b in idx:
+            dv = abs(vc[b] - vc[a])
+            if b != a and dv <= 2.5 * _WEAK_SUB and abs(uc[b] - uc[a]) <= dv * max(abs(sl[a]), abs(sl[b])) + 3.0:
+                keep[a] = True
+                break
+    if keep.sum() < 2:
+        return none
+    vc, uc, sl, hgt, sig = vc[keep], uc[keep], sl[keep], hgt[keep], sig[keep]
+    snr = np.median(np.maximum(hgt, 0.0) / np.maximum(sig, 1e-12))
+    if not snr > 0:
+        return none
+    n = int(min(math.ceil((p.weak_snr / snr) ** 2), p.max_mean_lines))
+    n = max(n | 1, 3)                                        # odd
+    hn = n // 2
+    # the track: local straight-line fit of the detections within +-reach lines
+    lo_run, hi_run = vc.min() - _WEAK_SUB / 2, vc.max() + _WEAK_SUB / 2
+    cover = weak_line & (lines >= lo_run) & (lines <= hi_run)
+    # gaps: a line needs a detection within 2 sub-blocks
+    near = np.min(np.abs(lines[:, None] - vc[None, :]), axis=1) <= 1.5 * _WEAK_SUB
+    cover &= near
+    if not cover.any():
+        return none
+    reach = max(hn, 3 * _WEAK_SUB)
+    wts = np.clip(1.0 - np.abs(lines[:, None] - vc[None, :]) / (reach + 1.0), 0.0, None)      # (H, m)
+    sw = wts.sum(1)
+    mv = (wts @ vc) / np.where(sw > 0, sw, 1)
+    mu = (wts @ uc) / np.where(sw > 0, sw, 1)
+    dv = vc[None, :] - mv[:, None]
+    svv = np.sum(wts * dv * dv, axis=1)
+    svu = np.sum(wts * dv * (uc[None, :] - mu[:, None]), axis=1)
+    slope = np.where(svv > 0, svu / np.where(svv > 0, svv, 1), 0.0)
+    track = mu + slope * (lines - mv)
+    cover &= (sw > 0) & (track >= Bh) & (track <= W - 1 - Bh)
+    wl = np.flatnonzero(cover)
+    if wl.size == 0:
+        return none
+    # along-track trimmed mean over n lines (symmetric, shrunk at the ends of the covered run)
+    out = img.astype(np.float64)
+    x = np.arange(-Bh, Bh + 1)
+    cov_idx = np.flatnonzero(cover)
+    # distance to the run's ends (runs of covered lines)
+    starts = cov_idx[np.r_[True, np.diff(cov_idx) > 1]]
+    ends = cov_idx[np.r_[np.diff(cov_idx) > 1, True]]
+    run_lo = np.zeros(H, np.int64)
+    run_hi = np.zeros(H, np.int64)
+    for a, b in zip(starts, ends):
+        run_lo[a:b + 1], run_hi[a:b + 1] = a, b
+    hn_line = np.minimum(hn, np.minimum(wl - run_lo[wl], run_hi[wl] - wl))
+
+    def aggregate(track):
+        ti = np.rint(track).astype(np.int64)
+        for h_eff in np.unique(hn_line):
+            sel = wl[hn_line == h_eff]
+            j = np.arange(-h_eff, h_eff + 1)
+            vv = sel[:, None] + j[None, :]                                      # (m, 2h+1)
+            pos = ti[sel, None, None] + x[None, None, :] + (track[vv] - track[sel, None])[:, :, None]
+            i0 = np.floor(pos).astype(np.int64)
+            f = pos - i0
+            i0 = np.clip(i0, 0, W - 2)
+            row = vv[:, :, None]
+            vals = (1.0 - f) * wz[row, i0] + f * wz[row, i0 + 1]             # (m, 2h+1, K)
+            out[sel[:, None], ti[sel, None] + x[None, :]] = vals.mean(axis=1)
+        return ti
+
+    ti = aggregate(track)
+    c_new = c0.copy()
+    c_new[wl] = ti[wl]
+    n_lines = np.ones(H, np.int64)
+    n_lines[wl] = 2 * hn_line + 1
+    return out, cover, c_new, n_lines
+
+
 # ----------------------------------------------------------------------------- gray centroid
 
 def _gray_centroid(img: np.ndarray, c0: np.ndarray, p: CentrelineParams, is_int: bool | None = None):
@@ -1175,7 +1433,18 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
     filtered, n_lines = _adaptive_median(work, c0, params)
     if filtered is not None:
         work = filtered
-        c0 = _coarse_columns(work)
+        c0_all = _coarse_columns(work)
+    else:
+        c0_all = c0
+    weak_img, weak, c_weak, n_weak = _weak_stripe(work, c0, params)
+    if weak_img is not None:
+        work, c0, is_int = weak_img, c_weak, False
+        if filtered is None:
+            n_lines = np.full(len(c0), params.median_lines, np.int64)
+        n_lines = np.where(weak, n_weak, n_lines)
+        c0 = np.where(weak, c_weak, c0_all)
+    else:
+        c0 = c0_all
     lo = 0
     if params.background == "step":
         # the widest window the method gathers around a coarse column (+1): the corrected copy holds those
@@ -1187,7 +1456,7 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
             work = corrected
             c0 = c0 - lo
     if method == "steger":
-        out = _steger(work, c0, params, is_int, n_lines if filtered is not None else None)
+        out = _steger(work, c0, params, is_int, n_lines if (filtered is not None or weak_img is not None) else None)
     else:
         out = _gray_centroid(work, c0, params, is_int)
     if out is None:                                         # image narrower than one window

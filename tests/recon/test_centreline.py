@@ -523,12 +523,43 @@ class TestTurbid:
         # (Steger with 3 lines keeps only ~75 % of the lines: those it keeps are less noisy)
         assert rms(e) < 0.12 and abs(e.mean()) < 0.04      # lines are correlated: ~27 independent
 
+    @pytest.mark.parametrize("method", METHODS)
+    def test_weak_stripe_is_aggregated_along_the_stripe(self, method):
+        # per-pixel SNR ~2 (very turbid water): analytic Gaussian stripe, continuous peak 5 e- (gain 1 DN/e-),
+        # Poisson + 2 DN read noise; the per-line argmax finds noise, the weak-stripe pass finds the stripe
+        signal, u = stripe(512, 320, u0=160.3, a=0.01, b=1e-5, sigma=1.0, amp=5.0)
+        n_all, n_off, e_all = 0, 0, []
+        for seed in (31, 32, 33):
+            img = expose(signal, np.random.default_rng(seed), read=2.0)
+            cl = extract_centreline(img, method=method, axis="rows")
+            off = extract_centreline(img, method=method, params=CentrelineParams(max_mean_lines=1), axis="rows")
+            n_all, n_off = n_all + len(cl), n_off + len(off)
+            e_all.append(errors(cl, u))
+        e = np.concatenate(e_all)
+        # measured: grey 0.23-0.33 px RMS, 45-71 % of the lines; Steger 0.13-0.23 px, 52-70 %
+        assert n_all >= 0.4 * 3 * 512 and n_all > 1.5 * n_off
+        assert rms(e) < (0.4 if method == "gray_centroid" else 0.3) and abs(e.mean()) < 0.1
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_weak_stripe_pass_leaves_strong_stripes_alone(self, method, tilted):
+        img = expose(tilted[0], np.random.default_rng(24))
+        a = extract_centreline(img, method=method, axis="rows")
+        b = extract_centreline(img, method=method, params=CentrelineParams(max_mean_lines=1), axis="rows")
+        np.testing.assert_array_equal(a.uv, b.uv)
+
+    def test_weak_stripe_noise_only(self):
+        img = expose(np.zeros((512, 320)), np.random.default_rng(25), read=2.0)
+        assert all(len(extract_centreline(img, method=m, axis="rows")) == 0 for m in METHODS)
+
     @pytest.mark.parametrize("kwargs, match", [
         ({"background": "quadratic"}, "background"),
         ({"step_lines": -1}, "step_lines"),
         ({"max_median_lines": 4}, "max_median_lines"),
         ({"median_lines": 5, "max_median_lines": 3}, "max_median_lines"),
         ({"height_noise": 0.0}, "height_noise"),
+        ({"max_mean_lines": 0}, "max_mean_lines"),
+        ({"weak_snr": 0.0}, "weak_snr"),
+        ({"weak_clip": 0.0}, "weak_clip"),
     ])
     def test_bad_params(self, kwargs, match):
         with pytest.raises(ValueError, match=match):
