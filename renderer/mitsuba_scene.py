@@ -27,13 +27,21 @@ def spp_passes(spp: int, pixels: int, max_samples: int = MAX_SAMPLES_PER_PASS) -
 
     Returns the spp of each pass (as equal as possible, summing to ``spp``);
     one pass when ``pixels * spp <= max_samples``. A pass has at least 1 spp.
+    (The independent sampler's split; :func:`sampler_passes` for the others.)
     """
+    return [n for n, _ in sampler_passes("independent", spp, pixels, max_samples)]
+
+
+def sampler_passes(requested: str, spp: int, pixels: int, max_samples: int = MAX_SAMPLES_PER_PASS) -> list[tuple[int, str]]:
+    """``[(spp, Mitsuba sampler), ...]`` of the passes of a render of ``pixels`` x ``spp`` samples
+    with ``render.sampler`` = ``requested`` (:func:`scenes.samplers.split_passes`: each pass's count
+    is one its sampler keeps; a stratified split has equal passes)."""
+    from scenes.samplers import split_passes
+
     spp, pixels, max_samples = int(spp), int(pixels), int(max_samples)
     if spp < 1 or pixels < 1 or max_samples < 1:
         raise ValueError(f"spp_passes: spp, pixels and max_samples must be >= 1, got {spp}, {pixels}, {max_samples}")
-    n = -(-spp // max(1, max_samples // pixels))
-    base, extra = divmod(spp, n)
-    return [base + 1] * extra + [base] * (n - extra)
+    return split_passes(requested, spp, max(1, max_samples // pixels))
 
 
 def pass_seed(seed: int, k: int) -> int:
@@ -42,12 +50,33 @@ def pass_seed(seed: int, k: int) -> int:
     return int(seed) if k == 0 else int(np.random.SeedSequence([int(seed), int(k)]).generate_state(1)[0])
 
 
+def requested_sampler(scene_dict: dict) -> tuple[str, str]:
+    """``(render.sampler, the Mitsuba sampler the cameras are loaded with)`` of a scene dict of
+    :func:`renderer.scene_builder.build_scene_dict` (the cameras' sampler ``type``, ``auto``
+    included, and :func:`scenes.samplers.sampler_for` of it at its ``sample_count``)."""
+    from scenes.samplers import sampler_for
+
+    for name in ("left", "right"):
+        c = scene_dict.get(name)
+        if isinstance(c, dict) and isinstance(c.get("sampler"), dict):
+            kind = str(c["sampler"].get("type", "independent"))
+            return kind, sampler_for(kind, int(c["sampler"].get("sample_count", 4)))
+    return "independent", "independent"
+
+
 def materialise(d, mi):
     """Turn the placeholders of :func:`renderer.scene_builder.build_scene_dict`
-    into Mitsuba objects (returns a new dict; ``d`` is not modified)."""
+    into Mitsuba objects (returns a new dict; ``d`` is not modified).
+
+    A sampler (``{"type": ..., "sample_count": n}``) becomes the one
+    :func:`scenes.samplers.sampler_for` picks for ``n`` (``auto`` resolved)."""
     import drjit as dr
 
+    from scenes.samplers import SAMPLERS, sampler_for
+
     if isinstance(d, dict):
+        if d.get("type") in SAMPLERS and "sample_count" in d:
+            return {**d, "type": sampler_for(d["type"], int(d["sample_count"]))}
         if d.get("type") == "mesh_arrays":
             v = np.asarray(d["vertices"], np.float32)
             f = np.asarray(d["faces"], np.uint32)
@@ -100,9 +129,13 @@ class MitsubaStereo:
             scene_dict = sheet_volpath.scalar_fallback(scene_dict)
         else:
             sheet_volpath.register()
+        self.sampler_kind, self._loaded_sampler = requested_sampler(scene_dict)
+        """``render.sampler`` (``auto`` included): each render call picks its Mitsuba sampler from it."""
+        self._scene_dict = scene_dict
         self.scene = mi.load_dict(materialise(scene_dict, mi))
         self.params = mi.traverse(self.scene)
         self._sensors = {s.id(): s for s in self.scene.sensors()}
+        self._sensor_copies: dict = {}
         self._laser_key = "laser.to_world"
         self.has_laser = self._laser_key in self.params
         self.batch = self._batch_sensor(scene_dict)
@@ -121,9 +154,32 @@ class MitsubaStereo:
         for name, c in zip(("left", "right"), cams):
             d[name] = {k: v for k, v in c.items() if k not in ("film", "sampler")}
         try:
-            return self.mi.load_dict(materialise(d, self.mi))
+            batch = self.mi.load_dict(materialise(d, self.mi))
         except Exception:  # a sensor plugin the batch sensor cannot hold: render the cameras one by one
             return None
+        self._batch_dict = d
+        return batch
+
+    def _sensor_for(self, sensor, sampler: str):
+        """``sensor`` (a camera's, or the batch sensor) with Mitsuba sampler ``sampler``: the sensor
+        itself when its sampler is that one, else a copy loaded from the scene dict (cached)."""
+        if sampler == self._loaded_sampler:
+            return sensor
+        key = ("batch" if sensor is self.batch else sensor.id(), sampler)
+        if key not in self._sensor_copies:
+            d = self._batch_dict if sensor is self.batch else self._scene_dict[sensor.id()]
+            d = {**d, "sampler": {"type": sampler, "sample_count": 1 if sampler == "independent" else 4}}
+            if sensor is not self.batch:
+                d["id"] = sensor.id()
+            self._sensor_copies[key] = self.mi.load_dict(materialise(d, self.mi))
+        return self._sensor_copies[key]
+
+    def passes(self, sensor, spp: int, max_samples_per_pass: int = MAX_SAMPLES_PER_PASS) -> list[tuple[int, str]]:
+        """``[(spp, Mitsuba sampler), ...]`` of a render of ``sensor`` at ``spp`` (:func:`sampler_passes`)."""
+        film = sensor.film()
+        w, h = (int(x) for x in film.crop_size())
+        b = 2 * int(film.rfilter().border_size()) if film.sample_border() else 0  # Mitsuba counts the border too
+        return sampler_passes(self.sampler_kind, spp, (w + b) * (h + b), max_samples_per_pass)
 
     def sensor(self, camera: str):
         """The Mitsuba sensor of ``camera`` ('left'/'right')."""
@@ -138,19 +194,8 @@ class MitsubaStereo:
         if self.batch is None:
             s_l, s_r = (int(x) for x in np.random.SeedSequence([int(seed), 1]).generate_state(2))
             return {"left": self.render("left", spp, s_l), "right": self.render("right", spp, s_r)}
-        w, h = (int(x) for x in self.batch.film().size())
-        per_pass = max(1, (2 ** 32 - 1) // (w * h))
-        passes, left = [], int(spp)
-        while left > 0:
-            passes.append(min(left, per_pass))
-            left -= passes[-1]
-        acc = None
-        for k, s in enumerate(passes):
-            pass_seed = int(seed) if k == 0 else int(np.random.SeedSequence([int(seed), k]).generate_state(1)[0])
-            a = np.array(self.mi.render(self.scene, sensor=self.batch, spp=s, seed=pass_seed), dtype=np.float32)
-            a = a[..., 0] if a.ndim == 3 else a
-            acc = a.astype(np.float64) * s if acc is None else acc + a.astype(np.float64) * s
-        img = (acc / spp).astype(np.float32) if len(passes) > 1 else a
+        w = int(self.batch.film().size()[0])
+        img = self._render_passes(self.batch, spp, seed)
         return {"left": img[:, : w // 2], "right": img[:, w // 2:]}
 
     def set_laser_pose(self, to_world_mm: np.ndarray) -> None:
@@ -180,21 +225,20 @@ class MitsubaStereo:
         """Radiance image (H, W) float32 of ``camera`` ('left'/'right'), W m^-2 sr^-1.
 
         More than ``max_samples_per_pass`` samples (pixels x spp) are rendered
-        in passes (:func:`spp_passes`, seeds :func:`pass_seed`) averaged by
-        their spp: the same estimator as one render at ``spp``."""
+        in passes (:meth:`passes`, seeds :func:`pass_seed`) averaged by
+        their spp: the same estimator as one render at ``spp``. Each pass
+        uses the sampler :func:`scenes.samplers.sampler_for` picks for its count."""
         return self._render_passes(self._sensors[camera], spp, seed, max_samples_per_pass)
 
     def _render_passes(self, sensor, spp: int, seed: int, max_samples_per_pass: int = MAX_SAMPLES_PER_PASS):
         """(H, W) float32 of ``sensor`` at ``spp``, split into passes below ``max_samples_per_pass``."""
-        film = sensor.film()
-        w, h = (int(x) for x in film.crop_size())
-        b = 2 * int(film.rfilter().border_size()) if film.sample_border() else 0  # Mitsuba counts the border too
-        passes = spp_passes(spp, (w + b) * (h + b), max_samples_per_pass)
+        passes = self.passes(sensor, spp, max_samples_per_pass)
         acc = None
-        for k, n in enumerate(passes):
-            a = np.array(self.mi.render(self.scene, sensor=sensor, spp=n, seed=pass_seed(seed, k)), dtype=np.float32)
+        for k, (n, kind) in enumerate(passes):
+            a = np.array(self.mi.render(self.scene, sensor=self._sensor_for(sensor, kind), spp=n,
+                                        seed=pass_seed(seed, k)), dtype=np.float32)
             a = a[..., 0] if a.ndim == 3 else a
             if len(passes) == 1:
                 return a
             acc = a.astype(np.float64) * n if acc is None else acc + a.astype(np.float64) * n
-        return (acc / sum(passes)).astype(np.float32)
+        return (acc / sum(n for n, _ in passes)).astype(np.float32)

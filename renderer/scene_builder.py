@@ -243,6 +243,7 @@ def build_scene_dict(scene: SceneSpec, mirror_angle_rad: float = 0.0, rig: Stere
             **camera_sensor_params(K_film, w_film, h_film),  # perspective, or bsl_pinhole for fx != fy
             "near_clip": 1.0, "far_clip": 1e6,
             "to_world": mitsuba_to_world(T_W_C),
+            # render.sampler as given ("auto" too): MitsubaStereo picks the Mitsuba sampler per render call
             "sampler": {"type": rs.sampler, "sample_count": int(spp or rs.spp)},
             "film": {"type": "hdrfilm", "width": w_film, "height": h_film,
                      "rfilter": {"type": "box"}, "component_format": "float32", "sample_border": False},

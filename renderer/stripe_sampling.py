@@ -16,7 +16,10 @@ launches, both cameras at once (the ``batch`` sensor of
 
 Inside the region the two estimates are averaged with their sample counts as
 weights, ``(n_b L_b + n_r L_r) / (n_b + n_r)``, outside it the background
-estimate is kept. Both are unbiased estimates of the pixel's mean radiance
+estimate is kept. With a stratified pixel sampler (``render.sampler``, default
+``auto``: :mod:`scenes.samplers`) that keeps ``spp`` itself, the region is
+rendered at ``spp`` instead and replaces the background there
+(:func:`region_plan`): stratification needs the pixel's whole sample set. Both are unbiased estimates of the pixel's mean radiance
 (box filter), so the combined image is an unbiased estimate of the same
 radiance as a full-frame render at ``spp``: nothing is cut to zero (glow far
 from the stripe, inter-reflections in a tank corner are there, only noisier),
@@ -154,6 +157,33 @@ def _is_ad_integrator(mi, integrator) -> bool:
     return base is not None and isinstance(integrator, base)
 
 
+def launch_passes(requested: str, spp: int, n_pixels: int) -> list[tuple[int, str]]:
+    """``[(spp, Mitsuba sampler), ...]`` of the launches of :func:`render_pixels` for ``n_pixels``
+    pixels at ``spp`` with ``render.sampler`` = ``requested`` (:func:`scenes.samplers.split_passes`)."""
+    from scenes.samplers import split_passes
+
+    return split_passes(requested, spp, max(1, MAX_SAMPLES_PER_LAUNCH // max(1, int(n_pixels))))
+
+
+def region_plan(requested: str, spp: int, background_spp: int) -> tuple[int, int, int]:
+    """``(background spp, region spp, weight of the background inside the region)`` of a frame at ``spp``.
+
+    Where ``render.sampler`` (``requested``) gives a stratified sampler at ``spp``
+    itself (:func:`scenes.samplers.sampler_for`), the region is rendered at
+    ``spp`` with it and replaces the background there (weight 0): inside the
+    region the image is then a full-frame render's, stratification included
+    (``spp - background_spp``, e.g. 15, is a count stratified and ldsampler
+    do not keep, and a 1 + 15 mix is noisier than 16 stratified samples). Else
+    the region gets ``spp - background_spp`` samples (with the sampler that
+    count allows) averaged with the background by sample counts."""
+    from scenes.samplers import sampler_for
+
+    nb = min(int(background_spp), int(spp))
+    if spp > nb and sampler_for(requested, spp) != "independent":
+        return nb, int(spp), 0
+    return nb, int(spp) - nb, nb
+
+
 def render_pixels(stereo, pixels: np.ndarray, spp: int, seed: int, sensor=None) -> np.ndarray:
     """Mean radiance of a list of pixels of one sensor's film.
 
@@ -187,20 +217,16 @@ def render_pixels(stereo, pixels: np.ndarray, spp: int, seed: int, sensor=None) 
     W, H = (int(x) for x in sensor.film().size())
     if pixels.min() < 0 or pixels.max() >= W * H:
         raise ValueError(f"pixel index outside the {W}x{H} batch film")
-    per_launch = max(1, MAX_SAMPLES_PER_LAUNCH // n)
-    passes = []
-    left = int(spp)
-    while left > 0:
-        passes.append(min(left, per_launch))
-        left -= passes[-1]
+    passes = launch_passes(getattr(stereo, "sampler_kind", "independent"), spp, n)
     integrator = stereo.scene.integrator()
     ad = _is_ad_integrator(mi, integrator)
     total = np.zeros(n, np.float64)
     pix = mi.UInt32(pixels.astype(np.uint32))
-    for k, s in enumerate(passes):
+    for k, (s, kind) in enumerate(passes):
         pass_seed = int(seed) if k == 0 else int(np.random.SeedSequence([int(seed), k]).generate_state(1)[0])
         with dr.suspend_grad():
-            sampler = sensor.sampler().clone()
+            # the launch's own sampler (scenes.samplers.sampler_for its count); pixel j owns lanes [j s, (j+1) s)
+            sampler = mi.load_dict({"type": kind, "sample_count": s})
             sampler.set_sample_count(s)
             sampler.set_samples_per_wavefront(s)
             sampler.seed(dr.opaque(mi.UInt32, pass_seed), n * s)
@@ -247,8 +273,7 @@ def render_stripe_pair(stereo, masks: dict, spp: int, seed: int, settings: Strip
     ``{camera: (H, W) float32 radiance}``, an unbiased estimate of the
     full-frame render at ``spp``.
     """
-    nb = min(int(settings.background_spp), int(spp))
-    nr = int(spp) - nb
+    nb, nr, wb = region_plan(getattr(stereo, "sampler_kind", "independent"), spp, settings.background_spp)
     s_bg, s_region = (int(x) for x in np.random.SeedSequence([int(seed), 7]).generate_state(2))
     base = stereo.render_pair(nb, s_bg)
     if nr <= 0:
@@ -257,16 +282,17 @@ def render_stripe_pair(stereo, masks: dict, spp: int, seed: int, settings: Strip
         W = base["left"].shape[1]
         img = np.concatenate([base["left"], base["right"]], axis=1)
         mask = np.concatenate([masks["left"], masks["right"]], axis=1)
-        _blend(stereo, img, mask, nb, nr, s_region, None)
+        _blend(stereo, img, mask, wb, nr, s_region, None)
         return {"left": img[:, :W], "right": img[:, W:]}
     for c, name in enumerate(("left", "right")):
         s = int(np.random.SeedSequence([s_region, c]).generate_state(1)[0])
-        _blend(stereo, base[name], masks[name], nb, nr, s, stereo.sensor(name))
+        _blend(stereo, base[name], masks[name], wb, nr, s, stereo.sensor(name))
     return base
 
 
 def _blend(stereo, img: np.ndarray, mask: np.ndarray, nb: int, nr: int, seed: int, sensor) -> None:
-    """Render the pixels of ``mask`` at ``nr`` spp and average them into ``img`` (``nb`` spp) in place."""
+    """Render the pixels of ``mask`` at ``nr`` spp and average them into ``img`` (weight ``nb``:
+    its spp, or 0 to replace it) in place."""
     if img.shape != mask.shape:
         raise ValueError(f"stripe mask {mask.shape} does not match the film {img.shape}")
     v, u = np.nonzero(mask)

@@ -14,6 +14,7 @@ from typing import Annotated, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
+from scenes.samplers import COUNT_RULE, sampler_keeps
 from scenes.water import WATER_PRESETS
 
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -497,10 +498,27 @@ class RenderSpec(Strict):
     every water segment, no fireflies) or Mitsuba's ``volpath`` (for
     comparison). Without water, or without the laser, both are plain
     path tracing (Mitsuba's ``path`` / ``volpath``).
-    ``sampler`` is Mitsuba's pixel sampler: ``independent`` (default) or a
-    stratified one (``multijitter``, ``stratified``, ``ldsampler``), which
-    anti-aliases edges (board corners) with far fewer samples; these
-    need ``spp`` a power of 4 (1, 4, 16, 64, ...: square and a power of two).
+    ``sampler`` is Mitsuba's pixel sampler (:mod:`scenes.samplers`).
+    ``auto`` (default) is ``multijitter`` on every render call whose sample
+    count it keeps (spp = a x b with b = floor(sqrt(spp)): 1, 2, 3, 4, 6, 8,
+    9, 12, 15, 16, ...) and ``independent`` on the others (e.g. spp 10, or a
+    pass of a pass-split render that no equal split keeps). Why multijitter
+    (``bench_turbid``, clear water, plane at 0.85 m, 640x512, 16 spp, no
+    sensor noise, raw per-row centroid vs truth, RMS / p99 / noise px):
+    independent 0.065 / 0.180 / 0.069, multijitter 0.046 / 0.146 / 0.044,
+    ldsampler 0.074 / 0.149 / 0.062. Its samples cover the pixel's area in
+    2D and in each 1D projection, so the stripe's edge pixels, which decide
+    the centroid, are less noisy; it keeps the most counts (the 15 = 16 - 1
+    of a stripe-region render, 2 x 2, ...); and its dimensions are
+    uncorrelated. Mitsuba's ``stratified`` looked better still (0.034 px) but
+    is biased: it permutes dimension d with seed s + d unscrambled, so
+    consecutive dimensions correlate (corr 0.045) and the stripe's mean
+    radiance comes out 12 % high (tests/renderer/test_samplers_render.py);
+    it is kept only for comparison. ``orthogonal`` keeps only squares of
+    primes (not 16). ``independent`` keeps the old images byte for byte;
+    an explicit sampler needs an ``spp`` it keeps (Mitsuba would silently
+    round it), and falls back to independent only on render calls of
+    other counts.
     """
 
     spp: Annotated[int, Field(ge=1, le=65536)] = 16
@@ -513,13 +531,14 @@ class RenderSpec(Strict):
     ambient_radiance: NonNegFloat = 0.0
     laser: bool = True
     port: bool = True
-    sampler: Literal["independent", "multijitter", "stratified", "ldsampler"] = "independent"
+    sampler: Literal["auto", "independent", "multijitter", "stratified", "ldsampler", "orthogonal"] = "auto"
     integrator: Literal["sheet_volpath", "volpath"] = "sheet_volpath"
 
     @model_validator(mode="after")
     def _spp_fits_sampler(self) -> "RenderSpec":
-        if self.sampler != "independent" and 4 ** round(np.log(self.spp) / np.log(4)) != self.spp:
-            raise ValueError(f"sampler {self.sampler!r} needs spp a power of 4 (1, 4, 16, 64, ...), got {self.spp}")
+        if self.sampler != "auto" and not sampler_keeps(self.sampler, self.spp):
+            raise ValueError(f"sampler {self.sampler!r} needs {COUNT_RULE[self.sampler]}, got spp {self.spp} "
+                             f"(or use sampler 'auto')")
         return self
 
 

@@ -20,7 +20,13 @@ reach sheet_volpath's 16-spp stripe noise (noise ~ 1/sqrt(spp): 16 spp *
 turbid and very_turbid cases are also rendered as stereo datasets (default
 sensor noise) and reconstructed: plane RMS and bias against the true plane.
 
-Run: ``python -m tests.benchmarks.bench_turbid [--quick] [--recon]``.
+``--waters`` picks the water presets, ``--sampler`` one or more values of
+``render.sampler`` (default ``auto``; several are measured side by side in one
+run), ``--integrators`` one or both integrators; each row names the sampler
+asked for and the Mitsuba sampler it resolved to at ``--spp``.
+
+Run: ``python -m tests.benchmarks.bench_turbid [--quick] [--recon] [--waters clear turbid]
+[--sampler auto independent] [--integrators sheet_volpath] [--spp 16]``.
 """
 from __future__ import annotations
 
@@ -59,25 +65,29 @@ def _extractor_errors(dn: np.ndarray, uv_true: np.ndarray):
     return err, (len(err) / max(len(rows), 1))
 
 
-def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5):
+def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5,
+        samplers=("auto",), integrators=INTEGRATORS):
     from eval.stripe import row_centroid_errors
     from renderer.groundtruth import true_stripe
     from renderer.mitsuba_scene import MitsubaStereo
     from renderer.render_dataset import noise_rng, prepare
     from renderer.scene_builder import laser_to_world
+    from scenes.samplers import sampler_for
     from tests.renderer.scenes_for_tests import plane_scene
 
     rows = []
-    head = (f"{'water':>11} {'integrator':>13} {'s/frame':>7} {'raw RMS':>7} {'raw p99':>7} {'noise':>6} "
-            f"{'ext RMS':>7} {'ext p99':>7} {'kept':>5}")
+    head = (f"{'water':>11} {'sampler':>24} {'integrator':>13} {'s/frame':>7} {'raw RMS':>7} {'raw p99':>7} "
+            f"{'noise':>6} {'ext RMS':>7} {'ext p99':>7} {'kept':>5}")
     print(f"plane at {z_m} m, {int(1280 * scale)}x{int(1024 * scale)}, {spp} spp, left camera, galvo {angles_deg} deg")
     print(head)
-    for water in waters:
-        prep = prepare(plane_scene(z_m, water=water, scale=scale, spp=spp, angles=angles_deg))
+    for water, sampler in ((w, s) for w in waters for s in samplers):
+        prep = prepare(plane_scene(z_m, water=water, scale=scale, spp=spp, angles=angles_deg, sampler=sampler))
+        used = sampler_for(sampler, spp)
+        label = sampler if used == sampler else f"{sampler}={used}"
         sensor = prep.sensors["left"]
         truths = [true_stripe(prep.rig, prep.T_W_L, a, prep.caster) for a in np.deg2rad(angles_deg)]
         per = {}
-        for kind in INTEGRATORS:
+        for kind in integrators:
             stereo = MitsubaStereo(_integrator(prep.scene_dict, kind))
             raw, noise, ext, kept, times = [], [], [], [], []
             for k, (a, st) in enumerate(zip(np.deg2rad(angles_deg), truths)):
@@ -98,7 +108,8 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                 ext.append(e)
                 kept.append(f)
             r, nz, ex = np.concatenate(raw), np.concatenate(noise), np.concatenate(ext)
-            row = {"water": water, "integrator": kind, "s_per_frame": min(times),
+            row = {"water": water, "sampler": sampler, "mitsuba_sampler": used, "integrator": kind,
+                   "s_per_frame": min(times),
                    "raw_rms": float(np.sqrt(np.mean(r ** 2))), "raw_p99": float(np.percentile(np.abs(r), 99)),
                    "noise": float(np.sqrt(np.mean(nz ** 2))),
                    "ext_rms": float(np.sqrt(np.mean(ex ** 2))) if ex.size else float("nan"),
@@ -106,13 +117,16 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                    "kept": float(np.mean(kept))}
             per[kind] = row
             rows.append(row)
-            print(f"{water:>11} {kind:>13} {row['s_per_frame']:7.2f} {row['raw_rms']:7.3f} {row['raw_p99']:7.3f} "
-                  f"{row['noise']:6.3f} {row['ext_rms']:7.3f} {row['ext_p99']:7.3f} {row['kept']:5.2f}", flush=True)
+            print(f"{water:>11} {label:>24} {kind:>13} {row['s_per_frame']:7.2f} {row['raw_rms']:7.3f} "
+                  f"{row['raw_p99']:7.3f} {row['noise']:6.3f} {row['ext_rms']:7.3f} {row['ext_p99']:7.3f} "
+                  f"{row['kept']:5.2f}", flush=True)
+        if len(per) < 2:
+            continue
         s, v = per["sheet_volpath"], per["volpath"]
         cost = s["s_per_frame"] / v["s_per_frame"]
         spp_eq = spp * (v["noise"] / max(s["noise"], 1e-9)) ** 2
         t_eq = v["s_per_frame"] * spp_eq / spp / s["s_per_frame"]
-        print(f"{water:>11} cost per sample sheet/volpath {cost:.2f}x; volpath needs ~{spp_eq:.0f} spp for the same "
+        print(f"{water:>11} {label:>24} cost per sample sheet/volpath {cost:.2f}x; volpath needs ~{spp_eq:.0f} spp for the same "
               f"stripe noise: time to equal noise {t_eq:.1f}x in favour of sheet_volpath", flush=True)
     return rows
 
@@ -145,7 +159,15 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="clear and turbid only")
     ap.add_argument("--recon", action="store_true", help="also reconstruct turbid / very_turbid stereo datasets")
+    ap.add_argument("--waters", nargs="+", choices=PRESET_ORDER, default=None,
+                    help="water presets to measure (default: all; --quick: clear turbid)")
+    ap.add_argument("--sampler", nargs="+", default=["auto"], metavar="SAMPLER",
+                    help="render.sampler value(s), side by side (default: auto): auto independent multijitter "
+                         "stratified ldsampler orthogonal")
+    ap.add_argument("--integrators", nargs="+", choices=INTEGRATORS, default=list(INTEGRATORS))
+    ap.add_argument("--spp", type=int, default=16)
     args = ap.parse_args()
-    run(("clear", "turbid") if args.quick else PRESET_ORDER)
+    waters = tuple(args.waters) if args.waters else (("clear", "turbid") if args.quick else PRESET_ORDER)
+    run(waters, spp=args.spp, samplers=tuple(args.sampler), integrators=tuple(args.integrators))
     if args.recon:
         run_recon()

@@ -88,12 +88,14 @@ def test_spp_passes_stay_below_mitsubas_limit_at_full_resolution():
 def test_split_render_is_statistically_one_render_at_the_same_spp(monkeypatch):
     """Six passes (3+3+3+3+2+2 spp) against one 16-spp render: the same mean and the
     same noise as a second independent 16-spp render (passes sharing a seed would
-    be as noisy as ~3 spp; a wrong normalisation would shift the mean)."""
+    be as noisy as ~3 spp; a wrong normalisation would shift the mean). The independent
+    sampler: auto's equal multijitter passes are tests/renderer/test_samplers_render.py's."""
     from renderer.mitsuba_scene import MitsubaStereo
     from renderer.render_dataset import prepare
     from renderer.scene_builder import laser_to_world
 
-    scene = plane_scene(1.0, water="clear", scale=0.125, spp=16, angles=(0.0,), ambient=0.05)  # noise everywhere
+    scene = plane_scene(1.0, water="clear", scale=0.125, spp=16, angles=(0.0,), ambient=0.05,  # noise everywhere
+                        sampler="independent")
     prep = prepare(scene)
     stereo = MitsubaStereo(prep.scene_dict, scene.render.variant, scene.render.threads)
     stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, 0.0))

@@ -160,7 +160,7 @@ SEQUENCE_CASES = {
     "no port in water": (
         lambda r: r.update(water="clear"), "render: 'port: false' (cameras in air without ports) needs 'water: null'"),
     "sampler needs power of 4 spp": (
-        lambda r: r["render"].update(spp=10), "render: sampler 'multijitter' needs spp a power of 4"),
+        lambda r: r["render"].update(spp=10), "render: sampler 'multijitter' needs spp = a x b with b = floor(sqrt(spp))"),
     "light intensity": (
         lambda r: r.update(lights=[{"position_m": [0, 0, 0.1], "intensity_w_per_sr": -1}]),
         "lights.0.intensity_w_per_sr: Input should be greater than 0"),
