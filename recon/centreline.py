@@ -188,7 +188,8 @@ Weak stripes (``max_mean_lines``)
     shifted (linear interpolation) by the track's offset between the two
     lines: the stripe is averaged along itself, which keeps it straight and
     symmetric (no bias from the tilt); the window shrinks symmetrically at
-    the ends of a run. The methods then run on these lines as on any other
+    the ends of a run; unsteady lines the track does not reach give no
+    point. The methods then run on these lines as on any other
     (the coarse column is the track's); Steger's threshold accounts for the
     correlation along the lines. The price: positions are averages over up
     to ``max_mean_lines`` lines (depth detail along the stripe is smoothed
@@ -1068,6 +1069,14 @@ def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     if keep.sum() < 2:
         return none
     vc, uc, sl, hgt, sig = vc[keep], uc[keep], sl[keep], hgt[keep], sig[keep]
+    # and one that agrees with the median of the detections within +-2 sub-blocks (a false one that
+    # has a false neighbour is still off the run)
+    near_det = np.abs(vc[:, None] - vc[None, :]) <= 2.5 * _WEAK_SUB
+    med = np.array([np.median(uc[m]) for m in near_det])
+    agree = np.abs(uc - med) <= 3.0 + 2.0 * _WEAK_SUB * np.abs(sl)
+    if agree.sum() < 2:
+        return none
+    vc, uc, sl, hgt, sig = vc[agree], uc[agree], sl[agree], hgt[agree], sig[agree]
     snr = np.median(np.maximum(hgt, 0.0) / np.maximum(sig, 1e-12))
     if not snr > 0:
         return none
@@ -1129,6 +1138,7 @@ def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     c_new[wl] = ti[wl]
     n_lines = np.ones(H, np.int64)
     n_lines[wl] = 2 * hn_line + 1
+    n_lines[weak_line & ~cover] = 0                          # unsteady lines the track does not reach: no point
     return out, cover, c_new, n_lines
 
 
@@ -1441,10 +1451,12 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
         work, c0, is_int = weak_img, c_weak, False
         if filtered is None:
             n_lines = np.full(len(c0), params.median_lines, np.int64)
+        dropped = n_weak == 0
         n_lines = np.where(weak, n_weak, n_lines)
         c0 = np.where(weak, c_weak, c0_all)
     else:
         c0 = c0_all
+        dropped = None
     lo = 0
     if params.background == "step":
         # the widest window the method gathers around a coarse column (+1): the corrected copy holds those
@@ -1467,6 +1479,8 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
     if min_width is None:
         min_width = _MIN_WIDTH_CENTROID if method == "gray_centroid" else _MIN_WIDTH_STEGER
     ok &= np.isfinite(u) & (width >= min_width) & (width <= params.max_width_px)
+    if dropped is not None:
+        ok &= ~dropped
     saturated = peak_pix >= sat_level if sat_level is not None else np.zeros(len(u), bool)
     if params.reject_saturated:
         ok &= ~saturated
