@@ -115,6 +115,30 @@ it cuts the per-pixel noise of that halo (max_depth 5, turbid) from 220 % to
 every SIMD lane), and with all bounces, where double scattering through the
 HG peak dominates, the noise only drops from 210 % to 180 % (docs/notes.md).
 
+Guided directions (the glow seen head-on)
+-----------------------------------------
+With a forward-peaked phase function (HG, ``g`` ~ 0.9) the sheet's glow is
+brightest where it is seen looking back along the laser: light scattered by
+a small angle at the crossing. From a vertex ``x`` those directions lie in a
+lobe about ``c - x`` (any ray through ``c`` meets every crossing at
+scattering angle 0), which neither phase sampling about the incoming light
+nor cosine sampling at a diffuse surface finds often: rare, bright paths
+(the glow above a lit line forward-scattered onto the target beside it; the
+sheet seen through one more scattering). So the next direction is drawn
+from a one-sample mixture: at medium vertices ``1 - guide_fraction`` phase
+sampling and ``guide_fraction`` the same phase lobe turned toward ``c``; at
+diffuse (smooth, non-delta) surfaces in the water ``1 - guide_surface`` BSDF
+sampling and ``guide_surface`` the water's phase lobe toward ``c``. The
+weight is ``f / p_mix`` with the mixture's density at the sampled
+direction, so every estimator after the vertex is unchanged in expectation
+(a test compares guided and plain sampling in the same walk). Measured
+(turbid, 320x256, 16 spp, plane 0.85 m): with a black target (double
+scattering only) the per-pixel noise beside the stripe drops 11x; with the
+grey target and one more vertex than single scattering 3x (docs/notes.md).
+The stripe connection's fan angle is drawn from Student-t lobes about the
+fan angle where the vertex's phase lobe crosses the sheet (plus a uniform
+part), not uniformly along the fan.
+
 Restrictions: homogeneous media only (the project's water); the camera
 outside any medium (behind its port); no area emitters (hidden-emitter
 skipping for area lights is not implemented). Primal rendering only (no
@@ -128,7 +152,9 @@ volpath), ``laser`` (the id of the projector emitter, default ``"laser"``),
 ``sheet_sigma_rad`` (the sheet's Gaussian 1-sigma thickness in angle, rad),
 ``fan_angle_rad`` (the full fan angle), ``stripe_connection`` (default false),
 ``sheet_support`` (``|x / z|`` beyond which the projector emits nothing: exact
-culling of segments outside it), ``sheet_term`` (default true; false: projector
+culling of segments outside it), ``guide_fraction`` / ``guide_surface`` (shares
+of guided directions at medium / diffuse surface vertices, defaults
+:data:`GUIDE_FRACTION`, :data:`GUIDE_SURFACE`; 0 turns guiding off), ``sheet_term`` (default true; false: projector
 NEE at medium vertices instead, i.e. volpath's estimator in this walk, for tests).
 """
 from __future__ import annotations
@@ -142,6 +168,11 @@ MIX_NARROW = 0.95
 MIX_WIDE = 0.04
 WIDE_FACTOR = 4.0
 MIN_MASS = 1e-5
+GUIDE_FRACTION = 0.3
+GUIDE_SURFACE = 0.5
+FAN_WEIGHTS = (0.3, 0.3, 0.2)
+FAN_SCALES = (0.03, 0.15, 0.6)
+FAN_UNIFORM = 1.0 - sum(FAN_WEIGHTS)
 _classes: dict = {}
 
 
@@ -231,6 +262,13 @@ def _make_class():
             # false: projector NEE at medium vertices instead of the crossing term (volpath's
             # estimator in this code: the tests' cross-check of everything else)
             self.use_sheet_term = bool(props.get("sheet_term", True))
+            # share of medium-vertex directions drawn from the phase lobe turned toward the galvo
+            self.guide_fraction = float(props.get("guide_fraction", GUIDE_FRACTION))
+            self.guide_surface = float(props.get("guide_surface", GUIDE_SURFACE))
+            if not 0.0 <= self.guide_surface < 1.0:
+                raise ValueError(f"sheet_volpath: guide_surface must be in [0, 1), got {self.guide_surface}")
+            if not 0.0 <= self.guide_fraction < 1.0:
+                raise ValueError(f"sheet_volpath: guide_fraction must be in [0, 1), got {self.guide_fraction}")
             if not self.sheet_sigma > 0:
                 raise ValueError(f"sheet_volpath: sheet_sigma_rad must be > 0, got {self.sheet_sigma}")
             self._scene_key = None
@@ -264,9 +302,57 @@ def _make_class():
             return (c, dr.normalize(T @ mi.Vector3f(1.0, 0.0, 0.0)), dr.normalize(T @ mi.Vector3f(0.0, 1.0, 0.0)),
                     dr.normalize(T @ mi.Vector3f(0.0, 0.0, 1.0)))
 
-        def laser_direction_pdf(self, d, axes):
+        def fan_proposal(self, x, fwd, axes):
+            """Centre ``phi_c`` (rad along the fan) and scale ``kappa`` (rad) of the fan-angle
+            proposal of the stripe connection from a medium vertex at ``x`` whose phase lobe
+            points along ``fwd`` (unit, the direction the path came in): the lobe meets the
+            lit line near the fan angle of the point where the line ``x + t fwd`` crosses the
+            sheet plane; an angular lobe width ``a`` there spans ``a |t| / |X - c|`` of fan
+            angle. Where the crossing is undefined the centre is 0 and the scale the fan."""
+            c, ex, ey, ez = axes
+            nd = dr.dot(ex, fwd)
+            nd_safe = dr.select(nd >= 0.0, dr.maximum(nd, 1e-6), dr.minimum(nd, -1e-6))
+            t = dr.dot(ex, c - x) / nd_safe
+            v = x + t * fwd - c
+            r = dr.norm(v)
+            ok = dr.isfinite(t) & (r > 1e-3) & (dr.abs(t) < 1e7)
+            phi_c = dr.select(ok, dr.atan2(dr.dot(v, ey), dr.dot(v, ez)), 0.0)
+            kappa = dr.select(ok, dr.minimum(dr.abs(t) / dr.maximum(r, 1e-3), 1e3), 1e3)
+            return phi_c, kappa
+
+        def fan_pdf(self, phi, phi_c, kappa):
+            """Density (1/rad) of the fan-angle proposal on ``[-F/2, F/2]``: a mixture of
+            Student-t (2 dof) lobes about ``phi_c`` with scales ``FAN_SCALES * kappa``
+            (the marginal of a forward-peaked phase lobe along the line) and a uniform part."""
+            half = 0.5 * self.fan_angle
+            pdf = mi.Float(FAN_UNIFORM / self.fan_angle)
+            for w_k, s_k in zip(FAN_WEIGHTS, FAN_SCALES):
+                a = dr.maximum(s_k * kappa, 1e-6)
+                lo, hi = (-half - phi_c) / a, (half - phi_c) / a
+                mass = 0.5 * (hi / dr.sqrt(1.0 + hi * hi) - lo / dr.sqrt(1.0 + lo * lo))
+                z = (phi - phi_c) / a
+                dens = 0.5 / (a * (1.0 + z * z) * dr.sqrt(1.0 + z * z))
+                pdf += w_k * dr.select(mass > 1e-9, dens / dr.maximum(mass, 1e-9), 0.0)
+            return dr.select(dr.abs(phi) <= half, pdf, 0.0)
+
+        def sample_fan(self, u_sel, u, phi_c, kappa):
+            """Sample :meth:`fan_pdf` (``u_sel`` picks the component, ``u`` places it)."""
+            half = 0.5 * self.fan_angle
+            phi = (u - 0.5) * self.fan_angle  # the uniform part
+            acc = mi.Float(FAN_UNIFORM)
+            for w_k, s_k in zip(FAN_WEIGHTS, FAN_SCALES):
+                a = dr.maximum(s_k * kappa, 1e-6)
+                lo, hi = (-half - phi_c) / a, (half - phi_c) / a
+                f_lo, f_hi = lo / dr.sqrt(1.0 + lo * lo), hi / dr.sqrt(1.0 + hi * hi)
+                zz = dr.clip(f_lo + u * (f_hi - f_lo), -1.0 + 1e-7, 1.0 - 1e-7)
+                pick = (u_sel >= acc) & (u_sel < acc + w_k)
+                phi = dr.select(pick, dr.clip(phi_c + a * zz / dr.sqrt(1.0 - zz * zz), -half, half), phi)
+                acc += w_k
+            return phi
+
+        def laser_direction_pdf(self, d, axes, phi_c, kappa):
             """Solid-angle density (1/sr) of :meth:`sample_laser_direction` for unit directions
-            ``d`` leaving the galvo: uniform along the fan, Gaussian (sigma) across it;
+            ``d`` leaving the galvo: :meth:`fan_pdf` along the fan, Gaussian (sigma) across it;
             ``axes``: :meth:`sheet_axes`."""
             _, ex, ey, ez = axes
             s = dr.clip(dr.dot(d, ex), -1.0, 1.0)
@@ -274,12 +360,12 @@ def _make_class():
             phi = dr.atan2(dr.dot(d, ey), dr.dot(d, ez))
             cos_psi = dr.sqrt(dr.maximum(1.0 - s * s, 1e-12))
             gauss = dr.exp(-0.5 * dr.square(psi / self.sheet_sigma)) * inv_sqrt2pi / self.sheet_sigma
-            return dr.select(dr.abs(phi) <= 0.5 * self.fan_angle, gauss / (self.fan_angle * cos_psi), 0.0)
+            return gauss * self.fan_pdf(phi, phi_c, kappa) / cos_psi
 
-        def sample_laser_direction(self, u, axes):
-            """A direction leaving the galvo: angle along the fan uniform, across it N(0, sigma)."""
+        def sample_laser_direction(self, u_sel, u, axes, phi_c, kappa):
+            """A direction leaving the galvo: along the fan from :meth:`fan_pdf`, across it N(0, sigma)."""
             _, ex, ey, ez = axes
-            phi = (u.x - 0.5) * self.fan_angle
+            phi = self.sample_fan(u_sel, u.x, phi_c, kappa)
             psi = self.sheet_sigma * math.sqrt(2.0) * dr.erfinv(2.0 * dr.clip(u.y, 1e-7, 1.0 - 1e-7) - 1.0)
             return dr.sin(psi) * ex + dr.cos(psi) * (dr.sin(phi) * ey + dr.cos(phi) * ez)
 
@@ -291,8 +377,10 @@ def _make_class():
             Returns the Spectrum to multiply by the path throughput."""
             axes = self.sheet_axes()
             c = axes[0]
+            u_sel = sampler.next_1d(active)
             u = sampler.next_2d(active)
-            d_l = self.sample_laser_direction(u, axes)
+            phi_c, kappa = self.fan_proposal(mei.p, -mei.wi, axes)
+            d_l = self.sample_laser_direction(u_sel, u, axes, phi_c, kappa)
             si_y = scene.ray_intersect(mi.Ray3f(c, d_l), active)
             active &= si_y.is_valid()
             bsdf_y = si_y.bsdf()
@@ -315,12 +403,67 @@ def _make_class():
             f_r = bsdf_y.eval(mi.BSDFContext(), si_y, si_y.to_local(-d_l), active)  # includes cos toward c
             cos_x = dr.abs(dr.dot(si_y.n, w))
             cos_c = dr.abs(dr.dot(si_y.n, d_l))
-            p_b = self.laser_direction_pdf(d_l, axes) * cos_c / dr.square(si_y.t)
+            p_b = self.laser_direction_pdf(d_l, axes, phi_c, kappa) * cos_c / dr.square(si_y.t)
             p_a = pdf_ph * cos_x / dist2
             _, _, sigma_t = medium.get_scattering_coefficients(mei, active)
             tr = dr.exp(-sigma_t * (dist + si_y.t))
             value = f_ph * tr * f_r * e_val * cos_x / dist2 / p_b * (p_b / (p_a + p_b))
             return dr.select(active & (p_b > 0.0) & dr.isfinite(p_a + p_b), value, 0.0)
+
+        # --------------------------------------------- guided phase sampling
+        def sample_guided_direction(self, sampler, mei, phase, phase_ctx, active):
+            """Direction leaving the medium vertex ``mei``: one-sample mixture of the phase
+            function about the incoming light (``1 - guide_fraction``) and the same phase lobe
+            turned toward the galvo (``guide_fraction``), where the next segment meets the sheet
+            head-on (forward scattering at the crossing). Returns (wo, f / p, p) like
+            ``phase.sample``; ``p`` is the mixture's density, so every estimator after this
+            vertex stays unbiased."""
+            u_sel = sampler.next_1d(active)
+            u1 = sampler.next_1d(active)
+            u2 = sampler.next_2d(active)
+            c = self.sheet_axes()[0]
+            to_c = c - mei.p
+            active &= dr.squared_norm(to_c) > 0.0
+            mei_g = mi.MediumInteraction3f(mei)
+            mei_g.wi = -dr.normalize(to_c)
+            mei_g.sh_frame = mi.Frame3f(mei_g.wi)
+            use_g = u_sel < self.guide_fraction
+            wo_p, _, _ = phase.sample(phase_ctx, mei, u1, u2, active & ~use_g)
+            wo_g, _, _ = phase.sample(phase_ctx, mei_g, u1, u2, active & use_g)
+            wo = dr.select(use_g, wo_g, wo_p)
+            f, pdf_p = phase.eval_pdf(phase_ctx, mei, wo, active)
+            _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, wo, active)
+            pdf = (1.0 - self.guide_fraction) * pdf_p + self.guide_fraction * pdf_g
+            ok = active & (pdf > 0.0)
+            return wo, dr.select(ok, f / dr.select(ok, pdf, 1.0), 0.0), dr.select(ok, pdf, 0.0)
+
+        def sample_guided_surface(self, sampler, si, bsdf, ctx, bs, medium, active):
+            """Direction leaving a diffuse surface point ``si`` in the water: one-sample mixture
+            of the BSDF's own sample ``bs`` (``1 - guide_surface``) and the water's phase lobe
+            turned toward the galvo (``guide_surface``): the sheet's forward-scattered glow
+            above a lit line. Returns (local wo, f cos / p, p), ``p`` the mixture's density."""
+            u_sel = sampler.next_1d(active)
+            u1 = sampler.next_1d(active)
+            u2 = sampler.next_2d(active)
+            c = self.sheet_axes()[0]
+            to_c = c - si.p
+            mei_g = dr.zeros(mi.MediumInteraction3f)
+            mei_g.p = si.p
+            mei_g.wi = -dr.normalize(to_c)
+            mei_g.sh_frame = mi.Frame3f(mei_g.wi)
+            mei_g.medium = medium
+            mei_g.time = si.time
+            mei_g.wavelengths = si.wavelengths
+            phase = medium.phase_function()
+            phase_ctx = mi.PhaseFunctionContext(sampler)
+            use_g = active & (u_sel < self.guide_surface)
+            wo_g, _, _ = phase.sample(phase_ctx, mei_g, u1, u2, use_g)
+            wo = dr.select(use_g, si.to_local(wo_g), bs.wo)
+            f_b, pdf_b = bsdf.eval_pdf(ctx, si, wo, active)
+            _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, si.to_world(wo), active)
+            pdf = (1.0 - self.guide_surface) * pdf_b + self.guide_surface * pdf_g
+            ok = active & (pdf > 0.0)
+            return wo, dr.select(ok, f_b / dr.select(ok, pdf, 1.0), 0.0), dr.select(ok, pdf, 0.0)
 
         @staticmethod
         def coefficients(medium, ray, active):
@@ -413,6 +556,8 @@ def _make_class():
             self.prepare_scene(scene)
             has_sheet = self.projector is not None and self.use_sheet_term
             connect = has_sheet and self.use_stripe_connection
+            guide = has_sheet and self.guide_fraction > 0.0
+            guide_surface = has_sheet and self.guide_surface > 0.0
             other_emitters = self.other_emitters or not has_sheet
 
             ray = mi.Ray3f(ray)
@@ -427,6 +572,7 @@ def _make_class():
             valid_ray = mi.Bool(False)
             specular_chain = mi.Bool(True)
             from_medium = mi.Bool(False)  # the last non-null vertex was a medium vertex
+            fwd_prev = mi.Vector3f(0.0, 0.0, 1.0)  # -wi at that medium vertex (its phase lobe's axis)
             channel = 0
             if dr.hint(mi.is_rgb, mode="scalar"):
                 n_channels = dr.size_v(mi.Spectrum)
@@ -511,7 +657,9 @@ def _make_class():
                     mis_a = active_e_surface & from_medium & is_projector
                     x_prev = last_scatter_event.p
                     p_a = last_scatter_direction_pdf * dr.abs(dr.dot(si.n, ray.d)) / dr.squared_norm(si.p - x_prev)
-                    p_b = (self.laser_direction_pdf(-ds.d, self.sheet_axes()) * dr.abs(dr.dot(si.n, ds.d))
+                    axes = self.sheet_axes()
+                    phi_c, kappa = self.fan_proposal(x_prev, fwd_prev, axes)
+                    p_b = (self.laser_direction_pdf(-ds.d, axes, phi_c, kappa) * dr.abs(dr.dot(si.n, ds.d))
                            / dr.square(ds.dist))
                     emitted[mis_a] = emitted * dr.select(p_a + p_b > 0.0, p_a / (p_a + p_b), 1.0)
                     # strategy B: connect this medium vertex to a laser-lit surface point
@@ -526,17 +674,31 @@ def _make_class():
 
                 # ------------------------------------ phase function sampling
                 valid_ray |= act_medium_scatter
-                wo, phase_weight, phase_pdf = phase.sample(phase_ctx, mei, sampler.next_1d(act_medium_scatter),
-                                                           sampler.next_2d(act_medium_scatter), act_medium_scatter)
+                if dr.hint(guide, mode="scalar"):
+                    wo, phase_weight, phase_pdf = self.sample_guided_direction(sampler, mei, phase, phase_ctx,
+                                                                               act_medium_scatter)
+                else:
+                    wo, phase_weight, phase_pdf = phase.sample(phase_ctx, mei, sampler.next_1d(act_medium_scatter),
+                                                               sampler.next_2d(act_medium_scatter),
+                                                               act_medium_scatter)
                 act_medium_scatter &= phase_pdf > 0.0
                 throughput[act_medium_scatter] *= phase_weight
                 ray[act_medium_scatter] = mei.spawn_ray(wo)
                 last_scatter_direction_pdf[act_medium_scatter] = phase_pdf
+                fwd_prev[act_medium_scatter] = -mei.wi
                 from_medium |= act_medium_scatter
 
                 # --------------------------------------------- BSDF sampling
                 bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(active_surface),
                                               sampler.next_2d(active_surface), active_surface)
+                if dr.hint(guide_surface, mode="scalar"):
+                    # diffuse surfaces in the water: mixture with the water's phase lobe toward the galvo
+                    g_s = (active_surface & (medium != None) & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)  # noqa: E711
+                           & ~mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta))
+                    wo_s, w_s, pdf_s = self.sample_guided_surface(sampler, si, bsdf, ctx, bs, medium, g_s)
+                    bs.wo[g_s] = wo_s
+                    bs.pdf[g_s] = pdf_s
+                    bsdf_weight[g_s] = w_s
                 active_surface &= bs.pdf > 0
                 throughput[active_surface] *= bsdf_weight
                 eta[active_surface] *= bs.eta
