@@ -926,6 +926,7 @@ _WEAK_SLOPES = np.arange(-0.5, 0.5 + 1e-9, 1.0 / 16)   # stripe slopes (px per l
 _WEAK_SPAN = 2          # detection: sub-blocks either side aligned with the sub-block's own
 _WEAK_Z = 6.0            # detection: ridge response of a sub-block in robust noise sigmas
 _WEAK_RIDGE_SIGMA = 1.5  # scale (px) of the ridge filter of the detection (a matched filter for a thin stripe)
+_WEAK_STEADY_SNR = 6.0  # a steady block below this per-line SNR (:func:`_block_snr`) is weak in a frame with weak blocks
 _TRUNC_STD = 0.7897      # std of a normal distribution trimmed by 5 % at each end, in sigmas
 
 
@@ -1012,8 +1013,29 @@ def _detect_weak(wz: np.ndarray, sig_pix: np.ndarray, v0: int, v1: int):
     return np.array(out, dtype=np.float64).T
 
 
-def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
+def _block_snr(raw: np.ndarray, c0: np.ndarray, blocks: np.ndarray, size: int) -> np.ndarray:
+    """Per-line stripe SNR of the blocks ``blocks`` of ``size`` lines: median over a block's lines of
+    the brightest of the 3 raw pixels at the coarse column above the median of the window's outer 8 px
+    on each side, over the pixel noise (:func:`_pixel_noise` of those outer pixels)."""
+    H = raw.shape[0]
+    view, start, _ = _windows(raw, c0, _STEP_HALF)
+    R0 = _STEP_HALF
+    out = np.zeros(len(blocks))
+    for i, k in enumerate(blocks):
+        v = np.arange(k * size, min((k + 1) * size, H))
+        y = view[v, start[v]].astype(np.float64)
+        fl = np.concatenate([y[:, :8], y[:, -8:]], axis=1)
+        h = y[:, R0 - 1:R0 + 2].max(axis=1) - np.median(fl, axis=1)
+        sg = _pixel_noise(fl)
+        out[i] = np.median(h) / sg if sg > 0 else np.inf
+    return out
+
+
+def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams, raw: np.ndarray | None = None):
     """Aggregate weak stripes along the stripe (module docstring, "Weak stripes").
+
+    ``img``: the image so far (median-filtered blocks included), ``raw``: the input image (None: ``img``);
+    the weak lines are taken from ``raw``.
 
     Returns (image or None, weak-line mask (H,), coarse columns (H,), lines per aggregate (H,))."""
     H, W = img.shape
@@ -1021,15 +1043,23 @@ def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     Bh = _STEP_BAND
     if p.max_mean_lines <= 1 or H < 2 * _NOISE_BLOCK or W < 2 * Bh + 1:
         return none
+    if raw is None:
+        raw = img
     nblk = H // _NOISE_BLOCK
     size = H // nblk
     steady = np.mean(np.abs(np.diff(c0[:nblk * size].reshape(nblk, size), axis=1)) <= 2, axis=1) >= 0.5
     if steady.all():                                        # the cheap test: every block has a stripe per line
         return none
+    # in a frame with weak blocks, a steady block whose per-line SNR is low is weak too (its run of
+    # coarse columns can be a false one: the 21-line median turns noise into streaks)
+    ks = np.flatnonzero(steady)
+    if ks.size:
+        steady[ks[_block_snr(raw, c0, ks, size) < _WEAK_STEADY_SNR]] = False
     # the unsteady lines, clipped at +-weak_clip pixel sigmas about their trimmed-mean level (fireflies)
     lines = np.arange(H)
     weak_line = ~steady[np.minimum(lines // size, nblk - 1)]
     wz = img.astype(np.float64)
+    wz[weak_line] = raw[weak_line]
     wl0 = np.flatnonzero(weak_line)
     level = _trimmed_mean_last(wz[wl0], 0.25)
     sig_pix = np.zeros(H)
@@ -1440,13 +1470,14 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
 
     is_int = bool(np.issubdtype(work.dtype, np.integer))
     c0 = _coarse_columns(work)
+    raw_work = work
     filtered, n_lines = _adaptive_median(work, c0, params)
     if filtered is not None:
         work = filtered
         c0_all = _coarse_columns(work)
     else:
         c0_all = c0
-    weak_img, weak, c_weak, n_weak = _weak_stripe(work, c0, params)
+    weak_img, weak, c_weak, n_weak = _weak_stripe(work, c0, params, raw_work)
     if weak_img is not None:
         work, c0, is_int = weak_img, c_weak, False
         if filtered is None:
