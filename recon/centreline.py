@@ -205,6 +205,7 @@ Scan direction (``axis``)
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from numbers import Integral, Real
@@ -307,6 +308,10 @@ class CentrelineParams:
     weak_clip : float
         Weak stripes: pixels are clipped at this many pixel-noise sigmas about
         their line's level before averaging (fireflies).
+    weak_fraction, weak_margin_px : float
+        Weak stripes, grey centroid: ``fraction`` and ``window_margin_px`` on
+        the averaged lines (the stripe's core above the halo's lumps: see
+        "Weak stripes" in the module docstring).
     """
 
     threshold_sigma: float = 6.0
@@ -335,6 +340,8 @@ class CentrelineParams:
     max_mean_lines: int = 129
     weak_snr: float = 20.0
     weak_clip: float = 3.0
+    weak_fraction: float = 0.6
+    weak_margin_px: float = 0.5
 
     def __post_init__(self) -> None:
         def real(name, lo=None, hi=None, lo_open=False, optional=False):
@@ -395,6 +402,10 @@ class CentrelineParams:
         integer("max_mean_lines", 1)
         real("weak_snr", 0.0, lo_open=True)
         real("weak_clip", 0.0, lo_open=True)
+        real("weak_fraction", 0.0, 1.0, lo_open=True)
+        if self.weak_fraction >= 1.0:
+            raise ValueError(f"CentrelineParams.weak_fraction: expected a number in (0, 1), got {self.weak_fraction!r}")
+        real("weak_margin_px", 0.0)
 
 
 @dataclass(frozen=True)
@@ -1502,6 +1513,11 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
         out = _steger(work, c0, params, is_int, n_lines if (filtered is not None or weak_img is not None) else None)
     else:
         out = _gray_centroid(work, c0, params, is_int)
+        if out is not None and weak_img is not None:
+            # the averaged weak lines: the stripe's core only (module docstring, "Weak stripes")
+            core = dataclasses.replace(params, fraction=params.weak_fraction, window_margin_px=params.weak_margin_px)
+            out_w = _gray_centroid(work, c0, core, is_int)
+            out = tuple(np.where(weak, b, a) for a, b in zip(out, out_w))
     if out is None:                                         # image narrower than one window
         return Centreline.empty(axis, method)
     u, quality, width, peak_pix, ok = out
