@@ -312,6 +312,8 @@ class CentrelineParams:
         Weak stripes, grey centroid: ``fraction`` and ``window_margin_px`` on
         the averaged lines (the stripe's core above the halo's lumps: see
         "Weak stripes" in the module docstring).
+    weak_sigma_px : float
+        Weak stripes, Steger: ``sigma_px`` on the averaged lines, >= 0.5.
     """
 
     threshold_sigma: float = 6.0
@@ -342,6 +344,7 @@ class CentrelineParams:
     weak_clip: float = 3.0
     weak_fraction: float = 0.6
     weak_margin_px: float = 0.5
+    weak_sigma_px: float = 1.2
 
     def __post_init__(self) -> None:
         def real(name, lo=None, hi=None, lo_open=False, optional=False):
@@ -406,6 +409,7 @@ class CentrelineParams:
         if self.weak_fraction >= 1.0:
             raise ValueError(f"CentrelineParams.weak_fraction: expected a number in (0, 1), got {self.weak_fraction!r}")
         real("weak_margin_px", 0.0)
+        real("weak_sigma_px", 0.5, 20.0)
 
 
 @dataclass(frozen=True)
@@ -1504,13 +1508,18 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
         # the widest window the method gathers around a coarse column (+1): the corrected copy holds those
         # columns only, so every window fits it exactly when it fits the image
         reach = max(params.half_window_px + int(math.ceil(params.window_margin_px)) + 1 + _SEARCH
-                    + params.background_px, int(math.ceil(4.0 * params.sigma_px)) + _SEARCH + 1) + 1
+                    + params.background_px, int(math.ceil(4.0 * max(params.sigma_px, params.weak_sigma_px))) + _SEARCH + 1) + 1
         corrected, _, lo = _step_background(work, c0, params, is_int, reach)
         if corrected is not None:
             work = corrected
             c0 = c0 - lo
     if method == "steger":
         out = _steger(work, c0, params, is_int, n_lines if (filtered is not None or weak_img is not None) else None)
+        if out is not None and weak_img is not None:
+            # the averaged weak lines at a scale nearer the stripe's (module docstring, "Weak stripes")
+            out_w = _steger(work, c0, dataclasses.replace(params, sigma_px=params.weak_sigma_px), is_int, n_lines)
+            if out_w is not None:
+                out = tuple(np.where(weak, b, a) for a, b in zip(out, out_w))
     else:
         out = _gray_centroid(work, c0, params, is_int)
         if out is not None and weak_img is not None:

@@ -503,19 +503,22 @@ class RenderSpec(Strict):
     count it keeps (spp = a x b with b = floor(sqrt(spp)): 1, 2, 3, 4, 6, 8,
     9, 12, 15, 16, ...) and ``independent`` on the others (e.g. spp 10, or a
     pass of a pass-split render that no equal split keeps). Why multijitter
-    (``bench_turbid``, clear water, plane at 0.85 m, 640x512, 16 spp, no
-    sensor noise, raw per-row centroid vs truth, RMS / p99 / noise px):
-    independent 0.065 / 0.180 / 0.069, multijitter 0.046 / 0.146 / 0.044,
-    ldsampler 0.074 / 0.149 / 0.062. Its samples cover the pixel's area in
-    2D and in each 1D projection, so the stripe's edge pixels, which decide
-    the centroid, are less noisy; it keeps the most counts (the 15 = 16 - 1
-    of a stripe-region render, 2 x 2, ...); and its dimensions are
-    uncorrelated. Mitsuba's ``stratified`` looked better still (0.034 px) but
-    is biased: it permutes dimension d with seed s + d unscrambled, so
-    consecutive dimensions correlate (corr 0.045) and the stripe's mean
-    radiance comes out 12 % high (tests/renderer/test_samplers_render.py);
-    it is kept only for comparison. ``orthogonal`` keeps only squares of
-    primes (not 16). ``independent`` keeps the old images byte for byte;
+    (``bench_turbid --waters clear turbid --sampler auto independent
+    stratified ldsampler --integrators sheet_volpath``: plane at 0.85 m,
+    640x512, 16 spp, no sensor noise, raw per-row centroid vs truth, clear
+    RMS / p99 / noise, then turbid noise, px): independent 0.063 / 0.163 /
+    0.063, 0.709; multijitter 0.034 / 0.103 / 0.034, 0.657; ldsampler 0.040
+    / 0.121 / 0.040, 0.658; stratified 0.037 / 0.109 / 0.036, 0.618. Its
+    samples cover the pixel's area in 2D and in each 1D projection, so the
+    stripe's edge pixels, which decide the centroid, are less noisy (clear:
+    the lowest of all); it keeps the most counts (the 15 = 16 - 1 of a
+    stripe-region render, 2 x 2, ...); and its dimensions are uncorrelated.
+    Mitsuba's ``stratified`` is biased: it permutes dimension d with seed
+    s + d unscrambled, so consecutive dimensions correlate (corr 0.045) and
+    a stripe's mean radiance came out 12 % high
+    (tests/renderer/test_samplers_render.py); it is kept only for
+    comparison. ``orthogonal`` keeps only squares of primes (not 16; at 25
+    spp, clear: 0.034 px RMS against multijitter's 0.035). ``independent`` keeps the old images byte for byte;
     an explicit sampler needs an ``spp`` it keeps (Mitsuba would silently
     round it), and falls back to independent only on render calls of
     other counts.
