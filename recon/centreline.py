@@ -172,8 +172,13 @@ Weak stripes (``max_mean_lines``)
     per-line brightest pixel is noise and no line is kept by the passes above.
     Blocks of 32 lines whose coarse columns do not follow each other (the
     ``steady`` test of "Noisy stripes"; a frame where every block is steady
-    skips this pass, so clear and turbid frames are unchanged) are searched
-    for a faint stripe: their pixels are clipped at ``+-weak_clip`` pixel
+    skips this pass, so clear and turbid frames are unchanged), and in such a
+    frame also the steady blocks whose per-line SNR (median of the brightest
+    of the 3 raw pixels at the coarse column above the outer flanks, over the
+    pixel noise) is below 6 (a faint streak, or noise made into one by the
+    21-line median, gives a steady false run: turbid stripes measure 6.5-15,
+    very turbid ones 2-5), are searched for a faint stripe on the raw
+    image: their pixels are clipped at ``+-weak_clip`` pixel
     sigmas about the line's trimmed-mean level (fireflies), and per 32-line
     sub-block the mean profile along each slope of -0.5..0.5 px/line (steps of
     1/16), over the sub-block and 2 sub-blocks either side (160 lines, a
@@ -189,9 +194,19 @@ Weak stripes (``max_mean_lines``)
     lines: the stripe is averaged along itself, which keeps it straight and
     symmetric (no bias from the tilt); the window shrinks symmetrically at
     the ends of a run; unsteady lines the track does not reach give no
-    point. The methods then run on these lines as on any other
-    (the coarse column is the track's); Steger's threshold accounts for the
-    correlation along the lines. The price: positions are averages over up
+    point. The methods then run on these lines (the coarse column is the
+    track's) with their core settings: after averaging, the profile is the
+    stripe's core (~2 px at half maximum) in a halo whose lumps (multiple
+    scattering, the glow just in front of the target, residual noise) reach
+    10-40 % of the peak within +-5 px, mostly on one side; a centroid's bias
+    is the odd part of what its window holds times its lever arm, so the
+    grey centroid delimits the stripe at ``weak_fraction`` (0.6) of the peak
+    with a ``weak_margin_px`` (0.5 px) margin instead of 20 % and 2 px (a
+    window symmetric about the estimate is unbiased on a symmetric stripe at
+    any width), and Steger smooths at ``weak_sigma_px`` (1.2 px, kernel +-5
+    px) instead of ``sigma_px``; Steger's threshold accounts for the
+    correlation along the lines. (very_turbid, 16 spp, cached renders: grey
+    0.83 -> 0.23 px RMS, Steger 0.32 -> 0.24.) The price: positions are averages over up
     to ``max_mean_lines`` lines (depth detail along the stripe is smoothed
     over that length), and the pass costs ~0.5-1 s on a 640x512 frame.
 

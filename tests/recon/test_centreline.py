@@ -536,9 +536,53 @@ class TestTurbid:
             n_all, n_off = n_all + len(cl), n_off + len(off)
             e_all.append(errors(cl, u))
         e = np.concatenate(e_all)
-        # measured: grey 0.23-0.33 px RMS, 45-71 % of the lines; Steger 0.13-0.23 px, 52-70 %
-        assert n_all >= 0.4 * 3 * 512 and n_all > 1.5 * n_off
-        assert rms(e) < (0.4 if method == "gray_centroid" else 0.3) and abs(e.mean()) < 0.1
+        # measured: grey 0.10-0.14 px RMS, 100 % of the lines; Steger 0.09-0.11 px, 99-100 % (before the
+        # low-SNR steady blocks joined the pass and the core window: grey 0.23-0.33 px, 45-71 %)
+        assert n_all >= 0.9 * 3 * 512 and n_all > 1.5 * n_off
+        assert rms(e) < 0.2 and abs(e.mean()) < 0.1
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_weak_stripe_halo_lump_is_outside_the_core(self, method):
+        # very turbid water: beside the weak stripe (sigma 0.8 px, 6 e- peak) a one-sided lump of the
+        # halo (sigma 1.5 px, 3 px to the right, 25 % of the peak: the sheet's glow just in front of the
+        # target); truth: the stripe's analytic centre. The 20 % window (+2 px margin) and Steger's
+        # 1.5 px kernel reach into the lump; the core window (60 %, +0.5 px) and 1.2 px kernel less so
+        signal, u = stripe(512, 320, u0=160.3, a=0.01, b=1e-5, sigma=0.8, amp=6.0)
+        lump, _ = stripe(512, 320, u0=163.3, a=0.01, b=1e-5, sigma=1.5, amp=1.5)
+        wide = CentrelineParams(weak_fraction=0.2, weak_margin_px=2.0, weak_sigma_px=1.5)
+        e_new, e_old = [], []
+        for seed in (41, 42):
+            img = expose(signal + lump, np.random.default_rng(seed), read=2.0)
+            new = extract_centreline(img, method=method, axis="rows")
+            old = extract_centreline(img, method=method, params=wide, axis="rows")
+            assert len(new) >= 0.9 * 512
+            e_new.append(errors(new, u))
+            e_old.append(errors(old, u))
+        e_new, e_old = np.concatenate(e_new), np.concatenate(e_old)
+        # measured: grey 0.19 px RMS (mean +0.18) against 0.96 (+0.93); Steger 0.27 (+0.26) against 0.37
+        assert rms(e_new) < (0.3 if method == "gray_centroid" else 0.35)
+        assert rms(e_new) < (0.4 if method == "gray_centroid" else 0.85) * rms(e_old)
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_weak_stripe_low_snr_steady_block(self, method, monkeypatch):
+        # a faint streak (9 DN over one column, 32 lines = one noise block, 130 px from a weak stripe)
+        # wins every line's argmax: the block is "steady" but its per-line SNR is ~3; in a frame with
+        # weak blocks it is searched as weak, and the stripe's track goes through it
+        import recon.centreline as rc
+
+        signal, u = stripe(512, 320, u0=160.3, a=0.01, sigma=1.0, amp=5.0)
+        signal[192:224, 290] += 9.0
+        for seed in (51, 52):
+            img = expose(signal, np.random.default_rng(seed), read=2.0)
+            cl = extract_centreline(img, method=method, axis="rows")
+            e = errors(cl, u)
+            block = (cl.line_index >= 192) & (cl.line_index < 224)
+            assert len(cl) >= 0.95 * 512 and block.sum() == 32
+            assert np.abs(e).max() < 1.5 and rms(e) < 0.15
+        with monkeypatch.context() as m:                     # the case is a real test: without the rule
+            m.setattr(rc, "_WEAK_STEADY_SNR", 0.0)
+            cl = extract_centreline(img, method=method, axis="rows")
+            assert np.abs(errors(cl, u)).max() > 100.0 or len(cl) < 0.8 * 512
 
     @pytest.mark.parametrize("method", METHODS)
     def test_weak_stripe_pass_leaves_strong_stripes_alone(self, method, tilted):
@@ -560,6 +604,10 @@ class TestTurbid:
         ({"max_mean_lines": 0}, "max_mean_lines"),
         ({"weak_snr": 0.0}, "weak_snr"),
         ({"weak_clip": 0.0}, "weak_clip"),
+        ({"weak_fraction": 1.0}, "weak_fraction"),
+        ({"weak_fraction": 0.0}, "weak_fraction"),
+        ({"weak_margin_px": -0.5}, "weak_margin_px"),
+        ({"weak_sigma_px": 0.4}, "weak_sigma_px"),
     ])
     def test_bad_params(self, kwargs, match):
         with pytest.raises(ValueError, match=match):
