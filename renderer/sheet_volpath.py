@@ -132,9 +132,14 @@ sampling and ``guide_surface`` the water's phase lobe toward ``c``. The
 weight is ``f / p_mix`` with the mixture's density at the sampled
 direction, so every estimator after the vertex is unchanged in expectation
 (a test compares guided and plain sampling in the same walk). Measured
-(turbid, 320x256, 16 spp, plane 0.85 m): with a black target (double
-scattering only) the per-pixel noise beside the stripe drops 11x; with the
-grey target and one more vertex than single scattering 3x (docs/notes.md).
+(turbid, plane 0.85 m, 16 spp; docs/notes.md): with a black target (double
+scattering only, 320x256) the per-pixel noise beside the stripe drops 11x;
+on the grey target with all bounces (640x512) medium guiding (the default,
+0.3) leaves the raw centroid noise as it is and lowers the extractor's
+error (0.094 -> 0.079 px with sensor noise) at the same cost; surface
+guiding (``guide_surface``, off by default) lowers the raw +-5 px centroid
+noise (0.84 -> 0.66 px at 0.5) but raises the extractor's error (to
+0.12-0.14 px), so it is left off.
 The stripe connection's fan angle is drawn from Student-t lobes about the
 fan angle where the vertex's phase lobe crosses the sheet (plus a uniform
 part), not uniformly along the fan.
@@ -169,7 +174,7 @@ MIX_WIDE = 0.04
 WIDE_FACTOR = 4.0
 MIN_MASS = 1e-5
 GUIDE_FRACTION = 0.3
-GUIDE_SURFACE = 0.5
+GUIDE_SURFACE = 0.0
 FAN_WEIGHTS = (0.3, 0.3, 0.2)
 FAN_SCALES = (0.03, 0.15, 0.6)
 FAN_UNIFORM = 1.0 - sum(FAN_WEIGHTS)

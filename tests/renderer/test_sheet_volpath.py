@@ -205,6 +205,8 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
         d["integrator"]["stripe_connection"] = True
     elif kind == "sheet_volpath_unguided":
         d["integrator"].update(guide_fraction=0.0, guide_surface=0.0)
+    elif kind == "sheet_volpath_surface_guided":
+        d["integrator"].update(guide_surface=0.5)
     if crop is not None:
         u0, v0, size = crop
         d["left"]["film"].update(crop_offset_x=u0 - size // 2, crop_offset_y=v0 - size // 2,
@@ -239,13 +241,15 @@ def test_all_bounces_equal_volpath_with_a_thick_sheet():
     assert abs(z) < 4.0
 
 
-def test_guided_directions_do_not_change_the_mean():
-    """Directions drawn toward the galvo at medium and diffuse surface vertices (the
-    defaults) against plain phase / BSDF sampling in the same walk: a thick-sheet turbid
-    scene, all bounces; image means within their standard errors. A mixture density that
-    did not match the sampled directions would move the mean by the guided share."""
+@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_surface_guided"])
+def test_guided_directions_do_not_change_the_mean(kind):
+    """Directions drawn toward the galvo at medium vertices (the default) and also at diffuse
+    surfaces (``guide_surface``) against plain phase / BSDF sampling in the same walk: a
+    thick-sheet turbid scene, all bounces; image means within their standard errors. A
+    mixture density that did not match the sampled directions would move the mean by the
+    guided share (z 17-25 when either density is replaced by the plain one)."""
     prep = _thick_sheet_prep()
-    a = _region_means(prep, "sheet_volpath", 32, 12, seed0=5000)
+    a = _region_means(prep, kind, 32, 12, seed0=5000)
     b = _region_means(prep, "sheet_volpath_unguided", 32, 12, seed0=5000)
     z = _z(a, b)
     print(f"guided {a.mean():.5g}, unguided {b.mean():.5g}, z = {z:.2f}")
