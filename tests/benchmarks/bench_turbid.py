@@ -14,9 +14,14 @@ and integrator it prints:
   grey centroid) vs the truth: RMS, 99th percentile, rows kept (of the rows
   the true stripe spans).
 
+* ``ext noise``: the extractor's Monte-Carlo noise (its positions on the two
+  renders, sensor noise off, rows both keep; differences / sqrt 2).
+
 ``time to equal noise`` is volpath's render time at the spp it needs to
-reach sheet_volpath's 16-spp stripe noise (noise ~ 1/sqrt(spp): 16 spp *
-(noise ratio)^2), over sheet_volpath's 16-spp time. With ``--recon`` the
+reach sheet_volpath's 16-spp noise (noise ~ 1/sqrt(spp): n spp *
+(noise ratio)^2), over sheet_volpath's 16-spp time, for both noise measures;
+with ``--volpath-spp 16 64 ...`` volpath is also rendered at those spp, and
+where it is no noisier there the figure is measured rather than extrapolated. With ``--recon`` the
 turbid and very_turbid cases are also rendered as stereo datasets (default
 sensor noise) and reconstructed: plane RMS and bias against the true plane.
 
@@ -65,8 +70,24 @@ def _extractor_errors(dn: np.ndarray, uv_true: np.ndarray):
     return err, (len(err) / max(len(rows), 1))
 
 
+def _extractor_noise(sensor, img1, img2, uv_true) -> np.ndarray:
+    """Monte-Carlo noise of the project's extractor: its per-row positions on two renders with
+    different seeds, sensor noise off, on the rows both keep; (differences / sqrt 2)."""
+    from eval.stripe import true_u_per_row
+    from recon.centreline import extract_centreline
+
+    out = []
+    for img in (img1, img2):
+        dn = sensor.expose(img, None, noise=False)
+        c = extract_centreline(dn, "gray_centroid", axis="rows")
+        out.append(dict(zip(c.line_index.tolist(), c.uv[:, 0].tolist())))
+    rows, _ = true_u_per_row(uv_true, img1.shape[0])
+    both = sorted(set(out[0]) & set(out[1]) & set(rows.tolist()))
+    return np.array([(out[0][r] - out[1][r]) / np.sqrt(2) for r in both])
+
+
 def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5,
-        samplers=("auto",), integrators=INTEGRATORS):
+        samplers=("auto",), integrators=INTEGRATORS, volpath_spp=None):
     from eval.stripe import row_centroid_errors
     from renderer.groundtruth import true_stripe
     from renderer.mitsuba_scene import MitsubaStereo
@@ -77,7 +98,7 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
 
     rows = []
     head = (f"{'water':>11} {'sampler':>24} {'integrator':>13} {'s/frame':>7} {'raw RMS':>7} {'raw p99':>7} "
-            f"{'noise':>6} {'ext RMS':>7} {'ext p99':>7} {'kept':>5}")
+            f"{'noise':>6} {'ext RMS':>7} {'ext p99':>7} {'kept':>5} {'ext noise':>9}")
     print(f"plane at {z_m} m, {int(1280 * scale)}x{int(1024 * scale)}, {spp} spp, left camera, galvo {angles_deg} deg")
     print(head)
     for water, sampler in ((w, s) for w in waters for s in samplers):
@@ -87,17 +108,19 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
         sensor = prep.sensors["left"]
         truths = [true_stripe(prep.rig, prep.T_W_L, a, prep.caster) for a in np.deg2rad(angles_deg)]
         per = {}
-        for kind in integrators:
+        runs = [(kind, n) for kind in integrators
+                for n in ((volpath_spp or (spp,)) if kind == "volpath" else (spp,))]
+        for kind, n_spp in runs:
             stereo = MitsubaStereo(_integrator(prep.scene_dict, kind))
-            raw, noise, ext, kept, times = [], [], [], [], []
+            raw, noise, ext, kept, times, ext_noise = [], [], [], [], [], []
             for k, (a, st) in enumerate(zip(np.deg2rad(angles_deg), truths)):
                 stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, a))
                 if k == 0:
                     stereo.render("left", spp, 999)  # warm-up: compile
                 t0 = time.perf_counter()
-                img1 = stereo.render("left", spp, 100 + k)
+                img1 = stereo.render("left", n_spp, 100 + k)
                 times.append(time.perf_counter() - t0)
-                img2 = stereo.render("left", spp, 200 + k)
+                img2 = stereo.render("left", n_spp, 200 + k)
                 e1 = row_centroid_errors(img1, st.uv_left)
                 e2 = row_centroid_errors(img2, st.uv_left)
                 raw.append(e1.errors_px)
@@ -107,27 +130,38 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                 e, f = _extractor_errors(dn, st.uv_left)
                 ext.append(e)
                 kept.append(f)
+                ext_noise.append(_extractor_noise(sensor, img1, img2, st.uv_left))
             r, nz, ex = np.concatenate(raw), np.concatenate(noise), np.concatenate(ext)
-            row = {"water": water, "sampler": sampler, "mitsuba_sampler": used, "integrator": kind,
+            en = np.concatenate(ext_noise)
+            row = {"water": water, "sampler": sampler, "mitsuba_sampler": used, "integrator": kind, "spp": n_spp,
+                   "ext_noise": float(np.sqrt(np.mean(en ** 2))) if en.size else float("nan"),
                    "s_per_frame": min(times),
                    "raw_rms": float(np.sqrt(np.mean(r ** 2))), "raw_p99": float(np.percentile(np.abs(r), 99)),
                    "noise": float(np.sqrt(np.mean(nz ** 2))),
                    "ext_rms": float(np.sqrt(np.mean(ex ** 2))) if ex.size else float("nan"),
                    "ext_p99": float(np.percentile(np.abs(ex), 99)) if ex.size else float("nan"),
                    "kept": float(np.mean(kept))}
-            per[kind] = row
+            per[kind, n_spp] = row
             rows.append(row)
             print(f"{water:>11} {label:>24} {kind:>13} {row['s_per_frame']:7.2f} {row['raw_rms']:7.3f} "
                   f"{row['raw_p99']:7.3f} {row['noise']:6.3f} {row['ext_rms']:7.3f} {row['ext_p99']:7.3f} "
-                  f"{row['kept']:5.2f}", flush=True)
-        if len(per) < 2:
+                  f"{row['kept']:5.2f} {row['ext_noise']:9.3f}" + (f"  ({n_spp} spp)" if n_spp != spp else ""),
+                  flush=True)
+        if ("sheet_volpath", spp) not in per or not any(k == "volpath" for k, _ in per):
             continue
-        s, v = per["sheet_volpath"], per["volpath"]
-        cost = s["s_per_frame"] / v["s_per_frame"]
-        spp_eq = spp * (v["noise"] / max(s["noise"], 1e-9)) ** 2
-        t_eq = v["s_per_frame"] * spp_eq / spp / s["s_per_frame"]
-        print(f"{water:>11} {label:>24} cost per sample sheet/volpath {cost:.2f}x; volpath needs ~{spp_eq:.0f} spp for the same "
-              f"stripe noise: time to equal noise {t_eq:.1f}x in favour of sheet_volpath", flush=True)
+        s = per["sheet_volpath", spp]
+        for (kind, n_spp), v in per.items():
+            if kind != "volpath":
+                continue
+            cost = s["s_per_frame"] / (v["s_per_frame"] * spp / n_spp)
+            for key, what in (("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")):
+                spp_eq = n_spp * (v[key] / max(s[key], 1e-9)) ** 2
+                t_eq = v["s_per_frame"] * spp_eq / n_spp / s["s_per_frame"]
+                how = "measured: volpath at this spp is no noisier" if v[key] <= s[key] else "extrapolated as 1/sqrt(spp)"
+                print(f"{water:>11} {label:>24} volpath {n_spp} spp: cost per sample sheet/volpath {cost:.2f}x; "
+                      f"{what} noise {s[key]:.3f} vs {v[key]:.3f} px: volpath needs ~{spp_eq:.0f} spp, time to equal "
+                      f"noise {t_eq:.1f}x in favour of sheet_volpath ({how}; volpath kept {v['kept']:.0%} of rows)",
+                      flush=True)
     return rows
 
 
@@ -166,8 +200,12 @@ if __name__ == "__main__":
                          "stratified ldsampler orthogonal")
     ap.add_argument("--integrators", nargs="+", choices=INTEGRATORS, default=list(INTEGRATORS))
     ap.add_argument("--spp", type=int, default=16)
+    ap.add_argument("--volpath-spp", type=int, nargs="+", default=None, metavar="SPP",
+                    help="render volpath at these spp too (e.g. 16 64 256): time to equal noise measured, not "
+                         "only extrapolated")
     args = ap.parse_args()
     waters = tuple(args.waters) if args.waters else (("clear", "turbid") if args.quick else PRESET_ORDER)
-    run(waters, spp=args.spp, samplers=tuple(args.sampler), integrators=tuple(args.integrators))
+    run(waters, spp=args.spp, samplers=tuple(args.sampler), integrators=tuple(args.integrators),
+        volpath_spp=tuple(args.volpath_spp) if args.volpath_spp else None)
     if args.recon:
         run_recon()
