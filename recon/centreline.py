@@ -164,7 +164,15 @@ Noisy stripes (``max_median_lines``)
     noise) are not filtered: filtered noise forms streaks along the lines.
     Steger's threshold is raised by the noise correlation the filter adds
     along the lines (``_correlation_factor``). Clear water (``r`` of a few
-    per cent) is not filtered.
+    per cent) is not filtered. On the filtered lines the grey centroid
+    delimits the stripe at ``noisy_fraction`` (0.5) of the peak with a
+    ``noisy_margin_px`` (1 px) margin instead of 20 % and 2 px: there the
+    pixels beyond the stripe's core hold glow shot noise, Monte-Carlo noise
+    and the halo's lumps (10-20 % of the peak within +-5 px, mostly on the
+    glow side) and add variance and bias at a long lever arm, not signal
+    (turbid, 16 spp, cached renders: 0.12-0.14 -> 0.07-0.09 px RMS). The
+    price: a pixel-phase bias of up to ~0.02 px on a noise-free Gaussian
+    (iterations 1), below the noise of such lines.
 
 Weak stripes (``max_mean_lines``)
     In very turbid water the stripe can be at a per-pixel SNR of ~2 (peak ~1 DN
@@ -323,10 +331,14 @@ class CentrelineParams:
     weak_clip : float
         Weak stripes: pixels are clipped at this many pixel-noise sigmas about
         their line's level before averaging (fireflies).
+    noisy_fraction, noisy_margin_px : float
+        Grey centroid on the lines of median-filtered noisy blocks:
+        ``fraction`` and ``window_margin_px`` there (the stripe's core: see
+        "Noisy stripes" in the module docstring).
     weak_fraction, weak_margin_px : float
-        Weak stripes, grey centroid: ``fraction`` and ``window_margin_px`` on
-        the averaged lines (the stripe's core above the halo's lumps: see
-        "Weak stripes" in the module docstring).
+        Grey centroid on the averaged lines of weak stripes: ``fraction`` and
+        ``window_margin_px`` there (the stripe's core above the halo's lumps:
+        see "Weak stripes" in the module docstring).
     weak_sigma_px : float
         Weak stripes, Steger: ``sigma_px`` on the averaged lines, >= 0.5.
     """
@@ -357,6 +369,8 @@ class CentrelineParams:
     max_mean_lines: int = 129
     weak_snr: float = 20.0
     weak_clip: float = 3.0
+    noisy_fraction: float = 0.5
+    noisy_margin_px: float = 1.0
     weak_fraction: float = 0.6
     weak_margin_px: float = 0.5
     weak_sigma_px: float = 1.2
@@ -420,9 +434,11 @@ class CentrelineParams:
         integer("max_mean_lines", 1)
         real("weak_snr", 0.0, lo_open=True)
         real("weak_clip", 0.0, lo_open=True)
-        real("weak_fraction", 0.0, 1.0, lo_open=True)
-        if self.weak_fraction >= 1.0:
-            raise ValueError(f"CentrelineParams.weak_fraction: expected a number in (0, 1), got {self.weak_fraction!r}")
+        for name in ("noisy_fraction", "weak_fraction"):
+            real(name, 0.0, 1.0, lo_open=True)
+            if getattr(self, name) >= 1.0:
+                raise ValueError(f"CentrelineParams.{name}: expected a number in (0, 1), got {getattr(self, name)!r}")
+        real("noisy_margin_px", 0.0)
         real("weak_margin_px", 0.0)
         real("weak_sigma_px", 0.5, 20.0)
 
@@ -1537,11 +1553,15 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
                 out = tuple(np.where(weak, b, a) for a, b in zip(out, out_w))
     else:
         out = _gray_centroid(work, c0, params, is_int)
-        if out is not None and weak_img is not None:
-            # the averaged weak lines: the stripe's core only (module docstring, "Weak stripes")
-            core = dataclasses.replace(params, fraction=params.weak_fraction, window_margin_px=params.weak_margin_px)
-            out_w = _gray_centroid(work, c0, core, is_int)
-            out = tuple(np.where(weak, b, a) for a, b in zip(out, out_w))
+        # aggregated lines: the stripe's core only (module docstring, "Noisy stripes", "Weak stripes")
+        weak_lines = weak if weak_img is not None else np.zeros(len(c0), bool)
+        for sel, frac, margin in ((~weak_lines & (n_lines > params.median_lines), params.noisy_fraction,
+                                   params.noisy_margin_px),
+                                  (weak_lines, params.weak_fraction, params.weak_margin_px)):
+            if out is not None and sel.any():
+                core = dataclasses.replace(params, fraction=frac, window_margin_px=margin)
+                out_c = _gray_centroid(work, c0, core, is_int)
+                out = tuple(np.where(sel, b, a) for a, b in zip(out, out_c))
     if out is None:                                         # image narrower than one window
         return Centreline.empty(axis, method)
     u, quality, width, peak_pix, ok = out

@@ -523,6 +523,23 @@ class TestTurbid:
         # (Steger with 3 lines keeps only ~75 % of the lines: those it keeps are less noisy)
         assert rms(e) < 0.12 and abs(e.mean()) < 0.04      # lines are correlated: ~27 independent
 
+    def test_noisy_stripe_core_window(self):
+        # turbid water: the stripe's peak jitters from line to line (gamma gain, ~35 % RMS: median-filtered
+        # blocks), 100 DN of glow, and a lump of the halo 3 px to the right (sigma 1.5 px, 10 % of the
+        # peak); truth: the stripe's analytic centre. The 20 % + 2 px window reaches into the lump, the
+        # core window (50 % + 1 px) less
+        signal, u = stripe(400, 256, u0=128.3, a=0.02, b=1e-5, sigma=1.0, amp=300.0)
+        lump, _ = stripe(400, 256, u0=131.3, a=0.02, b=1e-5, sigma=1.5, amp=30.0)
+        wide = CentrelineParams(noisy_fraction=0.2, noisy_margin_px=2.0)
+        for seed in (61, 62):
+            rng = np.random.default_rng(seed)
+            img = expose(signal * rng.gamma(8.0, 1 / 8.0, size=(400, 1)) + lump + 100.0, rng)
+            new = extract_centreline(img, method="gray_centroid", axis="rows")
+            old = extract_centreline(img, method="gray_centroid", params=wide, axis="rows")
+            assert len(new) == 400
+            # measured: 0.09 px RMS (mean +0.08) against 0.27 (+0.26)
+            assert rms(errors(new, u)) < 0.12 and rms(errors(new, u)) < 0.5 * rms(errors(old, u))
+
     @pytest.mark.parametrize("method", METHODS)
     def test_weak_stripe_is_aggregated_along_the_stripe(self, method):
         # per-pixel SNR ~2 (very turbid water): analytic Gaussian stripe, continuous peak 5 e- (gain 1 DN/e-),
@@ -604,6 +621,8 @@ class TestTurbid:
         ({"max_mean_lines": 0}, "max_mean_lines"),
         ({"weak_snr": 0.0}, "weak_snr"),
         ({"weak_clip": 0.0}, "weak_clip"),
+        ({"noisy_fraction": 1.0}, "noisy_fraction"),
+        ({"noisy_margin_px": -1.0}, "noisy_margin_px"),
         ({"weak_fraction": 1.0}, "weak_fraction"),
         ({"weak_fraction": 0.0}, "weak_fraction"),
         ({"weak_margin_px": -0.5}, "weak_margin_px"),
