@@ -197,7 +197,9 @@ Weak stripes (``max_mean_lines``)
     From the measured per-line SNR (peak height above the flanks over the
     pixel noise) the along-stripe window is ``n = (weak_snr / SNR)^2``
     lines (odd, at most ``max_mean_lines``); each line is replaced, in +-26 px
-    around the track, by the mean of the ``n`` clipped lines around it, each
+    around the track, by the mean of the ``n`` clipped lines around it (10 %
+    trimmed at each end, per pixel: the fireflies that clipping leaves at
+    +3 sigma sit mostly beside the stripe and bias a plain mean), each
     shifted (linear interpolation) by the track's offset between the two
     lines: the stripe is averaged along itself, which keeps it straight and
     symmetric (no bias from the tilt); the window shrinks symmetrically at
@@ -973,6 +975,7 @@ _WEAK_SPAN = 2          # detection: sub-blocks either side aligned with the sub
 _WEAK_Z = 6.0            # detection: ridge response of a sub-block in robust noise sigmas
 _WEAK_RIDGE_SIGMA = 1.5  # scale (px) of the ridge filter of the detection (a matched filter for a thin stripe)
 _WEAK_STEADY_SNR = 6.0  # a steady block below this per-line SNR (:func:`_block_snr`) is weak in a frame with weak blocks
+_WEAK_TRIM = 0.1         # trimmed mean along the track: this share dropped at each end (fireflies)
 _TRUNC_STD = 0.7897      # std of a normal distribution trimmed by 5 % at each end, in sigmas
 
 
@@ -984,6 +987,16 @@ def _trimmed_mean_last(a: np.ndarray, trim: float) -> np.ndarray:
         return a.mean(axis=-1)
     s = np.sort(a, axis=-1)
     return s[..., k:n - k].mean(axis=-1)
+
+
+def _trimmed_mean_axis1(a: np.ndarray, trim: float) -> np.ndarray:
+    """Mean over axis 1 after dropping ``floor(trim n)`` values at each end."""
+    n = a.shape[1]
+    k = int(trim * n)
+    if k == 0:
+        return a.mean(axis=1)
+    s = np.sort(a, axis=1)
+    return s[:, k:n - k].mean(axis=1)
 
 
 def _pixel_noise(blk: np.ndarray) -> float:
@@ -1206,7 +1219,7 @@ def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams, raw: np.n
             i0 = np.clip(i0, 0, W - 2)
             row = vv[:, :, None]
             vals = (1.0 - f) * wz[row, i0] + f * wz[row, i0 + 1]             # (m, 2h+1, K)
-            out[sel[:, None], ti[sel, None] + x[None, :]] = vals.mean(axis=1)
+            out[sel[:, None], ti[sel, None] + x[None, :]] = _trimmed_mean_axis1(vals, _WEAK_TRIM)
         return ti
 
     ti = aggregate(track)
