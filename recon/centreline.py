@@ -973,6 +973,8 @@ _WEAK_SUB = 32           # lines per detection sub-block of a weak block
 _WEAK_SLOPES = np.arange(-0.5, 0.5 + 1e-9, 1.0 / 16)   # stripe slopes (px per line) searched per sub-block
 _WEAK_SPAN = 2          # detection: sub-blocks either side aligned with the sub-block's own
 _WEAK_Z = 6.0            # detection: ridge response of a sub-block in robust noise sigmas
+_WEAK_Z_TRACK = 4.0      # ... of a sub-block's own lines within +-_WEAK_CORRIDOR px of the track
+_WEAK_CORRIDOR = 3.0     # px
 _WEAK_RIDGE_SIGMA = 1.5  # scale (px) of the ridge filter of the detection (a matched filter for a thin stripe)
 _WEAK_STEADY_SNR = 6.0  # a steady block below this per-line SNR (:func:`_block_snr`) is weak in a frame with weak blocks
 _WEAK_TRIM = 0.1         # trimmed mean along the track: this share dropped at each end (fireflies)
@@ -1016,16 +1018,44 @@ def _ridge_kernel(sigma: float) -> np.ndarray:
     return k / np.sqrt(np.sum(k * k))
 
 
+def _ridge_pick(prof: np.ndarray, kern: np.ndarray, cols: slice | None = None):
+    """Largest ridge response of the (S, W) slope-aligned mean profiles ``prof``, in robust noise sigmas
+    (median and MAD of each slope's response over all columns), among the columns ``cols`` (None: all).
+
+    Returns (slope index, column (sub-pixel), z, peak height above the flanks)."""
+    S, W = prof.shape
+    rk = len(kern) // 2
+    r = np.apply_along_axis(np.convolve, 1, prof, kern[::-1], mode="same")
+    r[:, :rk + 1] = 0.0
+    r[:, W - rk - 1:] = 0.0                                                     # incomplete kernel
+    med = np.median(r, axis=1, keepdims=True)
+    sr = _MAD_TO_SIGMA * np.median(np.abs(r - med), axis=1, keepdims=True)
+    zz = np.where(sr > 0, (r - med) / np.where(sr > 0, sr, 1.0), 0.0)
+    if cols is not None:
+        zc = np.full_like(zz, -np.inf)
+        zc[:, cols] = zz[:, cols]
+    else:
+        zc = zz
+    si, k = np.unravel_index(int(np.argmax(zc)), zc.shape)
+    rr, pr = r[si], prof[si]
+    a, bb, c = rr[max(k - 1, 0)], rr[k], rr[min(k + 1, W - 1)]
+    curv = a - 2 * bb + c
+    du = float(np.clip(0.5 * (a - c) / curv, -0.5, 0.5)) if curv < 0 else 0.0
+    fl = np.r_[pr[max(k - 10, 0):max(k - 3, 0)], pr[k + 4:k + 11]]
+    hgt = pr[k] - (np.median(fl) if fl.size else 0.0)
+    return si, k + du, float(zz[si, k]), hgt
+
+
 def _detect_weak(wz: np.ndarray, sig_pix: np.ndarray, v0: int, v1: int):
     """Stripe in the clipped lines ``wz[v0:v1]``, per sub-block of ``_WEAK_SUB`` lines: the slope (of
     ``_WEAK_SLOPES``) and column of the largest ridge response of the mean profile along that slope
     over the sub-block and ``_WEAK_SPAN`` sub-blocks either side (a straight line through them).
 
-    Returns arrays per sub-block: centre line, column (sub-pixel), slope, z (response in robust noise
-    sigmas), peak height above the flanks, pixel noise sigma."""
+    Returns (arrays per sub-block: centre line, column (sub-pixel), slope, z (response in robust noise
+    sigmas), peak height above the flanks, pixel noise sigma; and per sub-block its own (S, W)
+    slope-aligned mean profiles, for the search along the track), or None."""
     H, W = wz.shape
     kern = _ridge_kernel(_WEAK_RIDGE_SIGMA)
-    rk = len(kern) // 2
     cols = np.arange(W)
     B = _WEAK_SUB
     starts = [s0 for s0 in range(v0, v1, B) if min(s0 + B, v1) - s0 >= B // 2]
@@ -1052,24 +1082,10 @@ def _detect_weak(wz: np.ndarray, sig_pix: np.ndarray, v0: int, v1: int):
                 idx = np.clip(cols[None, :] + (i * shift_per_block)[:, None], 0, W - 1)
                 acc += np.take_along_axis(P[b + i], idx, axis=1)
                 cnt += 1
-        prof = acc / cnt
-        r = np.apply_along_axis(np.convolve, 1, prof, kern[::-1], mode="same")
-        r[:, :rk + 1] = 0.0
-        r[:, W - rk - 1:] = 0.0                                                 # incomplete kernel
-        med = np.median(r, axis=1, keepdims=True)
-        sr = _MAD_TO_SIGMA * np.median(np.abs(r - med), axis=1, keepdims=True)
-        zz = np.where(sr > 0, (r - med) / np.where(sr > 0, sr, 1.0), 0.0)
-        si, k = np.unravel_index(int(np.argmax(zz)), zz.shape)
-        rr, pr = r[si], prof[si]
-        a, bb, c = rr[max(k - 1, 0)], rr[k], rr[min(k + 1, W - 1)]
-        curv = a - 2 * bb + c
-        du = float(np.clip(0.5 * (a - c) / curv, -0.5, 0.5)) if curv < 0 else 0.0
-        fl = np.r_[pr[max(k - 10, 0):max(k - 3, 0)], pr[k + 4:k + 11]]
-        hgt = pr[k] - (np.median(fl) if fl.size else 0.0)
+        si, u, z, hgt = _ridge_pick(acc / cnt, kern)
         s0 = starts[b]
-        out.append((centres[b], k + du, _WEAK_SLOPES[si], zz[si, k], hgt,
-                    float(np.median(sig_pix[s0:min(s0 + B, v1)]))))
-    return np.array(out, dtype=np.float64).T
+        out.append((centres[b], u, _WEAK_SLOPES[si], z, hgt, float(np.median(sig_pix[s0:min(s0 + B, v1)]))))
+    return np.array(out, dtype=np.float64).T, list(P)
 
 
 def _block_snr(raw: np.ndarray, c0: np.ndarray, blocks: np.ndarray, size: int) -> np.ndarray:
@@ -1128,7 +1144,7 @@ def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams, raw: np.n
     cl = p.weak_clip * sig_pix[wl0, None]
     wz[wl0] = np.clip(wz[wl0], level[:, None] - cl, level[:, None] + cl)
     # runs of unsteady blocks -> sub-block detections
-    det = []
+    det, own = [], []
     k = 0
     while k < nblk:
         if steady[k]:
@@ -1140,11 +1156,13 @@ def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams, raw: np.n
         v0, v1 = k * size, (H if k1 == nblk else k1 * size)
         d = _detect_weak(wz, sig_pix, v0, v1)
         if d is not None:
-            det.append(d)
+            det.append(d[0])
+            own.extend(d[1])
         k = k1
     if not det:
         return none
     vc, uc, sl, z, hgt, sig = np.concatenate(det, axis=1)
+    vc_all, sig_all = vc.copy(), sig.copy()
     good = z >= _WEAK_Z
     # continuity: a detection needs another within 2 sub-blocks that agrees with the slopes
     idx = np.flatnonzero(good)
@@ -1166,6 +1184,42 @@ def _weak_stripe(img: np.ndarray, c0: np.ndarray, p: CentrelineParams, raw: np.n
     if agree.sum() < 2:
         return none
     vc, uc, sl, hgt, sig = vc[agree], uc[agree], sl[agree], hgt[agree], sig[agree]
+    # sub-blocks without an accepted detection: their own lines only, searched within +-_WEAK_CORRIDOR px
+    # of the straight line through the accepted detections nearby (a search of ~1/30 of the columns: the
+    # same false-alarm rate at a lower z), repeated while the track grows
+    accepted = np.flatnonzero(keep)[agree]
+    missing = sorted(set(range(len(vc_all))) - set(accepted.tolist()))
+    kern = _ridge_kernel(_WEAK_RIDGE_SIGMA)
+    vc, uc, sl, hgt, sig = list(vc), list(uc), list(sl), list(hgt), list(sig)
+    grew = True
+    while grew and missing:
+        grew = False
+        va, ua = np.array(vc), np.array(uc)
+        for i in list(missing):
+            dv = np.abs(va - vc_all[i])
+            near = np.argsort(dv)[:4]
+            near = near[dv[near] <= 3.5 * _WEAK_SUB]
+            if len(near) < 2 or np.ptp(va[near]) == 0:
+                continue
+            b1, b0 = np.polyfit(va[near], ua[near], 1)
+            pred = b0 + b1 * vc_all[i]
+            lo, hi = max(int(math.floor(pred - _WEAK_CORRIDOR)), 0), min(int(math.ceil(pred + _WEAK_CORRIDOR)) + 1, W)
+            if hi - lo < 3:
+                continue
+            si, u, zi, h = _ridge_pick(own[i], kern, slice(lo, hi))
+            if zi >= _WEAK_Z_TRACK and abs(u - pred) <= _WEAK_CORRIDOR:
+                vc.append(vc_all[i]), uc.append(u), sl.append(_WEAK_SLOPES[si]), hgt.append(h), sig.append(sig_all[i])
+                missing.remove(i)
+                grew = True
+        if grew:
+            order = np.argsort(vc)
+            vc, uc, sl, hgt, sig = ([list(np.asarray(a)[order]) for a in (vc, uc, sl, hgt, sig)])
+    vc, uc, sl, hgt, sig = (np.asarray(a, dtype=np.float64) for a in (vc, uc, sl, hgt, sig))
+    if len(vc) > len(accepted):                              # the agreement check again, on the grown track
+        near_det = np.abs(vc[:, None] - vc[None, :]) <= 2.5 * _WEAK_SUB
+        med = np.array([np.median(uc[m]) for m in near_det])
+        agree = np.abs(uc - med) <= 3.0 + 2.0 * _WEAK_SUB * np.abs(sl)
+        vc, uc, sl, hgt, sig = vc[agree], uc[agree], sl[agree], hgt[agree], sig[agree]
     snr = np.median(np.maximum(hgt, 0.0) / np.maximum(sig, 1e-12))
     if not snr > 0:
         return none
