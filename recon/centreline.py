@@ -193,7 +193,13 @@ Weak stripes (``max_mean_lines``)
     straight line through them), is filtered with a zero-mean ridge kernel
     (``-G''``, 1.5 px); the largest response in robust noise sigmas (>= 6,
     and confirmed by a neighbouring sub-block) gives the stripe's column
-    there. A local straight-line fit through those columns is the track.
+    there. A sub-block without such a detection (a fade, a brighter
+    distraction elsewhere in its 160 lines) is then searched on its own 32
+    lines within +-3 px of the straight line through the accepted detections
+    nearby (>= 2 within 3.5 sub-blocks): ~1/30 of the columns, so z >= 4
+    has about the false-alarm rate of z >= 6 over all columns; repeated while
+    the track grows, then the agreement check again. A local straight-line
+    fit through those columns is the track.
     From the measured per-line SNR (peak height above the flanks over the
     pixel noise) the along-stripe window is ``n = (weak_snr / SNR)^2``
     lines (odd, at most ``max_mean_lines``); each line is replaced, in +-26 px

@@ -601,6 +601,31 @@ class TestTurbid:
             cl = extract_centreline(img, method=method, axis="rows")
             assert np.abs(errors(cl, u)).max() > 100.0 or len(cl) < 0.8 * 512
 
+    def test_weak_stripe_track_search_bridges_a_fade(self, monkeypatch):
+        # a weak stripe (sigma 0.8 px, 8 e- peak, 5 e- read noise: per-pixel SNR ~1.4) that fades to 30 %
+        # over lines 160-351: where the search over all columns finds nothing, the sub-block's own lines
+        # are searched within +-3 px of the track of its neighbours (no gross error: the truth is known)
+        import recon.centreline as rc
+
+        signal, u = stripe(512, 320, u0=160.3, a=0.01, b=1e-5, sigma=0.8, amp=8.0)
+        signal[160:352] *= 0.3
+
+        def run():
+            kept, worst = 0, 0.0
+            for seed in (71, 72):
+                img = expose(signal + 3.0, np.random.default_rng(seed), read=5.0)
+                cl = extract_centreline(img, method="gray_centroid", axis="rows")
+                kept += int(np.sum((cl.line_index >= 160) & (cl.line_index < 352)))
+                worst = max(worst, float(np.abs(errors(cl, u)).max()))
+            return kept, worst
+
+        kept, worst = run()
+        with monkeypatch.context() as m:
+            m.setattr(rc, "_WEAK_Z_TRACK", np.inf)
+            kept_off, _ = run()
+        # measured: 368 of 384 faded lines against 296 without the track search; worst error 0.85 px
+        assert kept >= 0.9 * 384 and kept > kept_off + 40 and worst < 1.5
+
     @pytest.mark.parametrize("method", METHODS)
     def test_weak_stripe_pass_leaves_strong_stripes_alone(self, method, tilted):
         img = expose(tilted[0], np.random.default_rng(24))
