@@ -4,8 +4,9 @@ Scene: the bundled plane at 0.85 m, rov_scanner rig, 640x512 (resolution
 scale 0.5), left camera, galvo at -5 / 0 / +5 deg, 16 spp. Per water preset
 and integrator it prints:
 
-* ``s/frame``: seconds per left-camera render (best of 2, after a warm-up
-  render that compiles the kernels) and the cost ratio sheet / volpath;
+* ``s/frame``: seconds per left-camera render (best of the galvo angles, after a
+  warm-up render that compiles the kernels; the configurations are rendered
+  interleaved frame by frame) and the cost ratio sheet / volpath;
 * raw image, no sensor noise: per-row intensity-weighted centroid in a
   +-5 px window vs the true stripe (RMS, 99th percentile), no filtering;
 * ``noise``: the per-row centroid's Monte-Carlo noise, from two renders with
@@ -110,37 +111,40 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
         per = {}
         runs = [(kind, n) for kind in integrators
                 for n in ((volpath_spp or (spp,)) if kind == "volpath" else (spp,))]
-        for kind, n_spp in runs:
-            stereo = MitsubaStereo(_integrator(prep.scene_dict, kind))
-            raw, noise, ext, kept, times, ext_noise = [], [], [], [], [], []
-            for k, (a, st) in enumerate(zip(np.deg2rad(angles_deg), truths)):
+        # interleaved frame by frame, so changes of the machine's load hit every configuration alike
+        stereos = {run: MitsubaStereo(_integrator(prep.scene_dict, run[0])) for run in runs}
+        acc = {run: {"raw": [], "noise": [], "ext": [], "kept": [], "times": [], "ext_noise": []} for run in runs}
+        for k, (a, st) in enumerate(zip(np.deg2rad(angles_deg), truths)):
+            for (kind, n_spp), stereo in stereos.items():
+                m = acc[kind, n_spp]
                 stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, a))
                 if k == 0:
                     stereo.render("left", spp, 999)  # warm-up: compile
                 t0 = time.perf_counter()
                 img1 = stereo.render("left", n_spp, 100 + k)
-                times.append(time.perf_counter() - t0)
+                m["times"].append(time.perf_counter() - t0)
                 img2 = stereo.render("left", n_spp, 200 + k)
                 e1 = row_centroid_errors(img1, st.uv_left)
                 e2 = row_centroid_errors(img2, st.uv_left)
-                raw.append(e1.errors_px)
+                m["raw"].append(e1.errors_px)
                 common, i1, i2 = np.intersect1d(e1.rows, e2.rows, return_indices=True)
-                noise.append((e1.errors_px[i1] - e2.errors_px[i2]) / np.sqrt(2))
+                m["noise"].append((e1.errors_px[i1] - e2.errors_px[i2]) / np.sqrt(2))
                 dn = sensor.expose(img1, noise_rng(0, k, 0), noise=True)
                 e, f = _extractor_errors(dn, st.uv_left)
-                ext.append(e)
-                kept.append(f)
-                ext_noise.append(_extractor_noise(sensor, img1, img2, st.uv_left))
-            r, nz, ex = np.concatenate(raw), np.concatenate(noise), np.concatenate(ext)
-            en = np.concatenate(ext_noise)
+                m["ext"].append(e)
+                m["kept"].append(f)
+                m["ext_noise"].append(_extractor_noise(sensor, img1, img2, st.uv_left))
+        for (kind, n_spp), m in acc.items():
+            r, nz, ex = np.concatenate(m["raw"]), np.concatenate(m["noise"]), np.concatenate(m["ext"])
+            en = np.concatenate(m["ext_noise"])
             row = {"water": water, "sampler": sampler, "mitsuba_sampler": used, "integrator": kind, "spp": n_spp,
                    "ext_noise": float(np.sqrt(np.mean(en ** 2))) if en.size else float("nan"),
-                   "s_per_frame": min(times),
+                   "s_per_frame": min(m["times"]),
                    "raw_rms": float(np.sqrt(np.mean(r ** 2))), "raw_p99": float(np.percentile(np.abs(r), 99)),
                    "noise": float(np.sqrt(np.mean(nz ** 2))),
                    "ext_rms": float(np.sqrt(np.mean(ex ** 2))) if ex.size else float("nan"),
                    "ext_p99": float(np.percentile(np.abs(ex), 99)) if ex.size else float("nan"),
-                   "kept": float(np.mean(kept))}
+                   "kept": float(np.mean(m["kept"]))}
             per[kind, n_spp] = row
             rows.append(row)
             print(f"{water:>11} {label:>24} {kind:>13} {row['s_per_frame']:7.2f} {row['raw_rms']:7.3f} "
