@@ -16,7 +16,7 @@ from pathlib import Path
 
 from base.errors import BslError
 
-__all__ = ["DiskFullError", "atomic_write_bytes", "current_umask", "disk_full", "replace_outputs"]
+__all__ = ["DiskFullError", "atomic_write_bytes", "current_umask", "disk_full", "fsync_dir", "replace_outputs"]
 
 _FULL = (errno.ENOSPC, errno.EDQUOT)
 
@@ -88,8 +88,14 @@ def atomic_write_bytes(path, data: bytes) -> None:
         if disk_full(exc) and not isinstance(exc, DiskFullError):
             raise disk_full_error(exc, path.parent) from None
         raise
-    try:  # make the rename durable; not supported everywhere
-        dfd = os.open(path.parent, os.O_RDONLY)
+    fsync_dir(path.parent)  # make the rename durable
+
+
+def fsync_dir(folder) -> None:
+    """fsync a folder so a rename or a new file in it survives a power loss (a no-op where the
+    file system does not support it)."""
+    try:
+        dfd = os.open(folder, os.O_RDONLY)
     except OSError:
         return
     try:

@@ -51,7 +51,7 @@ import cv2
 import numpy as np
 import OpenEXR
 
-from base.atomic import DiskFullError, atomic_write_bytes, current_umask, disk_full, disk_full_error
+from base.atomic import DiskFullError, atomic_write_bytes, current_umask, disk_full, disk_full_error, fsync_dir
 from base.errors import BslError
 
 __all__ = [
@@ -576,19 +576,6 @@ def _datasync(fd: int) -> None:
     (getattr(os, "fdatasync", None) or os.fsync)(fd)
 
 
-def _fsync_dir(folder: Path) -> None:
-    try:
-        dfd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(dfd)
-    except OSError:
-        pass
-    finally:
-        os.close(dfd)
-
-
 class DatasetWriter:
     """Write a dataset folder frame by frame, resuming an interrupted run.
 
@@ -880,7 +867,7 @@ class DatasetWriter:
         try:
             _write_all(fd, _journal_header(self._manifest_sha))
             _datasync(fd)
-            _fsync_dir(self.root)
+            fsync_dir(self.root)
         except BaseException:
             os.close(fd)
             try:

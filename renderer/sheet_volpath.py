@@ -698,7 +698,8 @@ def _make_class():
                                               sampler.next_2d(active_surface), active_surface)
                 if dr.hint(guide_surface, mode="scalar"):
                     # diffuse surfaces in the water: mixture with the water's phase lobe toward the galvo
-                    g_s = (active_surface & (medium != None) & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)  # noqa: E711
+                    in_water = medium != None  # noqa: E711 (Dr.Jit pointer test)
+                    g_s = (active_surface & in_water & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
                            & ~mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta))
                     wo_s, w_s, pdf_s = self.sample_guided_surface(sampler, si, bsdf, ctx, bs, medium, g_s)
                     bs.wo[g_s] = wo_s

@@ -161,7 +161,8 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
             for key, what in (("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")):
                 spp_eq = n_spp * (v[key] / max(s[key], 1e-9)) ** 2
                 t_eq = v["s_per_frame"] * spp_eq / n_spp / s["s_per_frame"]
-                how = "measured: volpath at this spp is no noisier" if v[key] <= s[key] else "extrapolated as 1/sqrt(spp)"
+                how = ("measured: volpath at this spp is no noisier" if v[key] <= s[key]
+                       else "extrapolated as 1/sqrt(spp)")
                 print(f"{water:>11} {label:>24} volpath {n_spp} spp: cost per sample sheet/volpath {cost:.2f}x; "
                       f"{what} noise {s[key]:.3f} vs {v[key]:.3f} px: volpath needs ~{spp_eq:.0f} spp, time to equal "
                       f"noise {t_eq:.1f}x in favour of sheet_volpath ({how}; volpath kept {v['kept']:.0%} of rows)",
