@@ -220,6 +220,13 @@ def _z(a: np.ndarray, b: np.ndarray) -> float:
     return float((a.mean() - b.mean()) / np.hypot(a.std(ddof=1) / np.sqrt(len(a)), b.std(ddof=1) / np.sqrt(len(b))))
 
 
+def _assert_same_mean(a: np.ndarray, b: np.ndarray, label: str) -> None:
+    """Pass means ``a`` and ``b`` agree within 4 combined standard errors (prints the z-score)."""
+    z = _z(a, b)
+    print(f"{label}: {a.mean():.5g} vs {b.mean():.5g}, z = {z:.2f}")
+    assert abs(z) < 4.0
+
+
 def _thick_sheet_prep():
     from renderer.render_dataset import prepare
 
@@ -236,9 +243,7 @@ def test_all_bounces_equal_volpath_with_a_thick_sheet():
     prep = _thick_sheet_prep()
     a = _region_means(prep, "sheet_volpath", 32, 12)
     b = _region_means(prep, "volpath", 32, 12)
-    z = _z(a, b)
-    print(f"thick sheet, turbid: sheet_volpath {a.mean():.5g}, volpath {b.mean():.5g}, z = {z:.2f}")
-    assert abs(z) < 4.0
+    _assert_same_mean(a, b, "thick sheet, turbid: sheet_volpath vs volpath")
 
 
 @pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_surface_guided"])
@@ -251,9 +256,7 @@ def test_guided_directions_do_not_change_the_mean(kind):
     prep = _thick_sheet_prep()
     a = _region_means(prep, kind, 32, 12, seed0=5000)
     b = _region_means(prep, "sheet_volpath_unguided", 32, 12, seed0=5000)
-    z = _z(a, b)
-    print(f"guided {a.mean():.5g}, unguided {b.mean():.5g}, z = {z:.2f}")
-    assert abs(z) < 4.0
+    _assert_same_mean(a, b, f"{kind} vs unguided")
 
 
 @pytest.mark.slow
@@ -265,9 +268,7 @@ def test_crossing_term_equals_projector_nee_in_the_same_walk(kind):
     prep = _thick_sheet_prep()
     a = _region_means(prep, kind, 32, 24, seed0=9000)
     b = _region_means(prep, "sheet_volpath_nee", 32, 24, seed0=9000)
-    z = _z(a, b)
-    print(f"{kind} {a.mean():.5g}, projector NEE {b.mean():.5g}, z = {z:.2f}")
-    assert abs(z) < 4.0
+    _assert_same_mean(a, b, f"{kind} vs projector NEE")
 
 
 @pytest.mark.slow
@@ -286,9 +287,7 @@ def test_mean_equals_volpath_on_stripe_crop(water):
     u0 = int(round(np.interp(v0, st.uv_left[ok, 1], st.uv_left[ok, 0])))
     a = _region_means(prep, "sheet_volpath", 256, 6, crop=(u0, v0, 32))
     b = _region_means(prep, "volpath", 1024, 6, crop=(u0, v0, 32))
-    z = _z(a, b)
-    print(f"{water}: sheet_volpath {a.mean():.5g}, volpath {b.mean():.5g}, z = {z:.2f}")
-    assert abs(z) < 4.0
+    _assert_same_mean(a, b, f"{water}: sheet_volpath vs volpath")
 
 
 def test_scalar_fallback_renders_water_with_volpath():
