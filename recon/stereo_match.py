@@ -119,6 +119,22 @@ class _Polyline:
         return self.p1[:, 1]
 
 
+def _in_short_runs(uv: np.ndarray, max_row_gap_px: float, max_col_gap_px: float, min_run: int) -> np.ndarray:
+    """(N,) bool: finite points of a centreline whose run (consecutive points by row, joined
+    under the :func:`_polyline` rule) has fewer than ``min_run`` points."""
+    short = np.zeros(len(uv), dtype=bool)
+    rows = np.flatnonzero(np.isfinite(uv).all(axis=1))
+    if rows.size == 0 or min_run <= 1:
+        return short
+    order = rows[np.lexsort((uv[rows, 0], uv[rows, 1]))]
+    P = uv[order]
+    du, dv = np.abs(np.diff(P[:, 0])), np.diff(P[:, 1])
+    joined = (dv <= max_row_gap_px) & (du <= max_col_gap_px) & ((du > 0) | (dv > 0))
+    run = np.concatenate([[0], np.cumsum(~joined)])
+    short[order] = np.bincount(run)[run] < min_run
+    return short
+
+
 def _polyline(uv_R: np.ndarray, max_row_gap_px: float, max_col_gap_px: float) -> _Polyline | None:
     rows = np.flatnonzero(np.isfinite(uv_R).all(axis=1))
     order = rows[np.lexsort((uv_R[rows, 0], uv_R[rows, 1]))]
@@ -234,6 +250,7 @@ def match_stripe(
     refine_levels: int = 2,
     refine_samples: int = 16,
     ambiguous: Literal["best", "drop"] = "best",
+    min_run: int = 5,
 ) -> StereoMatches:
     """Match left centreline points to the right centreline along refracted epipolar curves.
 
@@ -263,6 +280,11 @@ def match_stripe(
     ambiguous : {"best", "drop"}
         With several distinct crossings for one left point: keep the one with
         the smallest triangulation gap, or drop the left point.
+    min_run : int
+        Points of either centreline in a run (consecutive points joined by the
+        two gap rules) of fewer than this many points are not matched: a few
+        noise picks where the stripe has left one camera's image would
+        otherwise match the other camera's stripe (a 29 mm outlier in the demo).
 
     Returns
     -------
@@ -289,9 +311,13 @@ def match_stripe(
     if ambiguous not in ("best", "drop"):
         raise ValueError(f"ambiguous: expected 'best' or 'drop', got {ambiguous!r}")
 
-    poly = _polyline(uv_R, float(max_row_gap_px), float(max_col_gap_px))
+    min_run = _check_count(min_run, "min_run", 1)
+    gaps = (float(max_row_gap_px), float(max_col_gap_px))
+    uv_R_runs = np.where(_in_short_runs(uv_R, *gaps, min_run)[:, None], np.nan, uv_R)
+    poly = _polyline(uv_R_runs, *gaps)
     o, d = cam_L.backproject(uv_L)
-    live = np.flatnonzero(np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1))
+    live = np.flatnonzero(np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1)
+                          & ~_in_short_runs(uv_L, *gaps, min_run))
     if poly is None or live.size == 0:
         return _empty()
     o, d = o[live], d[live]

@@ -65,6 +65,20 @@ def stripe(rig):
 
 
 class TestMatchStripe:
+    def test_short_runs_are_not_matched(self, rig, stripe):
+        """A 3-point fragment in the right image (noise picks where the stripe has left it)
+        lies on the left points' epipolar curves but is not matched by default (min_run 5);
+        a run of min_run points is; on the left side the same."""
+        uv_L = stripe["uv_L"][:40]
+        frag = stripe["true_R"][10:13]
+        assert len(match_stripe(rig.left, rig.right, rig.T_L_R, uv_L, frag)) == 0
+        m = match_stripe(rig.left, rig.right, rig.T_L_R, uv_L, frag, min_run=3)
+        assert len(m) >= 1 and np.all(np.abs(m.index_L - 11) <= 2)
+        assert len(match_stripe(rig.left, rig.right, rig.T_L_R, uv_L[:4], stripe["uv_R"])) == 0
+        assert len(match_stripe(rig.left, rig.right, rig.T_L_R, uv_L[:5], stripe["uv_R"])) == 5
+        with pytest.raises(ValueError, match="min_run"):
+            match_stripe(rig.left, rig.right, rig.T_L_R, uv_L, frag, min_run=0)
+
     def test_smoke(self, rig, stripe):
         m = match_stripe(rig.left, rig.right, rig.T_L_R, stripe["uv_L"], stripe["uv_R"])
         assert isinstance(m, StereoMatches)
@@ -83,7 +97,7 @@ class TestMatchStripe:
         # NaN left rows and a right stripe far from every epipolar curve: unmatched, no error
         uv_L = stripe["uv_L"][:5].copy()
         uv_L[2] = np.nan
-        m = match_stripe(rig.left, rig.right, rig.T_L_R, uv_L, stripe["uv_R"])
+        m = match_stripe(rig.left, rig.right, rig.T_L_R, uv_L, stripe["uv_R"], min_run=1)
         np.testing.assert_array_equal(m.index_L, [0, 1, 3, 4])
         far = np.c_[np.full(50, 1250.0), np.arange(900.0, 950.0)]
         assert len(match_stripe(rig.left, rig.right, rig.T_L_R, stripe["uv_L"][:5], far)) == 0
