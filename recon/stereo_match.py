@@ -135,6 +135,13 @@ def _in_short_runs(uv: np.ndarray, max_row_gap_px: float, max_col_gap_px: float,
     return short
 
 
+def _row_step(uv: np.ndarray) -> float:
+    """Typical row spacing of a centreline (>= 1): the left one may be thinned (``line_step``),
+    so its runs are joined over gaps scaled by this."""
+    v = np.unique(np.round(uv[np.isfinite(uv).all(axis=1), 1]))
+    return float(max(1.0, np.median(np.diff(v)))) if v.size > 1 else 1.0
+
+
 def _polyline(uv_R: np.ndarray, max_row_gap_px: float, max_col_gap_px: float) -> _Polyline | None:
     rows = np.flatnonzero(np.isfinite(uv_R).all(axis=1))
     order = rows[np.lexsort((uv_R[rows, 0], uv_R[rows, 1]))]
@@ -285,6 +292,7 @@ def match_stripe(
         two gap rules) of fewer than this many points are not matched: a few
         noise picks where the stripe has left one camera's image would
         otherwise match the other camera's stripe (a 29 mm outlier in the demo).
+        On the left side the gaps scale with its row spacing (thinned scans).
 
     Returns
     -------
@@ -317,7 +325,7 @@ def match_stripe(
     poly = _polyline(uv_R_runs, *gaps)
     o, d = cam_L.backproject(uv_L)
     live = np.flatnonzero(np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1)
-                          & ~_in_short_runs(uv_L, *gaps, min_run))
+                          & ~_in_short_runs(uv_L, *(g * _row_step(uv_L) for g in gaps), min_run))
     if poly is None or live.size == 0:
         return _empty()
     o, d = o[live], d[live]

@@ -76,6 +76,8 @@ class TestMatchStripe:
         assert len(m) >= 1 and np.all(np.abs(m.index_L - 11) <= 2)
         assert len(match_stripe(rig.left, rig.right, rig.T_L_R, uv_L[:4], stripe["uv_R"])) == 0
         assert len(match_stripe(rig.left, rig.right, rig.T_L_R, uv_L[:5], stripe["uv_R"])) == 5
+        thinned = uv_L[::3]  # a thinned left centreline (line_step 3) is one run, not single points
+        assert len(match_stripe(rig.left, rig.right, rig.T_L_R, thinned, stripe["uv_R"])) == len(thinned)
         with pytest.raises(ValueError, match="min_run"):
             match_stripe(rig.left, rig.right, rig.T_L_R, uv_L, frag, min_run=0)
 
