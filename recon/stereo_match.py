@@ -119,6 +119,13 @@ class _Polyline:
         return self.p1[:, 1]
 
 
+def _joined(P: np.ndarray, max_row_gap_px: float, max_col_gap_px: float) -> np.ndarray:
+    """(N-1,) bool: consecutive points of ``P`` (sorted by row) that belong to one stripe:
+    at most ``max_row_gap_px`` rows and ``max_col_gap_px`` columns apart, and not the same point."""
+    du, dv = np.abs(np.diff(P[:, 0])), np.diff(P[:, 1])
+    return (dv <= max_row_gap_px) & (du <= max_col_gap_px) & ((du > 0) | (dv > 0))
+
+
 def _in_short_runs(uv: np.ndarray, max_row_gap_px: float, max_col_gap_px: float, min_run: int) -> np.ndarray:
     """(N,) bool: finite points of a centreline whose run (consecutive points by row, joined
     under the :func:`_polyline` rule) has fewer than ``min_run`` points."""
@@ -127,10 +134,7 @@ def _in_short_runs(uv: np.ndarray, max_row_gap_px: float, max_col_gap_px: float,
     if rows.size == 0 or min_run <= 1:
         return short
     order = rows[np.lexsort((uv[rows, 0], uv[rows, 1]))]
-    P = uv[order]
-    du, dv = np.abs(np.diff(P[:, 0])), np.diff(P[:, 1])
-    joined = (dv <= max_row_gap_px) & (du <= max_col_gap_px) & ((du > 0) | (dv > 0))
-    run = np.concatenate([[0], np.cumsum(~joined)])
+    run = np.concatenate([[0], np.cumsum(~_joined(uv[order], max_row_gap_px, max_col_gap_px))])
     short[order] = np.bincount(run)[run] < min_run
     return short
 
@@ -149,8 +153,7 @@ def _polyline(uv_R: np.ndarray, max_row_gap_px: float, max_col_gap_px: float) ->
         return None
     P = uv_R[order]
     p0, p1 = P[:-1], P[1:]
-    du, dv = np.abs(p1[:, 0] - p0[:, 0]), p1[:, 1] - p0[:, 1]
-    valid = (dv <= max_row_gap_px) & (du <= max_col_gap_px) & ((du > 0) | (dv > 0))
+    valid = _joined(P, max_row_gap_px, max_col_gap_px)
     if not valid.any():
         return None
     pv = np.concatenate([p0[valid], p1[valid]])

@@ -248,6 +248,13 @@ def _make_class():
         t = mu + w * math.sqrt(2.0) * dr.erfinv(2.0 * up - 1.0)
         return dr.clip(t, 0.0, t_end)
 
+    def mixture_weight(f, pdf_own, pdf_guided, share, active):
+        """(f / p, p) of a one-sample mixture ``p = (1 - share) pdf_own + share pdf_guided``;
+        zero where ``p`` is zero or the lane is inactive."""
+        pdf = (1.0 - share) * pdf_own + share * pdf_guided
+        ok = active & (pdf > 0.0)
+        return dr.select(ok, f / dr.select(ok, pdf, 1.0), 0.0), dr.select(ok, pdf, 0.0)
+
     def normal_pdf(t, mu, w, mass):
         z = (t - mu) / w
         return dr.select(mass > MIN_MASS, dr.exp(-0.5 * z * z) * inv_sqrt2pi / (w * dr.maximum(mass, MIN_MASS)), 0.0)
@@ -426,21 +433,15 @@ def _make_class():
             u_sel = sampler.next_1d(active)
             u1 = sampler.next_1d(active)
             u2 = sampler.next_2d(active)
-            c = self.sheet_axes()[0]
-            to_c = c - mei.p
-            active &= dr.squared_norm(to_c) > 0.0
-            mei_g = mi.MediumInteraction3f(mei)
-            mei_g.wi = -dr.normalize(to_c)
-            mei_g.sh_frame = mi.Frame3f(mei_g.wi)
+            mei_g, ok_g = self.toward_galvo(mei)
+            active &= ok_g
             use_g = u_sel < self.guide_fraction
             wo_p, _, _ = phase.sample(phase_ctx, mei, u1, u2, active & ~use_g)
             wo_g, _, _ = phase.sample(phase_ctx, mei_g, u1, u2, active & use_g)
             wo = dr.select(use_g, wo_g, wo_p)
             f, pdf_p = phase.eval_pdf(phase_ctx, mei, wo, active)
             _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, wo, active)
-            pdf = (1.0 - self.guide_fraction) * pdf_p + self.guide_fraction * pdf_g
-            ok = active & (pdf > 0.0)
-            return wo, dr.select(ok, f / dr.select(ok, pdf, 1.0), 0.0), dr.select(ok, pdf, 0.0)
+            return (wo, *mixture_weight(f, pdf_p, pdf_g, self.guide_fraction, active))
 
         def sample_guided_surface(self, sampler, si, bsdf, ctx, bs, medium, active):
             """Direction leaving a diffuse surface point ``si`` in the water: one-sample mixture
@@ -450,15 +451,13 @@ def _make_class():
             u_sel = sampler.next_1d(active)
             u1 = sampler.next_1d(active)
             u2 = sampler.next_2d(active)
-            c = self.sheet_axes()[0]
-            to_c = c - si.p
-            mei_g = dr.zeros(mi.MediumInteraction3f)
-            mei_g.p = si.p
-            mei_g.wi = -dr.normalize(to_c)
-            mei_g.sh_frame = mi.Frame3f(mei_g.wi)
-            mei_g.medium = medium
-            mei_g.time = si.time
-            mei_g.wavelengths = si.wavelengths
+            at_si = dr.zeros(mi.MediumInteraction3f)
+            at_si.p = si.p
+            at_si.medium = medium
+            at_si.time = si.time
+            at_si.wavelengths = si.wavelengths
+            mei_g, ok_g = self.toward_galvo(at_si)
+            active &= ok_g
             phase = medium.phase_function()
             phase_ctx = mi.PhaseFunctionContext(sampler)
             use_g = active & (u_sel < self.guide_surface)
@@ -466,9 +465,16 @@ def _make_class():
             wo = dr.select(use_g, si.to_local(wo_g), bs.wo)
             f_b, pdf_b = bsdf.eval_pdf(ctx, si, wo, active)
             _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, si.to_world(wo), active)
-            pdf = (1.0 - self.guide_surface) * pdf_b + self.guide_surface * pdf_g
-            ok = active & (pdf > 0.0)
-            return wo, dr.select(ok, f_b / dr.select(ok, pdf, 1.0), 0.0), dr.select(ok, pdf, 0.0)
+            return (wo, *mixture_weight(f_b, pdf_b, pdf_g, self.guide_surface, active))
+
+        def toward_galvo(self, mei):
+            """A copy of the medium interaction ``mei`` whose incoming direction is turned so that
+            its phase lobe (forward: ``wo = -wi``) points at the galvo; and where that is defined."""
+            to_c = self.sheet_axes()[0] - mei.p
+            mei_g = mi.MediumInteraction3f(mei)
+            mei_g.wi = -dr.normalize(to_c)
+            mei_g.sh_frame = mi.Frame3f(mei_g.wi)
+            return mei_g, dr.squared_norm(to_c) > 0.0
 
         @staticmethod
         def coefficients(medium, ray, active):
