@@ -58,16 +58,21 @@ def _integrator(d: dict, kind: str) -> dict:
     return d
 
 
+def _extracted_u(dn: np.ndarray) -> dict:
+    """The project's extractor (grey centroid, rows) on a DN image: {row: u px}."""
+    from recon.centreline import extract_centreline
+
+    c = extract_centreline(dn, "gray_centroid", axis="rows")
+    return dict(zip(c.line_index.tolist(), c.uv[:, 0].tolist()))
+
+
 def _extractor_errors(dn: np.ndarray, uv_true: np.ndarray):
     """Project extractor on a raw DN image vs the true stripe: (errors px, rows kept fraction)."""
     from eval.stripe import true_u_per_row
-    from recon.centreline import extract_centreline
 
     rows, u_true = true_u_per_row(uv_true, dn.shape[0])
-    c = extract_centreline(dn, "gray_centroid", axis="rows")
-    lines, u = c.line_index, c.uv[:, 0]
     truth = dict(zip(rows.tolist(), u_true.tolist()))
-    err = np.array([u[k] - truth[v] for k, v in enumerate(lines) if v in truth])
+    err = np.array([u - truth[v] for v, u in _extracted_u(dn).items() if v in truth])
     return err, (len(err) / max(len(rows), 1))
 
 
@@ -75,16 +80,11 @@ def _extractor_noise(sensor, img1, img2, uv_true) -> np.ndarray:
     """Monte-Carlo noise of the project's extractor: its per-row positions on two renders with
     different seeds, sensor noise off, on the rows both keep; (differences / sqrt 2)."""
     from eval.stripe import true_u_per_row
-    from recon.centreline import extract_centreline
 
-    out = []
-    for img in (img1, img2):
-        dn = sensor.expose(img, None, noise=False)
-        c = extract_centreline(dn, "gray_centroid", axis="rows")
-        out.append(dict(zip(c.line_index.tolist(), c.uv[:, 0].tolist())))
+    a, b = (_extracted_u(sensor.expose(img, None, noise=False)) for img in (img1, img2))
     rows, _ = true_u_per_row(uv_true, img1.shape[0])
-    both = sorted(set(out[0]) & set(out[1]) & set(rows.tolist()))
-    return np.array([(out[0][r] - out[1][r]) / np.sqrt(2) for r in both])
+    both = sorted(set(a) & set(b) & set(rows.tolist()))
+    return np.array([(a[r] - b[r]) / np.sqrt(2) for r in both])
 
 
 def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5,
