@@ -197,7 +197,8 @@ def render_film(cam) -> tuple[np.ndarray, int, int]:
 def integrator_dict(scene: SceneSpec, rig: StereoRig) -> dict:
     """The ``integrator`` entry: ``path`` without water; in water with the laser
     on, ``render.integrator`` (default ``sheet_volpath``, see
-    :mod:`renderer.sheet_volpath`); in water without the laser, ``volpath``.
+    :mod:`renderer.sheet_volpath`; its stripe connection from
+    ``render.stripe_connection``); in water without the laser, ``volpath``.
 
     ``hide_emitters``: the ambient environment lights the scene but is not seen
     directly (black background; Mitsuba still shows it behind a delta bounce,
@@ -206,10 +207,17 @@ def integrator_dict(scene: SceneSpec, rig: StereoRig) -> dict:
     if scene.water is None:
         kind = "path"
     elif rs.laser and rs.integrator == "sheet_volpath":
+        from renderer.sheet_volpath import CONNECTION_SCATTERING_PER_M, CONNECTION_VERTICES
+
+        connect = rs.stripe_connection
+        if connect == "auto":
+            lo, hi = CONNECTION_SCATTERING_PER_M
+            connect = lo <= scene.water.scattering_per_m < hi
         return {"type": "sheet_volpath", "max_depth": int(rs.max_depth), "hide_emitters": True,
                 "laser": "laser", "sheet_sigma_rad": float(rig.laser.sheet_sigma_rad),
                 "fan_angle_rad": float(rig.laser.fan_angle_rad),
-                "sheet_support": laser_support(rig.laser.fan_angle_rad, rig.laser.sheet_sigma_rad)}
+                "sheet_support": laser_support(rig.laser.fan_angle_rad, rig.laser.sheet_sigma_rad),
+                "stripe_connection": bool(connect), "connection_vertices": CONNECTION_VERTICES}
     else:
         kind = "volpath"
     return {"type": kind, "max_depth": int(rs.max_depth), "hide_emitters": True}

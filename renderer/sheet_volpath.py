@@ -97,7 +97,8 @@ target seen through forward-scattering water: camera path -> medium vertex
 ``x`` -> surface point ``y`` inside the lit line -> laser. Phase sampling at
 ``x`` followed by NEE at ``y`` (strategy A) finds the sub-millimetre line
 rarely. Strategy B samples ``y`` from the laser instead: a direction from the
-galvo (uniform along the fan, Gaussian across it: density ``p_w``), its first
+galvo (along the fan from the proposal described below, Gaussian across it: density
+``p_w``), its first
 surface hit ``y``, and connects ``x`` to ``y``:
 
 .. math::
@@ -107,13 +108,23 @@ surface hit ``y``, and connects ``x`` to ``y``:
              {p_w \cos\theta_{y,c} / |y - c|^2}.
 
 Both strategies sample the same paths; the balance heuristic in area measure
-at ``y`` (``p_A = p_HG cos(theta_y,x) / |x-y|^2``, ``p_B = p_w cos(theta_y,c)
-/ |y-c|^2``) weights them, so every path is still counted once. Off by
-default (``stripe_connection: true`` in the integrator's dict turns it on):
-it cuts the per-pixel noise of that halo (max_depth 5, turbid) from 220 % to
-145 % but costs ~45 % more time per sample in every water (its code runs in
-every SIMD lane), and with all bounces, where double scattering through the
-HG peak dominates, the noise only drops from 210 % to 180 % (docs/notes.md).
+at ``y`` (``p_A = p_dir cos(theta_y,x) / |x-y|^2`` with ``p_dir`` the density
+the walk draws its next direction from at ``x``: the guided mixture below,
+``p_B = p_w cos(theta_y,c) / |y-c|^2``) weights them, so every path is still
+counted once. The connection runs at the first ``connection_vertices`` medium
+vertices of a path (``-1``: all); strategy A is weighted at exactly those, so
+the choice is free. Scenes turn it on in turbid water
+(``render.stripe_connection: auto``, :data:`CONNECTION_SCATTERING_PER_M`,
+:data:`CONNECTION_VERTICES` = 1): there the lit line's forward-scattered halo
+is most of the noise beside the stripe. Measured (turbid, plane 0.85 m,
+640x512, 16 spp, galvo -5/0/+5, max_depth 8; docs/notes.md): the extractor's
+Monte-Carlo noise 0.078 -> 0.057 px at the first vertex for 1.17x the time
+(0.053 px at the first two for 1.22x, 0.055 px at all for 1.32x); coastal
+0.035 -> 0.028 px for 1.27x, where the cost per sample would pass 1.5x
+volpath's, so it stays off there; very_turbid (b = 3.6 /m) 0.19 -> 0.23 px
+with 12 % fewer rows kept (the raw noise falls, the extractor's rises), so
+off there too. Both calls run inside branches (``if`` on
+the lane mask): SIMD packets with no lane at such a vertex skip them.
 
 Guided directions (the glow seen head-on)
 -----------------------------------------
@@ -155,7 +166,8 @@ renders with volpath (:func:`scalar_fallback`). Scene lengths are Mitsuba units
 Parameters (scene dict): ``max_depth``, ``rr_depth``, ``hide_emitters`` (as
 volpath), ``laser`` (the id of the projector emitter, default ``"laser"``),
 ``sheet_sigma_rad`` (the sheet's Gaussian 1-sigma thickness in angle, rad),
-``fan_angle_rad`` (the full fan angle), ``stripe_connection`` (default false),
+``fan_angle_rad`` (the full fan angle), ``stripe_connection`` (default false; scenes set it),
+``connection_vertices`` (default -1: every medium vertex; scenes: :data:`CONNECTION_VERTICES`),
 ``sheet_support`` (``|x / z|`` beyond which the projector emits nothing: exact
 culling of segments outside it), ``guide_fraction`` / ``guide_surface`` (shares
 of guided directions at medium / diffuse surface vertices, defaults
@@ -178,6 +190,12 @@ GUIDE_SURFACE = 0.0
 FAN_WEIGHTS = (0.3, 0.3, 0.2)
 FAN_SCALES = (0.03, 0.15, 0.6)
 FAN_UNIFORM = 1.0 - sum(FAN_WEIGHTS)
+CONNECTION_SCATTERING_PER_M = (1.0, 3.0)
+"""Scenes (``render.stripe_connection: auto``) turn the stripe connection on where the water's
+scattering coefficient lies in this range (1/m, lower bound included): turbid water, not coastal
+(cost) nor very_turbid (the extractor got worse), as measured (docs/notes.md)."""
+CONNECTION_VERTICES = 1
+"""The stripe connection runs at the first this-many medium vertices of a path (scenes' value)."""
 _classes: dict = {}
 
 
@@ -269,6 +287,7 @@ def _make_class():
             self.sheet_sigma = float(props.get("sheet_sigma_rad", 7e-4))
             self.fan_angle = float(props.get("fan_angle_rad", math.radians(35.0)))
             self.use_stripe_connection = bool(props.get("stripe_connection", False))
+            self.connection_vertices = int(props.get("connection_vertices", -1))
             # |x / z| beyond which the projector emits nothing (0: unknown, no culling)
             self.sheet_support = float(props.get("sheet_support", 0.0))
             # false: projector NEE at medium vertices instead of the crossing term (volpath's
@@ -382,15 +401,14 @@ def _make_class():
             return dr.sin(psi) * ex + dr.cos(psi) * (dr.sin(phi) * ey + dr.cos(phi) * ez)
 
         # ------------------------------------------------- stripe connection
-        def stripe_connection(self, scene, sampler, mei, phase, medium, active):
+        def stripe_connection(self, scene, sampler, u_sel, u, mei, phase, medium, active):
             """From a medium vertex ``mei``, connect to a surface point lit by the laser
             (strategy B: the laser's first surface vertex, sampled from the galvo), MIS
             with phase sampling + surface NEE (strategy A, weighted in :meth:`sample`).
+            ``u_sel``, ``u``: its random numbers (drawn by the caller, outside the branch).
             Returns the Spectrum to multiply by the path throughput."""
             axes = self.sheet_axes()
             c = axes[0]
-            u_sel = sampler.next_1d(active)
-            u = sampler.next_2d(active)
             phi_c, kappa = self.fan_proposal(mei.p, -mei.wi, axes)
             d_l = self.sample_laser_direction(u_sel, u, axes, phi_c, kappa)
             si_y = scene.ray_intersect(mi.Ray3f(c, d_l), active)
@@ -411,6 +429,11 @@ def _make_class():
             active &= ~scene.ray_test(mei.spawn_ray_to(si_y.p), active)
             phase_ctx = mi.PhaseFunctionContext(sampler)
             f_ph, pdf_ph = phase.eval_pdf(phase_ctx, mei, w, active)
+            if self.guide_fraction > 0.0:
+                # strategy A samples the guided mixture: its density, not the phase function's
+                mei_g, _ = self.toward_galvo(mei)
+                _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, w, active)
+                pdf_ph = (1.0 - self.guide_fraction) * pdf_ph + self.guide_fraction * pdf_g
             si_y.wi = si_y.to_local(-w)
             f_r = bsdf_y.eval(mi.BSDFContext(), si_y, si_y.to_local(-d_l), active)  # includes cos toward c
             cos_x = dr.abs(dr.dot(si_y.n, w))
@@ -421,6 +444,13 @@ def _make_class():
             tr = dr.exp(-sigma_t * (dist + si_y.t))
             value = f_ph * tr * f_r * e_val * cos_x / dist2 / p_b * (p_b / (p_a + p_b))
             return dr.select(active & (p_b > 0.0) & dr.isfinite(p_a + p_b), value, 0.0)
+
+        def connects(self, n_medium):
+            """Whether the stripe connection runs at a path's ``n_medium``-th medium vertex (the
+            first ``connection_vertices`` of them; all if that is negative)."""
+            if self.connection_vertices < 0:
+                return mi.Bool(True)
+            return n_medium <= self.connection_vertices
 
         # --------------------------------------------- guided phase sampling
         def sample_guided_direction(self, sampler, mei, phase, phase_ctx, active):
@@ -584,6 +614,7 @@ def _make_class():
             specular_chain = mi.Bool(True)
             from_medium = mi.Bool(False)  # the last non-null vertex was a medium vertex
             fwd_prev = mi.Vector3f(0.0, 0.0, 1.0)  # -wi at that medium vertex (its phase lobe's axis)
+            n_medium = mi.UInt32(0)  # medium vertices on the path so far
             channel = 0
             if dr.hint(mi.is_rgb, mode="scalar"):
                 n_channels = dr.size_v(mi.Spectrum)
@@ -623,6 +654,7 @@ def _make_class():
                 last_scatter_event[act_medium_scatter] = mei
                 active &= depth < self.max_depth
                 act_medium_scatter &= active
+                n_medium[act_medium_scatter] += 1
                 weight[act_medium_scatter] *= mei.sigma_s
                 throughput *= weight
 
@@ -665,17 +697,23 @@ def _make_class():
                 if dr.hint(connect, mode="scalar"):
                     # strategy A of the stripe connection: medium vertex -> (phase sampling) -> this
                     # surface point -> projector; MIS weight against strategy B
-                    mis_a = active_e_surface & from_medium & is_projector
-                    x_prev = last_scatter_event.p
-                    p_a = last_scatter_direction_pdf * dr.abs(dr.dot(si.n, ray.d)) / dr.squared_norm(si.p - x_prev)
-                    axes = self.sheet_axes()
-                    phi_c, kappa = self.fan_proposal(x_prev, fwd_prev, axes)
-                    p_b = (self.laser_direction_pdf(-ds.d, axes, phi_c, kappa) * dr.abs(dr.dot(si.n, ds.d))
-                           / dr.square(ds.dist))
-                    emitted[mis_a] = emitted * dr.select(p_a + p_b > 0.0, p_a / (p_a + p_b), 1.0)
+                    mis_a = active_e_surface & from_medium & is_projector & self.connects(n_medium)
+                    if mis_a:
+                        x_prev = last_scatter_event.p
+                        p_a = (last_scatter_direction_pdf * dr.abs(dr.dot(si.n, ray.d))
+                               / dr.squared_norm(si.p - x_prev))
+                        axes = self.sheet_axes()
+                        phi_c, kappa = self.fan_proposal(x_prev, fwd_prev, axes)
+                        p_b = (self.laser_direction_pdf(-ds.d, axes, phi_c, kappa) * dr.abs(dr.dot(si.n, ds.d))
+                               / dr.square(ds.dist))
+                        emitted *= dr.select(p_a + p_b > 0.0, p_a / (p_a + p_b), 1.0)
                     # strategy B: connect this medium vertex to a laser-lit surface point
-                    on_stripe = act_medium_scatter & (depth + 1 < self.max_depth)
-                    L[on_stripe] += throughput * self.stripe_connection(scene, sampler, mei, phase, medium, on_stripe)
+                    on_stripe = act_medium_scatter & (depth + 1 < self.max_depth) & self.connects(n_medium)
+                    u_sel_c = sampler.next_1d(on_stripe)
+                    u_c = sampler.next_2d(on_stripe)
+                    if on_stripe:  # a branch: packets with no lane at such a vertex skip it
+                        L += throughput * self.stripe_connection(scene, sampler, u_sel_c, u_c, mei, phase, medium,
+                                                                 on_stripe)
                 bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), active_e_surface)
                 phase_val, phase_pdf = phase.eval_pdf(phase_ctx, mei, ds.d, active_e_medium)
                 nee_weight = dr.select(active_e_surface, bsdf_val, phase_val)

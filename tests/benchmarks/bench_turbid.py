@@ -29,10 +29,13 @@ sensor noise) and reconstructed: plane RMS and bias against the true plane.
 ``--waters`` picks the water presets, ``--sampler`` one or more values of
 ``render.sampler`` (default ``auto``; several are measured side by side in one
 run), ``--integrators`` one or both integrators; each row names the sampler
-asked for and the Mitsuba sampler it resolved to at ``--spp``.
+asked for and the Mitsuba sampler it resolved to at ``--spp``. ``--connection
+auto off`` renders sheet_volpath with the scene's stripe connection (on from
+turbid water) and without it, side by side (rows ``sheet_volpath:off``).
 
 Run: ``python -m tests.benchmarks.bench_turbid [--quick] [--recon] [--waters clear turbid]
-[--sampler auto independent] [--integrators sheet_volpath] [--spp 16]``.
+[--sampler auto independent] [--integrators sheet_volpath] [--spp 16]
+[--connection auto off]``.
 """
 from __future__ import annotations
 
@@ -48,11 +51,15 @@ PRESET_ORDER = tuple(WATER_PRESETS)
 INTEGRATORS = ("sheet_volpath", "volpath")
 
 
-def _integrator(d: dict, kind: str) -> dict:
+def _integrator(d: dict, kind: str, connection="auto") -> dict:
+    """The scene dict with ``kind``'s integrator; ``connection`` (sheet_volpath): ``auto`` keeps
+    the scene's stripe connection, ``on`` / ``off`` force it."""
     d = copy.deepcopy(d)
     base = {k: d["integrator"][k] for k in ("max_depth", "hide_emitters")}
     if kind == "sheet_volpath":
         d["integrator"] = {**d["integrator"], "type": "sheet_volpath"}
+        if connection != "auto":
+            d["integrator"]["stripe_connection"] = connection == "on"
     else:
         d["integrator"] = {"type": "volpath", **base}
     return d
@@ -88,7 +95,7 @@ def _extractor_noise(sensor, img1, img2, uv_true) -> np.ndarray:
 
 
 def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5,
-        samplers=("auto",), integrators=INTEGRATORS, volpath_spp=None):
+        samplers=("auto",), integrators=INTEGRATORS, volpath_spp=None, connections=("auto",)):
     from eval.stripe import row_centroid_errors
     from renderer.groundtruth import true_stripe
     from renderer.mitsuba_scene import MitsubaStereo
@@ -98,7 +105,7 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
     from tests.renderer.scenes_for_tests import plane_scene
 
     rows = []
-    head = (f"{'water':>11} {'sampler':>24} {'integrator':>13} {'s/frame':>7} {'raw RMS':>7} {'raw p99':>7} "
+    head = (f"{'water':>11} {'sampler':>24} {'integrator':>17} {'s/frame':>7} {'raw RMS':>7} {'raw p99':>7} "
             f"{'noise':>6} {'ext RMS':>7} {'ext p99':>7} {'kept':>5} {'ext noise':>9}")
     print(f"plane at {z_m} m, {int(1280 * scale)}x{int(1024 * scale)}, {spp} spp, left camera, galvo {angles_deg} deg")
     print(head)
@@ -109,10 +116,14 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
         sensor = prep.sensors["left"]
         truths = [true_stripe(prep.rig, prep.T_W_L, a, prep.caster) for a in np.deg2rad(angles_deg)]
         per = {}
-        runs = [(kind, n) for kind in integrators
+        runs = [(kind if kind == "volpath" or conn == "auto" else f"{kind}:{conn}", n)
+                for kind in integrators for conn in (connections if kind == "sheet_volpath" else ("auto",))
                 for n in ((volpath_spp or (spp,)) if kind == "volpath" else (spp,))]
+        if "sheet_volpath" in integrators:
+            print(f"{water}: sheet_volpath's stripe connection (scene default) "
+                  f"{'on' if prep.scene_dict['integrator'].get('stripe_connection') else 'off'}")
         # interleaved frame by frame, so changes of the machine's load hit every configuration alike
-        stereos = {run: MitsubaStereo(_integrator(prep.scene_dict, run[0])) for run in runs}
+        stereos = {run: MitsubaStereo(_integrator(prep.scene_dict, *run[0].split(":"))) for run in runs}
         acc = {run: {"raw": [], "noise": [], "ext": [], "kept": [], "times": [], "ext_noise": []} for run in runs}
         for k, (a, st) in enumerate(zip(np.deg2rad(angles_deg), truths)):
             for (kind, n_spp), stereo in stereos.items():
@@ -147,34 +158,35 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                    "kept": float(np.mean(m["kept"]))}
             per[kind, n_spp] = row
             rows.append(row)
-            print(f"{water:>11} {label:>24} {kind:>13} {row['s_per_frame']:7.2f} {row['raw_rms']:7.3f} "
+            print(f"{water:>11} {label:>24} {kind:>17} {row['s_per_frame']:7.2f} {row['raw_rms']:7.3f} "
                   f"{row['raw_p99']:7.3f} {row['noise']:6.3f} {row['ext_rms']:7.3f} {row['ext_p99']:7.3f} "
                   f"{row['kept']:5.2f} {row['ext_noise']:9.3f}" + (f"  ({n_spp} spp)" if n_spp != spp else ""),
                   flush=True)
-        if ("sheet_volpath", spp) not in per or not any(k == "volpath" for k, _ in per):
-            continue
-        s = per["sheet_volpath", spp]
-        for (kind, n_spp), v in per.items():
-            if kind != "volpath":
-                continue
+        sheets = [k for k, n in per if k.startswith("sheet_volpath") and n == spp]
+        pairs = [(sheet, key) for key in per if key[0] == "volpath" for sheet in sheets]
+        for sheet, (kind, n_spp) in pairs:
+            s, v = per[sheet, spp], per[kind, n_spp]
             cost = s["s_per_frame"] / (v["s_per_frame"] * spp / n_spp)
             for key, what in (("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")):
                 spp_eq = n_spp * (v[key] / max(s[key], 1e-9)) ** 2
                 t_eq = v["s_per_frame"] * spp_eq / n_spp / s["s_per_frame"]
                 how = ("measured: volpath at this spp is no noisier" if v[key] <= s[key]
                        else "extrapolated as 1/sqrt(spp)")
-                print(f"{water:>11} {label:>24} volpath {n_spp} spp: cost per sample sheet/volpath {cost:.2f}x; "
+                print(f"{water:>11} {label:>24} volpath {n_spp} spp vs {sheet}: cost per sample {cost:.2f}x; "
                       f"{what} noise {s[key]:.3f} vs {v[key]:.3f} px: volpath needs ~{spp_eq:.0f} spp, time to equal "
                       f"noise {t_eq:.1f}x in favour of sheet_volpath ({how}; volpath kept {v['kept']:.0%} of rows)",
                       flush=True)
     return rows
 
 
-def run_recon(waters=("turbid", "very_turbid"), spp: int = 16, z_m: float = 0.85, scale: float = 0.5, frames: int = 5):
-    """Stereo datasets with default sensor noise, reconstructed: plane RMS / bias vs the true plane."""
+def run_recon(waters=("turbid", "very_turbid"), spp: int = 16, z_m: float = 0.85, scale: float = 0.5, frames: int = 5,
+              methods=("gray_centroid", "steger")):
+    """Stereo datasets with default sensor noise, reconstructed with each centreline method (the
+    same renders): plane RMS / bias vs the true plane."""
     import tempfile
 
     from bsl.pipeline import reconstruct_dataset, surface_errors
+    from recon.reconstruct import ReconstructionParams
     from recon.scan import merge_scans
     from renderer.dataset import open_dataset
     from renderer.render_dataset import render_dataset
@@ -188,10 +200,11 @@ def run_recon(waters=("turbid", "very_turbid"), spp: int = 16, z_m: float = 0.85
         with tempfile.TemporaryDirectory() as tmp:
             render_dataset(scene, tmp, progress=False)
             ds = open_dataset(tmp)
-            pts = merge_scans(reconstruct_dataset(ds, progress=False))
-            err = surface_errors(ds, pts)
-        print(f"{water:>11}: {len(pts)} points, plane RMS {1e3 * np.sqrt(np.mean(err ** 2)):.3f} mm, "
-              f"bias {1e3 * np.mean(err):+.3f} mm", flush=True)
+            for method in methods:
+                pts = merge_scans(reconstruct_dataset(ds, ReconstructionParams(method=method), progress=False))
+                err = surface_errors(ds, pts)
+                print(f"{water:>11} {method:>13}: {len(pts)} points, plane RMS {1e3 * np.sqrt(np.mean(err ** 2)):.3f} "
+                      f"mm, bias {1e3 * np.mean(err):+.3f} mm", flush=True)
 
 
 if __name__ == "__main__":
@@ -205,12 +218,14 @@ if __name__ == "__main__":
                          "stratified ldsampler orthogonal")
     ap.add_argument("--integrators", nargs="+", choices=INTEGRATORS, default=list(INTEGRATORS))
     ap.add_argument("--spp", type=int, default=16)
+    ap.add_argument("--connection", nargs="+", choices=("auto", "on", "off"), default=["auto"],
+                    help="sheet_volpath's stripe connection, side by side (auto: the scene's default)")
     ap.add_argument("--volpath-spp", type=int, nargs="+", default=None, metavar="SPP",
                     help="render volpath at these spp too (e.g. 16 64 256): time to equal noise measured, not "
                          "only extrapolated")
     args = ap.parse_args()
     waters = tuple(args.waters) if args.waters else (("clear", "turbid") if args.quick else PRESET_ORDER)
     run(waters, spp=args.spp, samplers=tuple(args.sampler), integrators=tuple(args.integrators),
-        volpath_spp=tuple(args.volpath_spp) if args.volpath_spp else None)
+        volpath_spp=tuple(args.volpath_spp) if args.volpath_spp else None, connections=tuple(args.connection))
     if args.recon:
         run_recon()

@@ -189,7 +189,9 @@ def test_single_scattering_image_matches_quadrature():
 # ------------------------------------------------------------------ unbiased against volpath
 def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int = 1000) -> np.ndarray:
     """(n_pass,) mean radiance of the left image (or of ``crop`` = (u0, v0, size) at the film's
-    resolution) over independent passes of ``kind``: 'sheet_volpath', 'volpath' (Mitsuba's) or
+    resolution) over independent passes of ``kind``: 'sheet_volpath' (the scene's default),
+    'sheet_volpath_plain' (no stripe connection), 'sheet_volpath_connect_all' (the connection at
+    every medium vertex), 'volpath' (Mitsuba's) or
     'sheet_volpath_nee' (this integrator with projector NEE at medium vertices in place of the
     crossing term: volpath's estimator inside the same code)."""
     from renderer.mitsuba_scene import MitsubaStereo
@@ -201,8 +203,10 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
         d["integrator"] = {"type": "volpath", **{k: d["integrator"][k] for k in ("max_depth", "hide_emitters")}}
     elif kind == "sheet_volpath_nee":
         d["integrator"]["sheet_term"] = False
-    elif kind == "sheet_volpath_connect":
-        d["integrator"]["stripe_connection"] = True
+    elif kind == "sheet_volpath_plain":
+        d["integrator"]["stripe_connection"] = False
+    elif kind == "sheet_volpath_connect_all":
+        d["integrator"].update(stripe_connection=True, connection_vertices=-1)
     elif kind == "sheet_volpath_unguided":
         d["integrator"].update(guide_fraction=0.0, guide_surface=0.0)
     elif kind == "sheet_volpath_surface_guided":
@@ -260,11 +264,12 @@ def test_guided_directions_do_not_change_the_mean(kind):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_connect"])
+@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_plain", "sheet_volpath_connect_all"])
 def test_crossing_term_equals_projector_nee_in_the_same_walk(kind):
-    """The crossing term (with and without the stripe connection) against projector NEE at
-    medium vertices inside the same random walk (everything else identical): 24 passes
-    each, thick sheet, turbid, all bounces."""
+    """The crossing term (the turbid default: stripe connection at the first medium vertex;
+    without the connection; with it at every vertex) against projector NEE at medium
+    vertices inside the same random walk (everything else identical): 24 passes each, thick
+    sheet, turbid, all bounces."""
     prep = _thick_sheet_prep()
     a = _region_means(prep, kind, 32, 24, seed0=9000)
     b = _region_means(prep, "sheet_volpath_nee", 32, 24, seed0=9000)
@@ -288,6 +293,22 @@ def test_mean_equals_volpath_on_stripe_crop(water):
     a = _region_means(prep, "sheet_volpath", 256, 6, crop=(u0, v0, 32))
     b = _region_means(prep, "volpath", 1024, 6, crop=(u0, v0, 32))
     _assert_same_mean(a, b, f"{water}: sheet_volpath vs volpath")
+
+
+@pytest.mark.parametrize("water, on", [("clear", False), ("coastal", False), ("turbid", True),
+                                       ("very_turbid", False)])
+def test_stripe_connection_auto_follows_the_water(water, on):
+    """``render.stripe_connection: auto`` turns the connection on (first medium vertex) in
+    turbid water only; ``true`` / ``false`` force it."""
+    from renderer.render_dataset import prepare
+    from renderer.sheet_volpath import CONNECTION_VERTICES
+
+    d = prepare(plane_scene(0.85, water=water, scale=0.0625)).scene_dict["integrator"]
+    assert d["stripe_connection"] is on and d["connection_vertices"] == CONNECTION_VERTICES
+    for forced in (True, False):
+        spec = plane_scene(0.85, water=water, scale=0.0625)
+        spec = spec.model_copy(update={"render": spec.render.model_copy(update={"stripe_connection": forced})})
+        assert prepare(spec).scene_dict["integrator"]["stripe_connection"] is forced
 
 
 def test_scalar_fallback_renders_water_with_volpath():
