@@ -9,9 +9,13 @@ measures) is :mod:`eval.turbidity`, which defines the study and runs it through
 in this process).
 
 Only a band of columns around the true stripe (``CROP_MARGIN_PX`` each side) is
-rendered (Mitsuba film crop); the rest of the image is black before the sensor
-model, which adds its noise everywhere. The measurements look at most 16 px
-beside the stripe, the extractor's windows 26 px.
+rendered (Mitsuba film crop); outside it each row continues the band's edge
+radiance (the median of its outer ``EDGE_PX`` columns) before the sensor model,
+which adds its noise everywhere. (A black surround put a step at the band's
+edge that the extractor took for the stripe in the faintest cells: very_turbid
+at 1.25 m gave 42 % of rows at the band's edge, 341 px from the truth.) The
+measurements look at most 45 px beside the stripe, inside the band; the
+extractor's windows 26 px.
 """
 from __future__ import annotations
 
@@ -29,6 +33,8 @@ PLANE_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "plane_1m.yaml"
 CAMERAS = ("left", "right")
 CROP_MARGIN_PX = 48
 """Columns rendered beyond the true stripe on each side (the background window is 6-16 px)."""
+EDGE_PX = 8
+"""Outer columns of the rendered band whose per-row median continues outside it (:func:`_extend_band`)."""
 
 
 def cell_scene(water, range_m: float, scale: float, spp: int, angles_deg, seed: int = 0, noise: bool = True):
@@ -64,7 +70,7 @@ def _crop_columns(uv_list, width: int, margin: int = CROP_MARGIN_PX) -> tuple[in
 @dataclass(frozen=True)
 class RenderedFrame:
     """One galvo angle of a cell: per camera (``"left"``, ``"right"``) the radiance at the film
-    ((H, W) float32, W m^-2 sr^-1; zero outside the rendered crop), the raw DN ((H, W) uint16, sensor
+    ((H, W) float32, W m^-2 sr^-1; outside the rendered crop each row's edge radiance), the raw DN ((H, W) uint16, sensor
     noise everywhere) and the true stripe pixels ((N, 2), NaN hidden)."""
 
     angle_rad: float
@@ -113,10 +119,9 @@ def render_cell(water, range_m: float, scale: float, spp: int, angles_deg, seed:
         img = {}
         for i, c in enumerate(CAMERAS):
             cam = rig.camera(c)
-            full = np.zeros((cam.height, cam.width), np.float32)      # outside the crop: no light
             lo, hi = crops[c]
-            full[:, lo:hi] = stereo.render(c, prep.scene.render.spp, render_seed(scene.seed, k, i))
-            img[c] = full
+            img[c] = _extend_band(stereo.render(c, prep.scene.render.spp, render_seed(scene.seed, k, i)),
+                                  lo, cam.width)
         dn = {c: prep.sensors[c].expose(img[c], noise_rng(scene.seed, k, i), noise=scene.render.noise)
               for i, c in enumerate(CAMERAS)}
         frames.append(RenderedFrame(angle_rad=float(a), radiance=img, dn=dn,
@@ -124,6 +129,20 @@ def render_cell(water, range_m: float, scale: float, spp: int, angles_deg, seed:
     return RenderedCell(scene=prep.scene, rig=rig, integrator=prep.scene_dict["integrator"]["type"],
                         black_level_dn={c: prep.sensors[c].black_level_dn for c in CAMERAS},
                         frames=tuple(frames), seconds=time.perf_counter() - t0)
+
+
+def _extend_band(band: np.ndarray, lo: int, width: int, edge_px: int = EDGE_PX) -> np.ndarray:
+    """The (H, width) film from the rendered columns ``band`` ((H, w) starting at column ``lo``):
+    the columns outside continue each row's median of the band's outer ``edge_px`` columns (the halo
+    held flat), not black: a black surround would put a step at the band's edge, which the
+    extractor's weak-stripe search in a faint frame takes for the stripe."""
+    H, w = band.shape
+    full = np.empty((H, width), np.float32)
+    full[:, lo:lo + w] = band
+    k = min(edge_px, w)
+    full[:, :lo] = np.median(band[:, :k], axis=1, keepdims=True)
+    full[:, lo + w:] = np.median(band[:, w - k:], axis=1, keepdims=True)
+    return full
 
 
 def _analysis(analyse):
