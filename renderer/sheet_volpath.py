@@ -266,10 +266,14 @@ def _make_class():
         t = mu + w * math.sqrt(2.0) * dr.erfinv(2.0 * up - 1.0)
         return dr.clip(t, 0.0, t_end)
 
+    def mixture_pdf(pdf_own, pdf_guided, share):
+        """Density of a one-sample mixture: ``(1 - share) pdf_own + share pdf_guided``."""
+        return (1.0 - share) * pdf_own + share * pdf_guided
+
     def mixture_weight(f, pdf_own, pdf_guided, share, active):
-        """(f / p, p) of a one-sample mixture ``p = (1 - share) pdf_own + share pdf_guided``;
-        zero where ``p`` is zero or the lane is inactive."""
-        pdf = (1.0 - share) * pdf_own + share * pdf_guided
+        """(f / p, p) of the one-sample mixture ``p`` = :func:`mixture_pdf`; zero where ``p``
+        is zero or the lane is inactive."""
+        pdf = mixture_pdf(pdf_own, pdf_guided, share)
         ok = active & (pdf > 0.0)
         return dr.select(ok, f / dr.select(ok, pdf, 1.0), 0.0), dr.select(ok, pdf, 0.0)
 
@@ -433,7 +437,7 @@ def _make_class():
                 # strategy A samples the guided mixture: its density, not the phase function's
                 mei_g, _ = self.toward_galvo(mei)
                 _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, w, active)
-                pdf_ph = (1.0 - self.guide_fraction) * pdf_ph + self.guide_fraction * pdf_g
+                pdf_ph = mixture_pdf(pdf_ph, pdf_g, self.guide_fraction)
             si_y.wi = si_y.to_local(-w)
             f_r = bsdf_y.eval(mi.BSDFContext(), si_y, si_y.to_local(-d_l), active)  # includes cos toward c
             cos_x = dr.abs(dr.dot(si_y.n, w))

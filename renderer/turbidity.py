@@ -119,9 +119,8 @@ def render_cell(water, range_m: float, scale: float, spp: int, angles_deg, seed:
         img = {}
         for i, c in enumerate(CAMERAS):
             cam = rig.camera(c)
-            lo, hi = crops[c]
             img[c] = _extend_band(stereo.render(c, prep.scene.render.spp, render_seed(scene.seed, k, i)),
-                                  lo, cam.width)
+                                  crops[c][0], cam.width)
         dn = {c: prep.sensors[c].expose(img[c], noise_rng(scene.seed, k, i), noise=scene.render.noise)
               for i, c in enumerate(CAMERAS)}
         frames.append(RenderedFrame(angle_rad=float(a), radiance=img, dn=dn,
