@@ -19,10 +19,13 @@ and integrator it prints:
   renders, sensor noise off, rows both keep; differences / sqrt 2).
 
 ``time to equal noise`` is volpath's render time at the spp it needs to
-reach sheet_volpath's 16-spp noise (noise ~ 1/sqrt(spp): n spp *
-(noise ratio)^2), over sheet_volpath's 16-spp time, for both noise measures;
-with ``--volpath-spp 16 64 ...`` volpath is also rendered at those spp, and
-where it is no noisier there the figure is measured rather than extrapolated. With ``--recon`` the
+reach sheet_volpath's 16-spp noise, over sheet_volpath's 16-spp time, for
+both noise measures. With ``--volpath-spp 16 64 256 384`` volpath is rendered
+at each of those spp, and the spp it needs is interpolated (log-log) between
+the two runs that bracket sheet_volpath's noise (:func:`equal_noise_spp`);
+only beyond the ladder is it extrapolated, as 1/sqrt(spp) (in turbid water
+volpath's noise falls more slowly than that: 0.091 px at 64 spp, 0.062 px at
+256). With ``--recon`` the
 turbid and very_turbid cases are also rendered as stereo datasets (default
 sensor noise) and reconstructed: plane RMS and bias against the true plane.
 
@@ -94,6 +97,28 @@ def _extractor_noise(sensor, img1, img2, uv_true) -> np.ndarray:
     return np.array([(a[r] - b[r]) / np.sqrt(2) for r in both])
 
 
+def equal_noise_spp(ladder, target: float) -> tuple[float, str]:
+    """The spp at which volpath's noise equals ``target``, from its measured ``ladder`` of
+    ``(spp, noise)``: interpolated in log-log between the two runs that bracket ``target``
+    (measured), else extrapolated from the nearest run as noise ~ 1/sqrt(spp) (the slope of
+    the last two runs is reported, not used). Returns (spp, how it was found)."""
+    pts = sorted((float(n), float(v)) for n, v in ladder if np.isfinite(v) and v > 0)
+    if not pts:
+        return float("nan"), "no volpath figure"
+    for (n1, v1), (n2, v2) in zip(pts, pts[1:]):
+        if v2 <= target <= v1 and v1 > v2:
+            x = np.log(v1 / target) / np.log(v1 / v2)
+            return float(n1 * (n2 / n1) ** x), f"interpolated between {n1:.0f} and {n2:.0f} spp"
+    if target >= pts[0][1]:
+        n, v = pts[0]
+        return n * (v / target) ** 2, f"volpath at {n:.0f} spp is already as good; 1/sqrt(spp) below it"
+    n, v = pts[-1]
+    how = f"extrapolated from {n:.0f} spp as 1/sqrt(spp)"
+    if len(pts) >= 2 and pts[-2][1] > v:
+        how += f"; its last two runs fall as spp^-{np.log(pts[-2][1] / v) / np.log(n / pts[-2][0]):.2f}"
+    return n * (v / target) ** 2, how
+
+
 def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5,
         samplers=("auto",), integrators=INTEGRATORS, volpath_spp=None, connections=("auto",)):
     from eval.stripe import row_centroid_errors
@@ -163,19 +188,23 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                   f"{row['kept']:5.2f} {row['ext_noise']:9.3f}" + (f"  ({n_spp} spp)" if n_spp != spp else ""),
                   flush=True)
         sheets = [k for k, n in per if k.startswith("sheet_volpath") and n == spp]
-        pairs = [(sheet, key) for key in per if key[0] == "volpath" for sheet in sheets]
-        for sheet, (kind, n_spp) in pairs:
-            s, v = per[sheet, spp], per[kind, n_spp]
-            cost = s["s_per_frame"] / (v["s_per_frame"] * spp / n_spp)
-            for key, what in (("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")):
-                spp_eq = n_spp * (v[key] / max(s[key], 1e-9)) ** 2
-                t_eq = v["s_per_frame"] * spp_eq / n_spp / s["s_per_frame"]
-                how = ("measured: volpath at this spp is no noisier" if v[key] <= s[key]
-                       else "extrapolated as 1/sqrt(spp)")
-                print(f"{water:>11} {label:>24} volpath {n_spp} spp vs {sheet}: cost per sample {cost:.2f}x; "
-                      f"{what} noise {s[key]:.3f} vs {v[key]:.3f} px: volpath needs ~{spp_eq:.0f} spp, time to equal "
-                      f"noise {t_eq:.1f}x in favour of sheet_volpath ({how}; volpath kept {v['kept']:.0%} of rows)",
+        ladder = sorted(n for k, n in per if k == "volpath")
+        for sheet in sheets:
+            s = per[sheet, spp]
+            for n_spp in ladder:
+                v = per["volpath", n_spp]
+                cost = s["s_per_frame"] / (v["s_per_frame"] * spp / n_spp)
+                print(f"{water:>11} {label:>24} cost per sample {sheet} / volpath at {n_spp} spp: {cost:.2f}x",
                       flush=True)
+            for key, what in (("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")):
+                spp_eq, how = equal_noise_spp([(n, per["volpath", n][key]) for n in ladder], s[key])
+                # volpath's time per sample from its run nearest the equal-noise spp
+                n_t = min(ladder, key=lambda n: abs(np.log(n / spp_eq)))
+                t_eq = per["volpath", n_t]["s_per_frame"] / n_t * spp_eq / s["s_per_frame"]
+                print(f"{water:>11} {label:>24} {what}: {sheet} {s[key]:.3f} px at {spp} spp; volpath "
+                      + ", ".join(f"{per['volpath', n][key]:.3f} px at {n}" for n in ladder)
+                      + f": volpath needs ~{spp_eq:.0f} spp ({how}); time to equal noise {t_eq:.1f}x in favour "
+                      f"of {sheet} (volpath's time per sample at {n_t} spp)", flush=True)
     return rows
 
 

@@ -1,0 +1,27 @@
+"""The bench's equal-noise spp (tests/benchmarks/bench_turbid.equal_noise_spp) on noise
+ladders with a known power law."""
+import numpy as np
+import pytest
+
+from tests.benchmarks.bench_turbid import equal_noise_spp
+
+
+@pytest.mark.parametrize("slope", [0.5, 0.28, 1.0])
+def test_interpolates_a_power_law_exactly_between_bracketing_runs(slope):
+    ladder = [(n, 0.5 * n ** -slope) for n in (16, 64, 256, 1024)]
+    target = 0.5 * 300.0 ** -slope
+    spp, how = equal_noise_spp(ladder, target)
+    assert spp == pytest.approx(300.0, rel=1e-9)
+    assert how == "interpolated between 256 and 1024 spp"
+
+
+def test_beyond_the_ladder_extrapolates_as_inverse_sqrt():
+    spp, how = equal_noise_spp([(64, 0.091), (256, 0.062)], 0.031)
+    assert spp == pytest.approx(1024.0)
+    assert how.startswith("extrapolated from 256 spp as 1/sqrt(spp)")
+
+
+def test_volpath_already_as_good_and_no_figure():
+    spp, _ = equal_noise_spp([(64, 0.04)], 0.08)
+    assert spp == pytest.approx(16.0)
+    assert np.isnan(equal_noise_spp([(64, float("nan"))], 0.05)[0])
