@@ -470,9 +470,13 @@ def _make_class():
             mei_g, ok_g = self.toward_galvo(mei)
             active &= ok_g
             use_g = u_sel < self.guide_fraction
-            wo_p, _, _ = phase.sample(phase_ctx, mei, u1, u2, active & ~use_g)
-            wo_g, _, _ = phase.sample(phase_ctx, mei_g, u1, u2, active & use_g)
-            wo = dr.select(use_g, wo_g, wo_p)
+            # one phase sample, in the frame of whichever lobe this lane picked
+            mei_s = mi.MediumInteraction3f(mei)
+            mei_s.wi = dr.select(use_g, mei_g.wi, mei.wi)
+            mei_s.sh_frame = mi.Frame3f(dr.select(use_g, mei_g.sh_frame.s, mei.sh_frame.s),
+                                        dr.select(use_g, mei_g.sh_frame.t, mei.sh_frame.t),
+                                        dr.select(use_g, mei_g.sh_frame.n, mei.sh_frame.n))
+            wo, _, _ = phase.sample(phase_ctx, mei_s, u1, u2, active)
             f, pdf_p = phase.eval_pdf(phase_ctx, mei, wo, active)
             _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, wo, active)
             return (wo, *mixture_weight(f, pdf_p, pdf_g, self.guide_fraction, active))
