@@ -4,9 +4,11 @@ Scene: the bundled plane at 0.85 m, rov_scanner rig, 640x512 (resolution
 scale 0.5), left camera, galvo at -5 / 0 / +5 deg, 16 spp. Per water preset
 and integrator it prints:
 
-* ``s/frame``: seconds per left-camera render (best of the galvo angles, after a
+* ``s/frame``: seconds per left-camera render (best of the 2 x 3 renders, after a
   warm-up render that compiles the kernels; the configurations are rendered
-  interleaved frame by frame) and the cost ratio sheet / volpath;
+  interleaved frame by frame) and the cost per sample sheet / volpath: the
+  median over the frames of the ratio between frames rendered next to each
+  other (:func:`cost_per_sample`);
 * raw image, no sensor noise: per-row intensity-weighted centroid in a
   +-5 px window vs the true stripe (RMS, 99th percentile), no filtering;
 * ``noise``: the per-row centroid's Monte-Carlo noise, from two renders with
@@ -97,6 +99,14 @@ def _extractor_noise(sensor, img1, img2, uv_true) -> np.ndarray:
     return np.array([(a[r] - b[r]) / np.sqrt(2) for r in both])
 
 
+def cost_per_sample(times_a, spp_a: int, times_b, spp_b: int) -> tuple[float, float, float]:
+    """Time per sample of run a over run b from frames rendered next to each other
+    (``times_a[k]`` beside ``times_b[k]``, s): (median, min, max) of the per-pair ratios.
+    A changing machine load hits both frames of a pair alike."""
+    r = (np.asarray(times_a, float) / spp_a) / (np.asarray(times_b, float) / spp_b)
+    return float(np.median(r)), float(r.min()), float(r.max())
+
+
 def equal_noise_spp(ladder, target: float) -> tuple[float, str]:
     """The spp at which volpath's noise equals ``target``, from its measured ``ladder`` of
     ``(spp, noise)``: interpolated in log-log between the two runs that bracket ``target``
@@ -159,7 +169,9 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                 t0 = time.perf_counter()
                 img1 = stereo.render("left", n_spp, 100 + k)
                 m["times"].append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
                 img2 = stereo.render("left", n_spp, 200 + k)
+                m["times"].append(time.perf_counter() - t0)
                 e1 = row_centroid_errors(img1, st.uv_left)
                 e2 = row_centroid_errors(img2, st.uv_left)
                 m["raw"].append(e1.errors_px)
@@ -175,7 +187,7 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
             en = np.concatenate(m["ext_noise"])
             row = {"water": water, "sampler": sampler, "mitsuba_sampler": used, "integrator": kind, "spp": n_spp,
                    "ext_noise": float(np.sqrt(np.mean(en ** 2))) if en.size else float("nan"),
-                   "s_per_frame": min(m["times"]),
+                   "s_per_frame": min(m["times"]), "times": list(m["times"]),
                    "raw_rms": float(np.sqrt(np.mean(r ** 2))), "raw_p99": float(np.percentile(np.abs(r), 99)),
                    "noise": float(np.sqrt(np.mean(nz ** 2))),
                    "ext_rms": float(np.sqrt(np.mean(ex ** 2))) if ex.size else float("nan"),
@@ -191,16 +203,16 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
         ladder = sorted(n for k, n in per if k == "volpath")
         for sheet in sheets:
             s = per[sheet, spp]
-            for n_spp in ladder:
-                v = per["volpath", n_spp]
-                cost = s["s_per_frame"] / (v["s_per_frame"] * spp / n_spp)
-                print(f"{water:>11} {label:>24} cost per sample {sheet} / volpath at {n_spp} spp: {cost:.2f}x",
+            costs = {n: cost_per_sample(s["times"], spp, per["volpath", n]["times"], n) for n in ladder}
+            for n_spp, (cost, lo, hi) in costs.items():
+                print(f"{water:>11} {label:>24} cost per sample {sheet} / volpath at {n_spp} spp: {cost:.2f}x "
+                      f"(median of {len(s['times'])} frames rendered next to each other; range {lo:.2f}-{hi:.2f})",
                       flush=True)
             for key, what in (("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")):
                 spp_eq, how = equal_noise_spp([(n, per["volpath", n][key]) for n in ladder], s[key])
                 # volpath's time per sample from its run nearest the equal-noise spp
                 n_t = min(ladder, key=lambda n: abs(np.log(n / spp_eq)))
-                t_eq = per["volpath", n_t]["s_per_frame"] / n_t * spp_eq / s["s_per_frame"]
+                t_eq = spp_eq / spp / costs[n_t][0]
                 print(f"{water:>11} {label:>24} {what}: {sheet} {s[key]:.3f} px at {spp} spp; volpath "
                       + ", ".join(f"{per['volpath', n][key]:.3f} px at {n}" for n in ladder)
                       + f": volpath needs ~{spp_eq:.0f} spp ({how}); time to equal noise {t_eq:.1f}x in favour "

@@ -1,5 +1,5 @@
-"""The bench's equal-noise spp (tests/benchmarks/bench_turbid.equal_noise_spp) on noise
-ladders with a known power law."""
+"""The bench's helpers (tests/benchmarks/bench_turbid): equal-noise spp on noise ladders with a
+known power law, and the cost per sample from frames rendered side by side."""
 import numpy as np
 import pytest
 
@@ -25,3 +25,13 @@ def test_volpath_already_as_good_and_no_figure():
     spp, _ = equal_noise_spp([(64, 0.04)], 0.08)
     assert spp == pytest.approx(16.0)
     assert np.isnan(equal_noise_spp([(64, float("nan"))], 0.05)[0])
+
+
+def test_cost_per_sample_pairs_frames_rendered_side_by_side():
+    from tests.benchmarks.bench_turbid import cost_per_sample
+
+    # the machine slows by 3x for the second pair: each pair's ratio is still 1.5x per sample
+    med, lo, hi = cost_per_sample([1.5, 4.5, 1.5], 16, [4.0, 12.0, 4.0], 64)
+    assert (med, lo, hi) == pytest.approx((1.5, 1.5, 1.5))
+    med, lo, hi = cost_per_sample([1.0, 2.0, 3.0], 16, [1.0, 1.0, 1.0], 16)
+    assert (med, lo, hi) == pytest.approx((2.0, 1.0, 3.0))
