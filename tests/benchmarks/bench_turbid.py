@@ -40,7 +40,7 @@ turbid water) and without it, side by side (rows ``sheet_volpath:off``).
 
 Run: ``python -m tests.benchmarks.bench_turbid [--quick] [--recon] [--waters clear turbid]
 [--sampler auto independent] [--integrators sheet_volpath] [--spp 16]
-[--connection auto off]``.
+[--connection auto off] [--volpath-spp 16 256 384]``.
 """
 from __future__ import annotations
 
