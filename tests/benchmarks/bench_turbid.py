@@ -126,7 +126,10 @@ def equal_noise_spp(ladder, target: float) -> tuple[float, str]:
     how = f"extrapolated from {n:.0f} spp as 1/sqrt(spp)"
     if len(pts) >= 2 and pts[-2][1] > v:
         how += f"; its last two runs fall as spp^-{np.log(pts[-2][1] / v) / np.log(n / pts[-2][0]):.2f}"
-    return n * (v / target) ** 2, how
+    spp = n * (v / target) ** 2
+    if spp > 2 * n:
+        how += "; more than 2x beyond the ladder: not a measurement (add volpath runs with --volpath-spp)"
+    return spp, how
 
 
 def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5,

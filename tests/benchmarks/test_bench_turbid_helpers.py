@@ -35,3 +35,10 @@ def test_cost_per_sample_pairs_frames_rendered_side_by_side():
     assert (med, lo, hi) == pytest.approx((1.5, 1.5, 1.5))
     med, lo, hi = cost_per_sample([1.0, 2.0, 3.0], 16, [1.0, 1.0, 1.0], 16)
     assert (med, lo, hi) == pytest.approx((2.0, 1.0, 3.0))
+
+
+def test_far_extrapolation_is_flagged():
+    _, near = equal_noise_spp([(64, 0.091), (256, 0.062)], 0.057)
+    _, far = equal_noise_spp([(16, 0.45)], 0.057)
+    assert "not a measurement" not in near
+    assert "not a measurement" in far
