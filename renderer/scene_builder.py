@@ -217,7 +217,9 @@ def integrator_dict(scene: SceneSpec, rig: StereoRig) -> dict:
                 "laser": "laser", "sheet_sigma_rad": float(rig.laser.sheet_sigma_rad),
                 "fan_angle_rad": float(rig.laser.fan_angle_rad),
                 "sheet_support": laser_support(rig.laser.fan_angle_rad, rig.laser.sheet_sigma_rad),
-                "stripe_connection": bool(connect), "connection_vertices": CONNECTION_VERTICES}
+                # the first surface in expectation where the connection is off (measured: docs/notes.md)
+                "first_surface": not connect, "stripe_connection": bool(connect),
+                "connection_vertices": CONNECTION_VERTICES}
     else:
         kind = "volpath"
     return {"type": kind, "max_depth": int(rs.max_depth), "hide_emitters": True}

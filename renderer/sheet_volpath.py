@@ -90,6 +90,36 @@ the crossing term above counts on every path segment through the water. So:
   scattering); paths with several bounces before the sheet get their last
   segment's crossing counted by the crossing term of that segment.
 
+The camera's first surface in expectation (``first_surface``, default on)
+-----------------------------------------------------------------------
+In turbid water only ``T(t_s)`` ~ 15-20 % of camera paths reach the target
+unscattered, so the stripe's direct image (surface NEE to the projector at
+the first surface ``y``) is a Bernoulli draw per path: at 16 spp two or
+three paths per pixel carry the stripe core. Instead, every path on its
+first water segment (no medium vertex and no smooth surface bounce before
+it) does the surface NEE at that segment's end ``y`` weighted by the
+segment's transmittance, whether or not its free flight scatters:
+
+.. math::
+
+    \hat L_{direct} = T(t_s)\, f_r(y)\, \frac{I\, T(|y - c|)\, V(y, c)}{|y - c|^2}
+    \quad\text{(every path)},
+
+and a path that reaches ``y`` unscattered does not do its own projector NEE
+there (its weight ``T / P(survive)`` = 1 would count the same light
+again): the expectation over the free flight of the walk's Bernoulli
+estimator, so every path is still counted once. Only with the projector as
+the scene's single emitter. Scenes turn it on wherever the stripe
+connection is off. Measured (plane 0.85 m, 640x512, 16 spp, galvo -5/0/+5,
+the extractor's Monte-Carlo noise, sensor noise off; docs/notes.md, session
+6): clear 0.017 -> 0.012 px, coastal 0.035 -> 0.026, very_turbid 0.19 ->
+0.09 (extractor RMS with sensor noise 0.236 -> 0.157 px), at +2-5 % time.
+In turbid water it makes the extractor worse (0.057 -> 0.11 px, with or
+without the connection): the extractor sizes its median along the stripe
+from the line-to-line jitter of the peak height, which this estimator
+steadies, so it filters less while the halo beside the core stays noisy
+(with a fixed 21-line median it gives 0.041 px with the connection).
+
 The stripe connection (the halo of the lit line)
 -----------------------------------------------
 In turbid water most of the light around the stripe is the lit line on the
@@ -115,15 +145,15 @@ counted once. The connection runs at the first ``connection_vertices`` medium
 vertices of a path (``-1``: all); strategy A is weighted at exactly those, so
 the choice is free. Scenes turn it on in turbid water
 (``render.stripe_connection: auto``, :data:`CONNECTION_SCATTERING_PER_M`,
-:data:`CONNECTION_VERTICES` = 1): there the lit line's forward-scattered halo
-is most of the noise beside the stripe. Measured (turbid, plane 0.85 m,
-640x512, 16 spp, galvo -5/0/+5, max_depth 8; docs/notes.md): the extractor's
-Monte-Carlo noise 0.078 -> 0.057 px at the first vertex for 1.17x the time
-(0.053 px at the first two for 1.22x, 0.055 px at all for 1.32x); coastal
-0.035 -> 0.028 px for 1.27x, where the cost per sample would pass 1.5x
-volpath's, so it stays off there; very_turbid (b = 3.6 /m) 0.19 -> 0.23 px
-with 12 % fewer rows kept (the raw noise falls, the extractor's rises), so
-off there too. Both calls run inside branches (``if`` on
+:data:`CONNECTION_VERTICES` = 1), and the first surface in expectation off
+there: there the lit line's forward-scattered halo is most of the noise
+beside the stripe. Measured (turbid, plane 0.85 m, 640x512, 16 spp, galvo
+-5/0/+5, max_depth 8; docs/notes.md): the extractor's Monte-Carlo noise
+0.078 -> 0.057 px at the first vertex for 1.17x the time (0.053 px at the
+first two for 1.22x, 0.055 px at all for 1.32x); coastal 0.035 -> 0.028 px
+for 1.27x, where the cost per sample would pass 1.5x volpath's, so it stays
+off there; very_turbid (b = 3.6 /m) 0.19 -> 0.23 px with 12 % fewer rows
+kept (the raw noise falls, the extractor's rises), so off there too. Both calls run inside branches (``if`` on
 the lane mask): SIMD packets with no lane at such a vertex skip them.
 
 Guided directions (the glow seen head-on)
@@ -166,7 +196,8 @@ renders with volpath (:func:`scalar_fallback`). Scene lengths are Mitsuba units
 Parameters (scene dict): ``max_depth``, ``rr_depth``, ``hide_emitters`` (as
 volpath), ``laser`` (the id of the projector emitter, default ``"laser"``),
 ``sheet_sigma_rad`` (the sheet's Gaussian 1-sigma thickness in angle, rad),
-``fan_angle_rad`` (the full fan angle), ``stripe_connection`` (default false; scenes set it),
+``fan_angle_rad`` (the full fan angle), ``first_surface`` (default true: the camera's first surface in expectation),
+``stripe_connection`` (default false; scenes set it),
 ``connection_vertices`` (default -1: every medium vertex; scenes: :data:`CONNECTION_VERTICES`),
 ``sheet_support`` (``|x / z|`` beyond which the projector emits nothing: exact
 culling of segments outside it), ``guide_fraction`` / ``guide_surface`` (shares
@@ -193,7 +224,8 @@ FAN_UNIFORM = 1.0 - sum(FAN_WEIGHTS)
 CONNECTION_SCATTERING_PER_M = (1.0, 3.0)
 """Scenes (``render.stripe_connection: auto``) turn the stripe connection on where the water's
 scattering coefficient lies in this range (1/m, lower bound included): turbid water, not coastal
-(cost) nor very_turbid (the extractor got worse), as measured (docs/notes.md)."""
+(cost) nor very_turbid (the extractor got worse), as measured (docs/notes.md); the first surface
+in expectation is on wherever the connection is off."""
 CONNECTION_VERTICES = 1
 """The stripe connection runs at the first this-many medium vertices of a path (scenes' value)."""
 _classes: dict = {}
@@ -292,6 +324,8 @@ def _make_class():
             self.fan_angle = float(props.get("fan_angle_rad", math.radians(35.0)))
             self.use_stripe_connection = bool(props.get("stripe_connection", False))
             self.connection_vertices = int(props.get("connection_vertices", -1))
+            # the camera path's first surface in expectation over the free flight before it
+            self.first_surface = bool(props.get("first_surface", True))
             # |x / z| beyond which the projector emits nothing (0: unknown, no culling)
             self.sheet_support = float(props.get("sheet_support", 0.0))
             # false: projector NEE at medium vertices instead of the crossing term (volpath's
@@ -608,6 +642,7 @@ def _make_class():
             guide = has_sheet and self.guide_fraction > 0.0
             guide_surface = has_sheet and self.guide_surface > 0.0
             other_emitters = self.other_emitters or not has_sheet
+            first_surface = has_sheet and self.first_surface and not self.other_emitters
 
             ray = mi.Ray3f(ray)
             depth = mi.UInt32(0)
@@ -623,6 +658,7 @@ def _make_class():
             from_medium = mi.Bool(False)  # the last non-null vertex was a medium vertex
             fwd_prev = mi.Vector3f(0.0, 0.0, 1.0)  # -wi at that medium vertex (its phase lobe's axis)
             n_medium = mi.UInt32(0)  # medium vertices on the path so far
+            fresh = mi.Bool(True)  # no medium vertex and no smooth surface bounce yet
             channel = 0
             if dr.hint(mi.is_rgb, mode="scalar"):
                 n_channels = dr.size_v(mi.Spectrum)
@@ -656,6 +692,12 @@ def _make_class():
                 weight = mi.Spectrum(1.0)
                 weight[active_medium] = dr.select(tr_pdf > 0.0, tr / tr_pdf, 0.0)
 
+                if dr.hint(first_surface, mode="scalar"):
+                    # every lane on the camera's first water segment does the surface NEE at its end,
+                    # weighted by the segment's transmittance instead of the free flight's survival
+                    fs_lane = active_medium & fresh & si.is_valid() & (depth + 1 < self.max_depth)
+                    _, sigma_t_seg = self.coefficients(medium, ray, fs_lane)
+                    thr_fs = throughput * dr.exp(-sigma_t_seg * si.t)
                 escaped_medium = active_medium & ~mei.is_valid()
                 act_medium_scatter = active_medium & mei.is_valid()
                 depth[act_medium_scatter] += 1
@@ -695,8 +737,12 @@ def _make_class():
                 specular_chain &= ~act_medium_scatter
                 specular_chain |= act_medium_scatter & ~sample_emitters
                 active_e_medium = act_medium_scatter & sample_emitters & other_emitters
-                active_e = active_e_surface | active_e_medium
-                emitted, ds = self.sample_emitter(mei, si, active_e_medium, active_e_surface, scene, sampler,
+                surf_nee = mi.Bool(active_e_surface)
+                if dr.hint(first_surface, mode="scalar"):
+                    fs_nee = fs_lane & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+                    surf_nee |= fs_nee
+                active_e = surf_nee | active_e_medium
+                emitted, ds = self.sample_emitter(mei, si, active_e_medium, surf_nee, scene, sampler,
                                                   medium, channel, active_e)
                 if dr.hint(has_sheet, mode="scalar"):
                     # the crossing term carries the laser's single scattering at medium vertices
@@ -722,11 +768,14 @@ def _make_class():
                     if on_stripe:  # a branch: packets with no lane at such a vertex skip it
                         L += throughput * self.stripe_connection(scene, sampler, u_sel_c, u_c, mei, phase, medium,
                                                                  on_stripe)
-                bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), active_e_surface)
+                bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), surf_nee)
                 phase_val, phase_pdf = phase.eval_pdf(phase_ctx, mei, ds.d, active_e_medium)
-                nee_weight = dr.select(active_e_surface, bsdf_val, phase_val)
-                nee_directional_pdf = dr.select(ds.delta, 0.0, dr.select(active_e_surface, bsdf_pdf, phase_pdf))
-                contrib = throughput * nee_weight * mis_weight(ds.pdf, nee_directional_pdf) * emitted
+                nee_weight = dr.select(surf_nee, bsdf_val, phase_val)
+                nee_directional_pdf = dr.select(ds.delta, 0.0, dr.select(surf_nee, bsdf_pdf, phase_pdf))
+                thr_nee = mi.Spectrum(throughput)
+                if dr.hint(first_surface, mode="scalar"):
+                    thr_nee[fs_nee] = thr_fs
+                contrib = thr_nee * nee_weight * mis_weight(ds.pdf, nee_directional_pdf) * emitted
                 L[active_e] += contrib
 
                 # ------------------------------------ phase function sampling
@@ -769,6 +818,7 @@ def _make_class():
                 valid_ray |= non_null_bsdf
                 specular_chain |= non_null_bsdf & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
                 specular_chain &= ~(active_surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Smooth))
+                fresh &= ~act_medium_scatter & ~(active_surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Smooth))
                 has_medium_trans = active_surface & si.is_medium_transition()
                 medium[has_medium_trans] = si.target_medium(ray.d)
                 active &= active_surface | act_medium_scatter

@@ -505,7 +505,8 @@ class RenderSpec(Strict):
     coefficient lies in
     :data:`renderer.sheet_volpath.CONNECTION_SCATTERING_PER_M` (turbid water:
     the only measured case where it pays for its cost); ``true`` / ``false``
-    force it.
+    force it. Where it is off, the camera path's first surface is taken in
+    expectation over the free flight (sheet_volpath's ``first_surface``).
     ``sampler`` is Mitsuba's pixel sampler (:mod:`scenes.samplers`).
     ``auto`` (default) is ``multijitter`` on every render call whose sample
     count it keeps (spp = a x b with b = floor(sqrt(spp)): 1, 2, 3, 4, 6, 8,

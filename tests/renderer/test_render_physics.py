@@ -127,7 +127,9 @@ def test_beer_lambert_absorbing_water():
         return np.exp(-a * (r_laser + r_cam))
 
     water = {"absorption_per_m": a, "scattering_per_m": 0.0, "hg_g": 0.0}
-    # the default light transport in water: renderer.sheet_volpath (its surface term)
+    # the default light transport in water: renderer.sheet_volpath (its surface term: here the first
+    # surface in expectation, T(t_s) x NEE on every path; counting it also on the paths that reach the
+    # surface unscattered doubles the ratio)
     assert prepare(plane_scene(1.0, water=water, scale=0.5)).scene_dict["integrator"]["type"] == "sheet_volpath"
     ratio = _row_integral_check(water, transmission)
     assert abs(np.mean(ratio) - 1.0) < 0.015, np.mean(ratio)

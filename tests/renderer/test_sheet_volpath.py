@@ -190,7 +190,9 @@ def test_single_scattering_image_matches_quadrature():
 def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int = 1000) -> np.ndarray:
     """(n_pass,) mean radiance of the left image (or of ``crop`` = (u0, v0, size) at the film's
     resolution) over independent passes of ``kind``: 'sheet_volpath' (the scene's default),
-    'sheet_volpath_plain' (no stripe connection), 'sheet_volpath_connect_all' (the connection at
+    'sheet_volpath_plain' (no stripe connection, no first surface in expectation),
+    'sheet_volpath_first_surface' (the first surface in expectation, no connection: the default
+    outside turbid water), 'sheet_volpath_connect_all' (the connection at
     every medium vertex), 'volpath' (Mitsuba's) or
     'sheet_volpath_nee' (this integrator with projector NEE at medium vertices in place of the
     crossing term: volpath's estimator inside the same code)."""
@@ -204,7 +206,9 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
     elif kind == "sheet_volpath_nee":
         d["integrator"]["sheet_term"] = False
     elif kind == "sheet_volpath_plain":
-        d["integrator"]["stripe_connection"] = False
+        d["integrator"].update(stripe_connection=False, first_surface=False)
+    elif kind == "sheet_volpath_first_surface":
+        d["integrator"].update(stripe_connection=False, first_surface=True)
     elif kind == "sheet_volpath_connect_all":
         d["integrator"].update(stripe_connection=True, connection_vertices=-1)
     elif kind == "sheet_volpath_unguided":
@@ -238,16 +242,20 @@ def _thick_sheet_prep():
     return prepare(plane_scene(0.85, water="turbid", scale=0.0625, spp=32, angles=(0.0,), sheet_sigma_mrad=20.0))
 
 
-def test_all_bounces_equal_volpath_with_a_thick_sheet():
+@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_first_surface"])
+def test_all_bounces_equal_volpath_with_a_thick_sheet(kind):
     """Every light path counted once: all bounces (max_depth 8), turbid water (multiple
     scattering is more than half of the glow), a 20 mrad sheet: the image means of
-    sheet_volpath and Mitsuba's volpath agree within their standard errors (independent
-    passes). Double counting (crossing term + projector NEE at medium vertices) would add
-    the whole single-scattering glow again (+30 % of the image mean here, z > 10)."""
+    sheet_volpath (the turbid default: stripe connection; and the first surface in
+    expectation, the default elsewhere) and Mitsuba's volpath agree within their standard
+    errors (independent passes). Double counting (crossing term + projector NEE at medium
+    vertices) would add the whole single-scattering glow again (+30 % of the image mean here,
+    z > 10); the first surface counted twice (also by the walk that reaches it) would add
+    the direct stripe's ~T(t_s) share again."""
     prep = _thick_sheet_prep()
-    a = _region_means(prep, "sheet_volpath", 32, 12)
+    a = _region_means(prep, kind, 32, 12)
     b = _region_means(prep, "volpath", 32, 12)
-    _assert_same_mean(a, b, "thick sheet, turbid: sheet_volpath vs volpath")
+    _assert_same_mean(a, b, f"thick sheet, turbid: {kind} vs volpath")
 
 
 @pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_surface_guided"])
@@ -299,16 +307,19 @@ def test_mean_equals_volpath_on_stripe_crop(water):
                                        ("very_turbid", False)])
 def test_stripe_connection_auto_follows_the_water(water, on):
     """``render.stripe_connection: auto`` turns the connection on (first medium vertex) in
-    turbid water only; ``true`` / ``false`` force it."""
+    turbid water only, and the first surface in expectation wherever it is off; ``true`` /
+    ``false`` force it."""
     from renderer.render_dataset import prepare
     from renderer.sheet_volpath import CONNECTION_VERTICES
 
     d = prepare(plane_scene(0.85, water=water, scale=0.0625)).scene_dict["integrator"]
     assert d["stripe_connection"] is on and d["connection_vertices"] == CONNECTION_VERTICES
+    assert d["first_surface"] is not on
     for forced in (True, False):
         spec = plane_scene(0.85, water=water, scale=0.0625)
         spec = spec.model_copy(update={"render": spec.render.model_copy(update={"stripe_connection": forced})})
-        assert prepare(spec).scene_dict["integrator"]["stripe_connection"] is forced
+        d = prepare(spec).scene_dict["integrator"]
+        assert d["stripe_connection"] is forced and d["first_surface"] is not forced
 
 
 def test_scalar_fallback_renders_water_with_volpath():
