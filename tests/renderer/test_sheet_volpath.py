@@ -272,10 +272,12 @@ def test_guided_directions_do_not_change_the_mean(kind):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_plain", "sheet_volpath_connect_all"])
+@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_plain", "sheet_volpath_connect_all",
+                                  "sheet_volpath_first_surface"])
 def test_crossing_term_equals_projector_nee_in_the_same_walk(kind):
     """The crossing term (the turbid default: stripe connection at the first medium vertex;
-    without the connection; with it at every vertex) against projector NEE at medium
+    without the connection; with it at every vertex; with the first surface in expectation
+    instead, the default elsewhere) against projector NEE at medium
     vertices inside the same random walk (everything else identical): 24 passes each, thick
     sheet, turbid, all bounces."""
     prep = _thick_sheet_prep()
