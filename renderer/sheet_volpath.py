@@ -154,7 +154,8 @@ first two for 1.22x, 0.055 px at all for 1.32x); coastal 0.035 -> 0.028 px
 for 1.27x, where the cost per sample would pass 1.5x volpath's, so it stays
 off there; very_turbid (b = 3.6 /m) 0.19 -> 0.23 px with 12 % fewer rows
 kept (the raw noise falls, the extractor's rises), so off there too. Both
-calls run inside branches (``if`` on the lane mask): SIMD packets with no lane at such a vertex skip them.
+calls run inside branches (``if`` on the lane mask): SIMD packets with no
+lane at such a vertex skip them.
 
 Guided directions (the glow seen head-on)
 -----------------------------------------

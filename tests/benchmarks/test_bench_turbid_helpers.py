@@ -3,7 +3,7 @@ known power law, and the cost per sample from frames rendered side by side."""
 import numpy as np
 import pytest
 
-from tests.benchmarks.bench_turbid import equal_noise_spp
+from tests.benchmarks.bench_turbid import cost_per_sample, equal_noise_spp
 
 
 @pytest.mark.parametrize("slope", [0.5, 0.28, 1.0])
@@ -28,8 +28,6 @@ def test_volpath_already_as_good_and_no_figure():
 
 
 def test_cost_per_sample_pairs_frames_rendered_side_by_side():
-    from tests.benchmarks.bench_turbid import cost_per_sample
-
     # the machine slows by 3x for the second pair: each pair's ratio is still 1.5x per sample
     med, lo, hi = cost_per_sample([1.5, 4.5, 1.5], 16, [4.0, 12.0, 4.0], 64)
     assert (med, lo, hi) == pytest.approx((1.5, 1.5, 1.5))

@@ -250,8 +250,9 @@ def test_all_bounces_equal_volpath_with_a_thick_sheet(kind):
     expectation, the default elsewhere) and Mitsuba's volpath agree within their standard
     errors (independent passes). Double counting (crossing term + projector NEE at medium
     vertices) would add the whole single-scattering glow again (+30 % of the image mean here,
-    z > 10); the first surface counted twice (also by the walk that reaches it) would add
-    the direct stripe's ~T(t_s) share again."""
+    z > 10). The first surface counted twice (also by the walk that reaches it) is too small a
+    share here to see (z = 1.93 with that mutation): test_render_physics's Beer-Lambert check
+    is the one that catches it."""
     prep = _thick_sheet_prep()
     a = _region_means(prep, kind, 32, 12)
     b = _region_means(prep, "volpath", 32, 12)
