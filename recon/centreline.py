@@ -157,7 +157,15 @@ Noisy stripes (``max_median_lines``)
     median_lines``, the block is first median-filtered along the stripe over
     the smallest odd ``n`` that meets it (at most ``max_median_lines``), in a
     band of +-26 px around the stripe, and the coarse columns are found
-    again. The median over lines keeps a straight stripe's profile
+    again. ``n`` is also at least what the grey centroid's own line-to-line
+    jitter needs for ``position_noise`` (0.04 px): the centroid of the raw
+    lines (``median_lines`` 1), ``r_u`` = 1.4826 median of its second
+    differences' magnitude / sqrt(6) (free of the stripe's tilt), ``1.25 r_u
+    / sqrt(n) <= position_noise``. A peak can be steady while the halo beside
+    it is noisy and the centroid's window holds the halo (sheet_volpath with
+    the first surface in expectation, turbid, 16 spp: the height rule alone
+    filters 3 lines, 0.11-0.14 px of Monte-Carlo noise; with the position
+    rule 0.033 px). The median over lines keeps a straight stripe's profile
     symmetric (no bias at any tilt); it shortens stripe ends and smooths
     depth steps by ``n / 2`` lines, which is the price of a usable point in
     such water. Blocks whose coarse columns jump about (no stripe, only
@@ -330,6 +338,10 @@ class CentrelineParams:
         "Noisy stripes" in the module docstring); ``median_lines`` disables.
     height_noise : float
         Target relative line-to-line noise of the peak height, > 0.
+    position_noise : float or None
+        Target line-to-line noise (px) of the grey centroid of the raw lines:
+        noisier blocks are median-filtered as for ``height_noise`` (a steady
+        peak in a noisy halo), > 0; None: the peak height alone decides.
     max_mean_lines : int
         Weak stripes (per-pixel SNR of a few, see "Weak stripes" in the module
         docstring): the longest window, in lines, of the mean along the
@@ -374,6 +386,7 @@ class CentrelineParams:
     step_lines: int = 16
     max_median_lines: int = 21
     height_noise: float = 0.1
+    position_noise: float | None = 0.04
     max_mean_lines: int = 129
     weak_snr: float = 20.0
     weak_clip: float = 3.0
@@ -439,6 +452,7 @@ class CentrelineParams:
             raise ValueError(f"CentrelineParams.max_median_lines: expected an odd integer >= median_lines "
                              f"({self.median_lines}), got {self.max_median_lines}")
         real("height_noise", 0.0, lo_open=True)
+        real("position_noise", 0.0, lo_open=True, optional=True)
         integer("max_mean_lines", 1)
         real("weak_snr", 0.0, lo_open=True)
         real("weak_clip", 0.0, lo_open=True)
@@ -811,7 +825,10 @@ def _adaptive_median(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     Per block of ``_NOISE_BLOCK`` lines: ``r = 1.4826 median|h[v+1] - h[v]| / (sqrt(2) median h)``
     with ``h`` the raw line's peak above its flank level. A median over
     ``n`` lines has ~``1.25 / sqrt(n)`` of a line's noise, so ``n`` is the
-    smallest odd number with ``1.25 r / sqrt(n) <= height_noise``, clipped to
+    smallest odd number with ``1.25 r / sqrt(n) <= height_noise`` and (unless
+    ``position_noise`` is None) ``1.25 r_u / sqrt(n) <= position_noise``, ``r_u``
+    the robust line-to-line noise (px) of the grey centroid of the raw lines from
+    their second differences; clipped to
     ``[median_lines, max_median_lines]``. Blocks with ``n > median_lines``
     are filtered in a band of ``+-_STEP_BAND`` px around their coarse columns.
 
@@ -839,6 +856,19 @@ def _adaptive_median(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     with np.errstate(divide="ignore", invalid="ignore"):
         r = _MAD_TO_SIGMA * np.median(dh, axis=1) / (math.sqrt(2.0) * np.median(hb, axis=1))
     need = np.ceil((1.25 * np.where(np.isfinite(r) & (r > 0), r, 0.0) / p.height_noise) ** 2)
+    if p.position_noise is not None:
+        # and the grey centroid's own line-to-line jitter on the raw lines (second differences: free of
+        # the stripe's tilt; a steady peak in a noisy halo still needs filtering)
+        one = dataclasses.replace(p, median_lines=1)
+        cen = _gray_centroid(img, c0, one)
+        if cen is not None:
+            u, ok = cen[0], cen[4]
+            ub, okb = u[:nblk * size].reshape(nblk, size), ok[:nblk * size].reshape(nblk, size)
+            d2 = ub[:, 2:] - 2.0 * ub[:, 1:-1] + ub[:, :-2]
+            ok3 = okb[:, 2:] & okb[:, 1:-1] & okb[:, :-2]
+            r_u = np.array([_MAD_TO_SIGMA * np.median(np.abs(d[o])) / math.sqrt(6.0) if o.sum() >= size // 2
+                            else 0.0 for d, o in zip(d2, ok3)])
+            need = np.maximum(need, np.ceil((1.25 * r_u / p.position_noise) ** 2))
     n_blk = np.clip(2 * (need // 2) + 1, p.median_lines, p.max_median_lines).astype(np.int64)
     # only where a stripe is there: coarse columns that follow each other (noise alone, filtered
     # along the lines, would become streaks that look like a stripe)

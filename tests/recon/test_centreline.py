@@ -541,6 +541,32 @@ class TestTurbid:
             assert rms(errors(new, u)) < 0.12 and rms(errors(new, u)) < 0.5 * rms(errors(old, u))
 
     @pytest.mark.parametrize("method", METHODS)
+    def test_steady_peak_in_a_noisy_halo_is_aggregated(self, method):
+        # a renderer with the first surface in expectation: the stripe's peak is steady from line to line
+        # (height rule: no filtering), but the halo beside it (sigma 3 px, 10 % of the peak) carries
+        # Monte-Carlo noise (exponential per pixel) that the centroid's window holds; truth: the stripe's
+        # analytic centre. The position rule measures the centroid's own jitter and filters
+        signal, u = stripe(400, 256, u0=128.3, a=0.02, b=1e-5, sigma=1.0, amp=600.0)
+        halo, _ = stripe(400, 256, u0=128.3, a=0.02, b=1e-5, sigma=3.0, amp=60.0)
+        for seed in (71, 72):
+            rng = np.random.default_rng(seed)
+            img = expose(signal + halo * rng.gamma(1.0, 1.0, size=halo.shape) + 100.0, rng)
+            new = extract_centreline(img, method=method, axis="rows")
+            old = extract_centreline(img, method=method, params=CentrelineParams(position_noise=None), axis="rows")
+            assert len(new) == 400 and len(old) == 400
+            e_new, e_old = errors(new, u), errors(old, u)
+            # measured: grey 0.030-0.041 px against 0.088-0.094, Steger 0.027-0.033 against 0.040-0.046
+            assert rms(e_new) < (0.5 if method == "gray_centroid" else 0.8) * rms(e_old)
+            assert rms(e_new) < 0.05 and abs(e_new.mean()) < 0.015
+
+    @pytest.mark.parametrize("method", METHODS)
+    def test_position_rule_leaves_clean_stripes_alone(self, method, tilted):
+        img = expose(tilted[0], np.random.default_rng(26))
+        a = extract_centreline(img, method=method, axis="rows")
+        b = extract_centreline(img, method=method, params=CentrelineParams(position_noise=None), axis="rows")
+        np.testing.assert_array_equal(a.uv, b.uv)
+
+    @pytest.mark.parametrize("method", METHODS)
     def test_weak_stripe_is_aggregated_along_the_stripe(self, method):
         # per-pixel SNR ~2 (very turbid water): analytic Gaussian stripe, continuous peak 5 e- (gain 1 DN/e-),
         # Poisson + 2 DN read noise; the per-line argmax finds noise, the weak-stripe pass finds the stripe
@@ -643,6 +669,8 @@ class TestTurbid:
         ({"max_median_lines": 4}, "max_median_lines"),
         ({"median_lines": 5, "max_median_lines": 3}, "max_median_lines"),
         ({"height_noise": 0.0}, "height_noise"),
+        ({"position_noise": 0.0}, "position_noise"),
+        ({"position_noise": float("nan")}, "position_noise"),
         ({"max_mean_lines": 0}, "max_mean_lines"),
         ({"weak_snr": 0.0}, "weak_snr"),
         ({"weak_clip": 0.0}, "weak_clip"),
