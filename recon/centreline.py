@@ -486,6 +486,10 @@ class Centreline:
         ``"rows"`` or ``"columns"``: the scan direction actually used.
     method : str
         ``"gray_centroid"`` or ``"steger"``.
+    lines : numpy.ndarray, shape (N,), int64
+        Scan lines combined along the stripe into each point: the median
+        length (``median_lines``, longer in noisy blocks) or the weak-stripe
+        mean's; the point's resolution along the stripe. Default: 1.
     """
 
     uv: np.ndarray
@@ -495,11 +499,14 @@ class Centreline:
     saturated: np.ndarray
     axis: str
     method: str
+    lines: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.line_index)
+        if self.lines is None:
+            object.__setattr__(self, "lines", np.ones(n, np.int64))
         fields = {"uv": (np.float64, (n, 2)), "quality": (np.float64, (n,)), "width_px": (np.float64, (n,)),
-                  "line_index": (np.int64, (n,)), "saturated": (np.bool_, (n,))}
+                  "line_index": (np.int64, (n,)), "saturated": (np.bool_, (n,)), "lines": (np.int64, (n,))}
         for name, (dtype, shape) in fields.items():
             arr = np.array(getattr(self, name), dtype=dtype).reshape(shape)
             arr.flags.writeable = False
@@ -1687,4 +1694,4 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
     uv = np.stack([uu, line.astype(np.float64)], axis=1) if axis == "rows" else \
         np.stack([line.astype(np.float64), uu], axis=1)
     return Centreline(uv=uv, quality=quality[sel], width_px=width[sel], line_index=line,
-                      saturated=saturated[sel], axis=axis, method=method)
+                      saturated=saturated[sel], axis=axis, method=method, lines=n_lines[sel])

@@ -100,6 +100,7 @@ class TestShapes:
             assert np.all(arr > 0)
         assert cl.line_index.shape == (n,) and cl.line_index.dtype == np.int64
         assert cl.saturated.shape == (n,) and cl.saturated.dtype == bool
+        assert cl.lines.shape == (n,) and cl.lines.dtype == np.int64 and np.all(cl.lines >= 1)
         # one point per scan line, in line order, on the line itself
         assert np.all(np.diff(cl.line_index) > 0)
         np.testing.assert_array_equal(cl.uv[:, 1], cl.line_index)
@@ -554,6 +555,7 @@ class TestTurbid:
             new = extract_centreline(img, method=method, axis="rows")
             old = extract_centreline(img, method=method, params=CentrelineParams(position_noise=None), axis="rows")
             assert len(new) == 400 and len(old) == 400
+            assert (old.lines == 3).all() and np.median(new.lines) >= 15     # the height rule alone: 3 lines
             e_new, e_old = errors(new, u), errors(old, u)
             # measured: grey 0.030-0.041 px against 0.088-0.094, Steger 0.027-0.033 against 0.040-0.046
             assert rms(e_new) < (0.5 if method == "gray_centroid" else 0.8) * rms(e_old)
@@ -565,6 +567,7 @@ class TestTurbid:
         a = extract_centreline(img, method=method, axis="rows")
         b = extract_centreline(img, method=method, params=CentrelineParams(position_noise=None), axis="rows")
         np.testing.assert_array_equal(a.uv, b.uv)
+        assert (a.lines == 3).all()
 
     @pytest.mark.parametrize("method", METHODS)
     def test_weak_stripe_is_aggregated_along_the_stripe(self, method):
