@@ -207,18 +207,15 @@ def integrator_dict(scene: SceneSpec, rig: StereoRig) -> dict:
     if scene.water is None:
         kind = "path"
     elif rs.laser and rs.integrator == "sheet_volpath":
-        from renderer.sheet_volpath import CONNECTION_SCATTERING_PER_M, CONNECTION_VERTICES
+        from renderer.sheet_volpath import CONNECTION_VERTICES
 
-        connect = rs.stripe_connection
-        if connect == "auto":
-            lo, hi = CONNECTION_SCATTERING_PER_M
-            connect = lo <= scene.water.scattering_per_m < hi
+        connect = bool(rs.stripe_connection)
         return {"type": "sheet_volpath", "max_depth": int(rs.max_depth), "hide_emitters": True,
                 "laser": "laser", "sheet_sigma_rad": float(rig.laser.sheet_sigma_rad),
                 "fan_angle_rad": float(rig.laser.fan_angle_rad),
                 "sheet_support": laser_support(rig.laser.fan_angle_rad, rig.laser.sheet_sigma_rad),
-                # the first surface in expectation where the connection is off (measured: docs/notes.md)
-                "first_surface": not connect, "stripe_connection": bool(connect),
+                # the first surface in expectation unless the connection is asked for (docs/notes.md)
+                "first_surface": not connect, "stripe_connection": connect,
                 "connection_vertices": CONNECTION_VERTICES}
     else:
         kind = "volpath"

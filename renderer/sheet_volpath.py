@@ -109,16 +109,16 @@ and a path that reaches ``y`` unscattered does not do its own projector NEE
 there (its weight ``T / P(survive)`` = 1 would count the same light
 again): the expectation over the free flight of the walk's Bernoulli
 estimator, so every path is still counted once. Only with the projector as
-the scene's single emitter. Scenes turn it on wherever the stripe
-connection is off. Measured (plane 0.85 m, 640x512, 16 spp, galvo -5/0/+5,
-the extractor's Monte-Carlo noise, sensor noise off; docs/notes.md, session
-6): clear 0.017 -> 0.012 px, coastal 0.035 -> 0.026, very_turbid 0.19 ->
-0.09 (extractor RMS with sensor noise 0.236 -> 0.157 px), at +2-5 % time.
-In turbid water it makes the extractor worse (0.057 -> 0.11 px, with or
-without the connection): the extractor sizes its median along the stripe
-from the line-to-line jitter of the peak height, which this estimator
-steadies, so it filters less while the halo beside the core stays noisy
-(with a fixed 21-line median it gives 0.041 px with the connection).
+the scene's single emitter. Scenes turn it on unless the stripe
+connection is asked for. Measured (plane 0.85 m, 640x512, 16 spp, galvo
+-5/0/+5, the extractor's Monte-Carlo noise, sensor noise off; docs/notes.md,
+sessions 6-7): clear 0.017 -> 0.012 px, coastal 0.035 -> 0.021, very_turbid
+0.19 -> 0.09 (extractor RMS with sensor noise 0.236 -> 0.157 px), at +2-5 %
+time; turbid 0.049 px with the stripe connection -> 0.033 px without it, at
+0.8x its time. This estimator steadies the stripe's peak while the halo
+beside it stays noisy, so the extractor sizes its median along the stripe
+from the centroid's own jitter, not only the peak height's (recon.centreline,
+"Noisy stripes"); with the height alone turbid got worse (0.11 px).
 
 The stripe connection (the halo of the lit line)
 -----------------------------------------------
@@ -143,17 +143,16 @@ the walk draws its next direction from at ``x``: the guided mixture below,
 ``p_B = p_w cos(theta_y,c) / |y-c|^2``) weights them, so every path is still
 counted once. The connection runs at the first ``connection_vertices`` medium
 vertices of a path (``-1``: all); strategy A is weighted at exactly those, so
-the choice is free. Scenes turn it on in turbid water
-(``render.stripe_connection: auto``, :data:`CONNECTION_SCATTERING_PER_M`,
-:data:`CONNECTION_VERTICES` = 1), and the first surface in expectation off
-there: there the lit line's forward-scattered halo is most of the noise
-beside the stripe. Measured (turbid, plane 0.85 m, 640x512, 16 spp, galvo
--5/0/+5, max_depth 8; docs/notes.md): the extractor's Monte-Carlo noise
-0.078 -> 0.057 px at the first vertex for 1.17x the time (0.053 px at the
-first two for 1.22x, 0.055 px at all for 1.32x); coastal 0.035 -> 0.028 px
-for 1.27x, where the cost per sample would pass 1.5x volpath's, so it stays
-off there; very_turbid (b = 3.6 /m) 0.19 -> 0.23 px with 12 % fewer rows
-kept (the raw noise falls, the extractor's rises), so off there too. Both
+the choice is free. Off by default: scenes turn it on with
+``render.stripe_connection: true`` (:data:`CONNECTION_VERTICES` = 1), and
+the first surface in expectation off then. Measured against no connection
+and no first surface (turbid, plane 0.85 m, 640x512, 16 spp, galvo
+-5/0/+5, max_depth 8; docs/notes.md, session 5): the extractor's Monte-Carlo
+noise 0.078 -> 0.057 px at the first vertex for 1.17x the time (0.053 px at
+the first two for 1.22x, 0.055 px at all for 1.32x); coastal 0.035 -> 0.028
+px for 1.27x; very_turbid 0.19 -> 0.23 px. The first surface in expectation
+beats it in every water (session 7: turbid 0.033 px against 0.049, and no
+gross errors at 1.25 m), so it is kept for comparison only. Both
 calls run inside branches (``if`` on the lane mask): SIMD packets with no
 lane at such a vertex skip them.
 
@@ -198,7 +197,7 @@ Parameters (scene dict): ``max_depth``, ``rr_depth``, ``hide_emitters`` (as
 volpath), ``laser`` (the id of the projector emitter, default ``"laser"``),
 ``sheet_sigma_rad`` (the sheet's Gaussian 1-sigma thickness in angle, rad),
 ``fan_angle_rad`` (the full fan angle), ``first_surface`` (default true: the camera's first surface in expectation),
-``stripe_connection`` (default false; scenes set it),
+``stripe_connection`` (default false; ``render.stripe_connection``),
 ``connection_vertices`` (default -1: every medium vertex; scenes: :data:`CONNECTION_VERTICES`),
 ``sheet_support`` (``|x / z|`` beyond which the projector emits nothing: exact
 culling of segments outside it), ``guide_fraction`` / ``guide_surface`` (shares
@@ -222,11 +221,6 @@ GUIDE_SURFACE = 0.0
 FAN_WEIGHTS = (0.3, 0.3, 0.2)
 FAN_SCALES = (0.03, 0.15, 0.6)
 FAN_UNIFORM = 1.0 - sum(FAN_WEIGHTS)
-CONNECTION_SCATTERING_PER_M = (1.0, 3.0)
-"""Scenes (``render.stripe_connection: auto``) turn the stripe connection on where the water's
-scattering coefficient lies in this range (1/m, lower bound included): turbid water, not coastal
-(cost) nor very_turbid (the extractor got worse), as measured (docs/notes.md); the first surface
-in expectation is on wherever the connection is off."""
 CONNECTION_VERTICES = 1
 """The stripe connection runs at the first this-many medium vertices of a path (scenes' value)."""
 _classes: dict = {}

@@ -27,14 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CROP_MARGIN_PX", "PLANE_SCENE", "RenderedCell", "RenderedFrame", "cell_scene", "render_cell", "run_cells"]
+__all__ = ["CROP_MARGIN_PX", "PLANE_SCENE", "RenderedCell", "RenderedFrame", "cell_scene", "crop_columns", "extend_band",
+           "render_cell", "run_cells"]
 
 PLANE_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "plane_1m.yaml"
 CAMERAS = ("left", "right")
 CROP_MARGIN_PX = 48
 """Columns rendered beyond the true stripe on each side (the background window is 6-16 px)."""
 EDGE_PX = 8
-"""Outer columns of the rendered band whose per-row median continues outside it (:func:`_extend_band`)."""
+"""Outer columns of the rendered band whose per-row median continues outside it (:func:`extend_band`)."""
 
 
 def cell_scene(water, range_m: float, scale: float, spp: int, angles_deg, seed: int = 0, noise: bool = True):
@@ -57,7 +58,7 @@ def cell_scene(water, range_m: float, scale: float, spp: int, angles_deg, seed: 
     return scene_from_dict(raw, PLANE_SCENE)
 
 
-def _crop_columns(uv_list, width: int, margin: int = CROP_MARGIN_PX) -> tuple[int, int]:
+def crop_columns(uv_list, width: int, margin: int = CROP_MARGIN_PX) -> tuple[int, int]:
     """Columns ``[lo, hi)`` holding every true stripe pixel of ``uv_list`` plus ``margin``
     (the whole width when no stripe is visible)."""
     u = np.concatenate([np.asarray(uv, float).reshape(-1, 2)[:, 0] for uv in uv_list])
@@ -107,7 +108,7 @@ def render_cell(water, range_m: float, scale: float, spp: int, angles_deg, seed:
     prep = prepare(scene)
     rig = prep.rig
     truths = [true_stripe(rig, prep.T_W_L, a, prep.caster) for a in prep.angles]
-    crops = {c: _crop_columns([getattr(t, f"uv_{c}") for t in truths], rig.camera(c).width) for c in CAMERAS}
+    crops = {c: crop_columns([getattr(t, f"uv_{c}") for t in truths], rig.camera(c).width) for c in CAMERAS}
     scene_dict = copy.deepcopy(prep.scene_dict)
     for c, (lo, hi) in crops.items():
         film = scene_dict[c]["film"]
@@ -119,7 +120,7 @@ def render_cell(water, range_m: float, scale: float, spp: int, angles_deg, seed:
         img = {}
         for i, c in enumerate(CAMERAS):
             cam = rig.camera(c)
-            img[c] = _extend_band(stereo.render(c, prep.scene.render.spp, render_seed(scene.seed, k, i)),
+            img[c] = extend_band(stereo.render(c, prep.scene.render.spp, render_seed(scene.seed, k, i)),
                                   crops[c][0], cam.width)
         dn = {c: prep.sensors[c].expose(img[c], noise_rng(scene.seed, k, i), noise=scene.render.noise)
               for i, c in enumerate(CAMERAS)}
@@ -130,7 +131,7 @@ def render_cell(water, range_m: float, scale: float, spp: int, angles_deg, seed:
                         frames=tuple(frames), seconds=time.perf_counter() - t0)
 
 
-def _extend_band(band: np.ndarray, lo: int, width: int, edge_px: int = EDGE_PX) -> np.ndarray:
+def extend_band(band: np.ndarray, lo: int, width: int, edge_px: int = EDGE_PX) -> np.ndarray:
     """The (H, width) film from the rendered columns ``band`` ((H, w) starting at column ``lo``):
     the columns outside continue each row's median of the band's outer ``edge_px`` columns (the halo
     held flat), not black: a black surround would put a step at the band's edge, which the

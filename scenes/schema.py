@@ -498,15 +498,13 @@ class RenderSpec(Strict):
     every water segment, no fireflies) or Mitsuba's ``volpath`` (for
     comparison). Without water, or without the laser, both are plain
     path tracing (Mitsuba's ``path`` / ``volpath``).
-    ``stripe_connection`` (sheet_volpath only): join the first medium
-    vertices of each camera path to a laser-lit surface point sampled from
-    the galvo (the halo of the lit line seen through forward-scattering
-    water). ``auto`` (default) turns it on where the water's scattering
-    coefficient lies in
-    :data:`renderer.sheet_volpath.CONNECTION_SCATTERING_PER_M` (turbid water:
-    the only measured case where it pays for its cost); ``true`` / ``false``
-    force it. Where it is off, the camera path's first surface is taken in
-    expectation over the free flight (sheet_volpath's ``first_surface``).
+    ``stripe_connection`` (sheet_volpath only, default false): join the
+    first medium vertex of each camera path to a laser-lit surface point
+    sampled from the galvo (the halo of the lit line seen through
+    forward-scattering water). Off, the camera path's first surface is taken
+    in expectation over the free flight instead (sheet_volpath's
+    ``first_surface``), which measured better in every water (docs/notes.md,
+    session 7); the connection is kept for comparison.
     ``sampler`` is Mitsuba's pixel sampler (:mod:`scenes.samplers`).
     ``auto`` (default) is ``multijitter`` on every render call whose sample
     count it keeps (spp = a x b with b = floor(sqrt(spp)): 1, 2, 3, 4, 6, 8,
@@ -545,7 +543,7 @@ class RenderSpec(Strict):
     port: bool = True
     sampler: Literal["auto", "independent", "multijitter", "stratified", "ldsampler", "orthogonal"] = "auto"
     integrator: Literal["sheet_volpath", "volpath"] = "sheet_volpath"
-    stripe_connection: Literal["auto"] | bool = "auto"
+    stripe_connection: bool = False
 
     @model_validator(mode="after")
     def _spp_fits_sampler(self) -> "RenderSpec":

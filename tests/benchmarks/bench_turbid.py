@@ -15,7 +15,10 @@ and integrator it prints:
   different seeds (RMS of the difference / sqrt 2);
 * default sensor noise: the project's extractor (``extract_centreline``,
   grey centroid) vs the truth: RMS, 99th percentile, rows kept (of the rows
-  the true stripe spans).
+  the true stripe spans), and ``lines``: the median number of scan lines it
+  combined along the stripe into a point (its resolution along the stripe; 3
+  on a clean stripe, up to 21 in noisy blocks: compare noise figures where
+  both integrators' lines agree).
 
 * ``ext noise``: the extractor's Monte-Carlo noise (its positions on the two
   renders, sensor noise off, rows both keep; differences / sqrt 2).
@@ -27,7 +30,11 @@ at each of those spp, and the spp it needs is interpolated (log-log) between
 the two runs that bracket sheet_volpath's noise (:func:`equal_noise_spp`);
 only beyond the ladder is it extrapolated, as 1/sqrt(spp) (in turbid water
 volpath's noise falls more slowly than that: 0.091 px at 64 spp, 0.062 px at
-256). With ``--recon`` the
+256). ``--volpath-band-spp 1024 2048`` adds volpath runs on the true stripe's
+band of columns only (+-48 px, Mitsuba film crop; outside it each row
+continues the band's edge, as in the turbidity study): the same estimator on
+the same pixels, for ~1/6 of a frame's time, so their noise joins the ladder;
+the time per sample is always that of the full-frame runs. With ``--recon`` the
 turbid and very_turbid cases are also rendered as stereo datasets (default
 sensor noise) and reconstructed: plane RMS and bias against the true plane.
 
@@ -35,12 +42,13 @@ sensor noise) and reconstructed: plane RMS and bias against the true plane.
 ``render.sampler`` (default ``auto``; several are measured side by side in one
 run), ``--integrators`` one or both integrators; each row names the sampler
 asked for and the Mitsuba sampler it resolved to at ``--spp``. ``--connection
-auto off`` renders sheet_volpath with the scene's stripe connection (on from
-turbid water) and without it, side by side (rows ``sheet_volpath:off``).
+auto on`` renders sheet_volpath as the scene sets it (no stripe connection, the
+first surface in expectation) and with the connection, side by side (rows
+``sheet_volpath:on``).
 
 Run: ``python -m tests.benchmarks.bench_turbid [--quick] [--recon] [--waters clear turbid]
 [--sampler auto independent] [--integrators sheet_volpath] [--spp 16]
-[--connection auto off] [--volpath-spp 16 256 384]``.
+[--connection auto on] [--volpath-spp 16 256 384] [--volpath-band-spp 1024 2048]``.
 """
 from __future__ import annotations
 
@@ -58,34 +66,39 @@ INTEGRATORS = ("sheet_volpath", "volpath")
 
 def _integrator(d: dict, kind: str, connection="auto") -> dict:
     """The scene dict with ``kind``'s integrator; ``connection`` (sheet_volpath): ``auto`` keeps
-    the scene's stripe connection, ``on`` / ``off`` force it."""
+    the scene's stripe connection, ``on`` / ``off`` force it (and the first surface in expectation
+    off / on, as ``render.stripe_connection``)."""
     d = copy.deepcopy(d)
     base = {k: d["integrator"][k] for k in ("max_depth", "hide_emitters")}
     if kind == "sheet_volpath":
         d["integrator"] = {**d["integrator"], "type": "sheet_volpath"}
-        if connection != "auto":
-            d["integrator"]["stripe_connection"] = connection == "on"
+        if connection != "auto":                            # as render.stripe_connection true / false
+            on = connection == "on"
+            d["integrator"].update(stripe_connection=on, first_surface=not on)
     else:
         d["integrator"] = {"type": "volpath", **base}
     return d
 
 
-def _extracted_u(dn: np.ndarray) -> dict:
-    """The project's extractor (grey centroid, rows) on a DN image: {row: u px}."""
+def _extracted_u(dn: np.ndarray) -> tuple[dict, np.ndarray]:
+    """The project's extractor (grey centroid, rows) on a DN image: ({row: u px}, lines combined
+    along the stripe per point (N,))."""
     from recon.centreline import extract_centreline
 
     c = extract_centreline(dn, "gray_centroid", axis="rows")
-    return dict(zip(c.line_index.tolist(), c.uv[:, 0].tolist()))
+    return dict(zip(c.line_index.tolist(), c.uv[:, 0].tolist())), c.lines
 
 
 def _extractor_errors(dn: np.ndarray, uv_true: np.ndarray):
-    """Project extractor on a raw DN image vs the true stripe: (errors px, rows kept fraction)."""
+    """Project extractor on a raw DN image vs the true stripe: (errors px, rows kept fraction, lines
+    combined per point (N,))."""
     from eval.stripe import true_u_per_row
 
     rows, u_true = true_u_per_row(uv_true, dn.shape[0])
     truth = dict(zip(rows.tolist(), u_true.tolist()))
-    err = np.array([u - truth[v] for v, u in _extracted_u(dn).items() if v in truth])
-    return err, (len(err) / max(len(rows), 1))
+    u, lines = _extracted_u(dn)
+    err = np.array([x - truth[v] for v, x in u.items() if v in truth])
+    return err, (len(err) / max(len(rows), 1)), lines
 
 
 def _extractor_noise(sensor, img1, img2, uv_true) -> np.ndarray:
@@ -93,7 +106,7 @@ def _extractor_noise(sensor, img1, img2, uv_true) -> np.ndarray:
     different seeds, sensor noise off, on the rows both keep; (differences / sqrt 2)."""
     from eval.stripe import true_u_per_row
 
-    a, b = (_extracted_u(sensor.expose(img, None, noise=False)) for img in (img1, img2))
+    a, b = (_extracted_u(sensor.expose(img, None, noise=False))[0] for img in (img1, img2))
     rows, _ = true_u_per_row(uv_true, img1.shape[0])
     both = sorted(set(a) & set(b) & set(rows.tolist()))
     return np.array([(a[r] - b[r]) / np.sqrt(2) for r in both])
@@ -132,19 +145,38 @@ def equal_noise_spp(ladder, target: float) -> tuple[float, str]:
     return spp, how
 
 
+def _band_stereos(scene_dict: dict, truths, width: int) -> list:
+    """One volpath renderer per galvo angle whose left film is cropped to that angle's true stripe
+    plus :data:`renderer.turbidity.CROP_MARGIN_PX` columns each side: ``[(stereo, lo), ...]``."""
+    from renderer.mitsuba_scene import MitsubaStereo
+    from renderer.turbidity import crop_columns
+
+    out = []
+    for st in truths:
+        lo, hi = crop_columns([st.uv_left], width)
+        d = _integrator(scene_dict, "volpath")
+        d["left"]["film"].update(crop_offset_x=lo, crop_offset_y=0, crop_width=hi - lo,
+                                 crop_height=d["left"]["film"]["height"])
+        out.append((MitsubaStereo(d), lo))
+    return out
+
+
 def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5,
-        samplers=("auto",), integrators=INTEGRATORS, volpath_spp=None, connections=("auto",)):
+        samplers=("auto",), integrators=INTEGRATORS, volpath_spp=None, connections=("auto",), volpath_band_spp=()):
+    """The side-by-side runs (module docstring); ``volpath_band_spp``: volpath also at these spp on the
+    stripe's band of columns only (noise figures; their time is not a frame's). Returns the rows."""
     from eval.stripe import row_centroid_errors
     from renderer.groundtruth import true_stripe
     from renderer.mitsuba_scene import MitsubaStereo
     from renderer.render_dataset import noise_rng, prepare
     from renderer.scene_builder import laser_to_world
+    from renderer.turbidity import extend_band
     from scenes.samplers import sampler_for
     from tests.renderer.scenes_for_tests import plane_scene
 
     rows = []
     head = (f"{'water':>11} {'sampler':>24} {'integrator':>17} {'s/frame':>7} {'raw RMS':>7} {'raw p99':>7} "
-            f"{'noise':>6} {'ext RMS':>7} {'ext p99':>7} {'kept':>5} {'ext noise':>9}")
+            f"{'noise':>6} {'ext RMS':>7} {'ext p99':>7} {'kept':>5} {'ext noise':>9} {'lines':>5}")
     print(f"plane at {z_m} m, {int(1280 * scale)}x{int(1024 * scale)}, {spp} spp, left camera, galvo {angles_deg} deg")
     print(head)
     for water, sampler in ((w, s) for w in waters for s in samplers):
@@ -162,12 +194,21 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                   f"{'on' if prep.scene_dict['integrator'].get('stripe_connection') else 'off'}")
         # interleaved frame by frame, so changes of the machine's load hit every configuration alike
         stereos = {run: MitsubaStereo(_integrator(prep.scene_dict, *run[0].split(":"))) for run in runs}
-        acc = {run: {"raw": [], "noise": [], "ext": [], "kept": [], "times": [], "ext_noise": []} for run in runs}
+        width = prep.rig.camera("left").width
+        if volpath_band_spp:
+            bands = _band_stereos(prep.scene_dict, truths, width)
+            for n in volpath_band_spp:
+                runs.append(("volpath:band", n))
+                stereos["volpath:band", n] = bands
+        acc = {run: {"raw": [], "noise": [], "ext": [], "kept": [], "times": [], "ext_noise": [], "lines": []} for run in runs}
         for k, (a, st) in enumerate(zip(np.deg2rad(angles_deg), truths)):
             for (kind, n_spp), stereo in stereos.items():
                 m = acc[kind, n_spp]
+                lo = None
+                if kind == "volpath:band":
+                    stereo, lo = stereo[k]
                 stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, a))
-                if k == 0:
+                if k == 0 or lo is not None:
                     stereo.render("left", spp, 999)  # warm-up: compile
                 t0 = time.perf_counter()
                 img1 = stereo.render("left", n_spp, 100 + k)
@@ -175,15 +216,18 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                 t0 = time.perf_counter()
                 img2 = stereo.render("left", n_spp, 200 + k)
                 m["times"].append(time.perf_counter() - t0)
+                if lo is not None:
+                    img1, img2 = extend_band(img1, lo, width), extend_band(img2, lo, width)
                 e1 = row_centroid_errors(img1, st.uv_left)
                 e2 = row_centroid_errors(img2, st.uv_left)
                 m["raw"].append(e1.errors_px)
                 common, i1, i2 = np.intersect1d(e1.rows, e2.rows, return_indices=True)
                 m["noise"].append((e1.errors_px[i1] - e2.errors_px[i2]) / np.sqrt(2))
                 dn = sensor.expose(img1, noise_rng(0, k, 0), noise=True)
-                e, f = _extractor_errors(dn, st.uv_left)
+                e, f, n_lines = _extractor_errors(dn, st.uv_left)
                 m["ext"].append(e)
                 m["kept"].append(f)
+                m["lines"].append(n_lines)
                 m["ext_noise"].append(_extractor_noise(sensor, img1, img2, st.uv_left))
         for (kind, n_spp), m in acc.items():
             r, nz, ex = np.concatenate(m["raw"]), np.concatenate(m["noise"]), np.concatenate(m["ext"])
@@ -195,15 +239,18 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                    "noise": float(np.sqrt(np.mean(nz ** 2))),
                    "ext_rms": float(np.sqrt(np.mean(ex ** 2))) if ex.size else float("nan"),
                    "ext_p99": float(np.percentile(np.abs(ex), 99)) if ex.size else float("nan"),
-                   "kept": float(np.mean(m["kept"]))}
+                   "kept": float(np.mean(m["kept"])),
+                   "lines": float(np.median(np.concatenate(m["lines"]))) if ex.size else float("nan")}
             per[kind, n_spp] = row
             rows.append(row)
             print(f"{water:>11} {label:>24} {kind:>17} {row['s_per_frame']:7.2f} {row['raw_rms']:7.3f} "
                   f"{row['raw_p99']:7.3f} {row['noise']:6.3f} {row['ext_rms']:7.3f} {row['ext_p99']:7.3f} "
-                  f"{row['kept']:5.2f} {row['ext_noise']:9.3f}" + (f"  ({n_spp} spp)" if n_spp != spp else ""),
-                  flush=True)
+                  f"{row['kept']:5.2f} {row['ext_noise']:9.3f} {row['lines']:5.0f}" + (f"  ({n_spp} spp)" if n_spp != spp else "")
+                  + ("; s/frame: the band only" if kind == "volpath:band" else ""), flush=True)
         sheets = [k for k, n in per if k.startswith("sheet_volpath") and n == spp]
         ladder = sorted(n for k, n in per if k == "volpath")
+        # noise figures of every volpath run, the band's included (the same pixels' estimator)
+        noise_ladder = {n: per[k, n] for k, n in sorted(per, key=lambda kn: kn[1]) if k.startswith("volpath")}
         for sheet in sheets:
             s = per[sheet, spp]
             costs = {n: cost_per_sample(s["times"], spp, per["volpath", n]["times"], n) for n in ladder}
@@ -212,12 +259,13 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                       f"(median of {len(s['times'])} frames rendered next to each other; range {lo:.2f}-{hi:.2f})",
                       flush=True)
             for key, what in (("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")):
-                spp_eq, how = equal_noise_spp([(n, per["volpath", n][key]) for n in ladder], s[key])
-                # volpath's time per sample from its run nearest the equal-noise spp
+                spp_eq, how = equal_noise_spp([(n, r[key]) for n, r in noise_ladder.items()], s[key])
+                # volpath's time per sample from its full-frame run nearest the equal-noise spp
                 n_t = min(ladder, key=lambda n: abs(np.log(n / spp_eq)))
                 t_eq = spp_eq / spp / costs[n_t][0]
                 print(f"{water:>11} {label:>24} {what}: {sheet} {s[key]:.3f} px at {spp} spp; volpath "
-                      + ", ".join(f"{per['volpath', n][key]:.3f} px at {n}" for n in ladder)
+                      + ", ".join(f"{r[key]:.3f} px at {n}" + (" (band)" if r["integrator"] == "volpath:band" else "")
+                                  for n, r in noise_ladder.items())
                       + f": volpath needs ~{spp_eq:.0f} spp ({how}); time to equal noise {t_eq:.1f}x in favour "
                       f"of {sheet} (volpath's time per sample at {n_t} spp)", flush=True)
     return rows
@@ -267,9 +315,13 @@ if __name__ == "__main__":
     ap.add_argument("--volpath-spp", type=int, nargs="+", default=None, metavar="SPP",
                     help="render volpath at these spp too (e.g. 16 64 256): time to equal noise measured, not "
                          "only extrapolated")
+    ap.add_argument("--volpath-band-spp", type=int, nargs="+", default=(), metavar="SPP",
+                    help="and at these spp on the stripe's band of columns only (e.g. 1024 2048): noise figures "
+                         "at ~1/6 of a frame's cost; the time per sample comes from the --volpath-spp runs")
     args = ap.parse_args()
     waters = tuple(args.waters) if args.waters else (("clear", "turbid") if args.quick else PRESET_ORDER)
     run(waters, spp=args.spp, samplers=tuple(args.sampler), integrators=tuple(args.integrators),
-        volpath_spp=tuple(args.volpath_spp) if args.volpath_spp else None, connections=tuple(args.connection))
+        volpath_spp=tuple(args.volpath_spp) if args.volpath_spp else None, connections=tuple(args.connection),
+        volpath_band_spp=tuple(args.volpath_band_spp))
     if args.recon:
         run_recon()

@@ -241,13 +241,13 @@ def test_quick_study_end_to_end(tmp_path):
 def test_extend_band_continues_the_edge_radiance():
     """The cropped film's surround holds each row's median of the band's outer columns (no step at
     the band's edge), the band itself is unchanged; a band at the film's edge has no surround there."""
-    from renderer.turbidity import _extend_band
+    from renderer.turbidity import extend_band
 
     rng = np.random.default_rng(0)
     band = rng.uniform(1.0, 2.0, (4, 20)).astype(np.float32)
-    full = _extend_band(band, 5, 40, edge_px=8)
+    full = extend_band(band, 5, 40, edge_px=8)
     assert full.shape == (4, 40) and full.dtype == np.float32
     np.testing.assert_array_equal(full[:, 5:25], band)
     np.testing.assert_allclose(full[:, :5], np.repeat(np.median(band[:, :8], axis=1, keepdims=True), 5, axis=1))
     np.testing.assert_allclose(full[:, 25:], np.repeat(np.median(band[:, -8:], axis=1, keepdims=True), 15, axis=1))
-    np.testing.assert_array_equal(_extend_band(band, 0, 20), band)
+    np.testing.assert_array_equal(extend_band(band, 0, 20), band)

@@ -191,11 +191,11 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
     """(n_pass,) mean radiance of the left image (or of ``crop`` = (u0, v0, size) at the film's
     resolution) over independent passes of ``kind``: 'sheet_volpath' (the scene's default),
     'sheet_volpath_plain' (no stripe connection, no first surface in expectation),
-    'sheet_volpath_first_surface' (the first surface in expectation, no connection: the default
-    outside turbid water), 'sheet_volpath_connect_all' (the connection at
-    every medium vertex), 'volpath' (Mitsuba's) or
-    'sheet_volpath_nee' (this integrator with projector NEE at medium vertices in place of the
-    crossing term: volpath's estimator inside the same code)."""
+    'sheet_volpath_connect' (the stripe connection at the first medium vertex, no first surface
+    in expectation: ``render.stripe_connection: true``), 'sheet_volpath_connect_all' (the
+    same at every medium vertex), 'volpath' (Mitsuba's) or 'sheet_volpath_nee' (this
+    integrator plain, with projector NEE at medium vertices in place of the crossing term:
+    volpath's estimator inside the same code)."""
     from renderer.mitsuba_scene import MitsubaStereo
     from renderer.scene_builder import laser_to_world
 
@@ -204,13 +204,13 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
     if kind == "volpath":
         d["integrator"] = {"type": "volpath", **{k: d["integrator"][k] for k in ("max_depth", "hide_emitters")}}
     elif kind == "sheet_volpath_nee":
-        d["integrator"]["sheet_term"] = False
+        d["integrator"].update(sheet_term=False, stripe_connection=False, first_surface=False)
     elif kind == "sheet_volpath_plain":
         d["integrator"].update(stripe_connection=False, first_surface=False)
-    elif kind == "sheet_volpath_first_surface":
-        d["integrator"].update(stripe_connection=False, first_surface=True)
+    elif kind == "sheet_volpath_connect":
+        d["integrator"].update(stripe_connection=True, first_surface=False)
     elif kind == "sheet_volpath_connect_all":
-        d["integrator"].update(stripe_connection=True, connection_vertices=-1)
+        d["integrator"].update(stripe_connection=True, first_surface=False, connection_vertices=-1)
     elif kind == "sheet_volpath_unguided":
         d["integrator"].update(guide_fraction=0.0, guide_surface=0.0)
     elif kind == "sheet_volpath_surface_guided":
@@ -242,12 +242,12 @@ def _thick_sheet_prep():
     return prepare(plane_scene(0.85, water="turbid", scale=0.0625, spp=32, angles=(0.0,), sheet_sigma_mrad=20.0))
 
 
-@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_first_surface"])
+@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_connect"])
 def test_all_bounces_equal_volpath_with_a_thick_sheet(kind):
     """Every light path counted once: all bounces (max_depth 8), turbid water (multiple
     scattering is more than half of the glow), a 20 mrad sheet: the image means of
-    sheet_volpath (the turbid default: stripe connection; and the first surface in
-    expectation, the default elsewhere) and Mitsuba's volpath agree within their standard
+    sheet_volpath (the default: the first surface in expectation; and with the stripe
+    connection instead) and Mitsuba's volpath agree within their standard
     errors (independent passes). Double counting (crossing term + projector NEE at medium
     vertices) would add the whole single-scattering glow again (+30 % of the image mean here,
     z > 10). The first surface counted twice (also by the walk that reaches it) is too small a
@@ -273,14 +273,14 @@ def test_guided_directions_do_not_change_the_mean(kind):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_plain", "sheet_volpath_connect_all",
-                                  "sheet_volpath_first_surface"])
+@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_plain", "sheet_volpath_connect",
+                                  "sheet_volpath_connect_all"])
 def test_crossing_term_equals_projector_nee_in_the_same_walk(kind):
-    """The crossing term (the turbid default: stripe connection at the first medium vertex;
-    without the connection; with it at every vertex; with the first surface in expectation
-    instead, the default elsewhere) against projector NEE at medium
-    vertices inside the same random walk (everything else identical): 24 passes each, thick
-    sheet, turbid, all bounces."""
+    """The crossing term (the default: the first surface in expectation; plain; the stripe
+    connection at the first medium vertex; at every vertex) against projector NEE at medium
+    vertices inside the same random walk (plain: no connection, no first surface in
+    expectation; everything else identical): 24 passes each, thick sheet, turbid, all
+    bounces."""
     prep = _thick_sheet_prep()
     a = _region_means(prep, kind, 32, 24, seed0=9000)
     b = _region_means(prep, "sheet_volpath_nee", 32, 24, seed0=9000)
@@ -306,18 +306,16 @@ def test_mean_equals_volpath_on_stripe_crop(water):
     _assert_same_mean(a, b, f"{water}: sheet_volpath vs volpath")
 
 
-@pytest.mark.parametrize("water, on", [("clear", False), ("coastal", False), ("turbid", True),
-                                       ("very_turbid", False)])
-def test_stripe_connection_auto_follows_the_water(water, on):
-    """``render.stripe_connection: auto`` turns the connection on (first medium vertex) in
-    turbid water only, and the first surface in expectation wherever it is off; ``true`` /
-    ``false`` force it."""
+@pytest.mark.parametrize("water", ["clear", "turbid", "very_turbid"])
+def test_stripe_connection_default_off(water):
+    """``render.stripe_connection`` defaults to false and the first surface in expectation is on;
+    ``true`` turns the connection on (first medium vertex) and the first surface off."""
     from renderer.render_dataset import prepare
     from renderer.sheet_volpath import CONNECTION_VERTICES
 
     d = prepare(plane_scene(0.85, water=water, scale=0.0625)).scene_dict["integrator"]
-    assert d["stripe_connection"] is on and d["connection_vertices"] == CONNECTION_VERTICES
-    assert d["first_surface"] is not on
+    assert d["stripe_connection"] is False and d["first_surface"] is True
+    assert d["connection_vertices"] == CONNECTION_VERTICES
     for forced in (True, False):
         spec = plane_scene(0.85, water=water, scale=0.0625)
         spec = spec.model_copy(update={"render": spec.render.model_copy(update={"stripe_connection": forced})})
