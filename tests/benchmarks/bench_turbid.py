@@ -34,7 +34,9 @@ volpath's noise falls more slowly than that: 0.091 px at 64 spp, 0.062 px at
 band of columns only (+-48 px, Mitsuba film crop; outside it each row
 continues the band's edge, as in the turbidity study): the same estimator on
 the same pixels, for ~1/6 of a frame's time, so their noise joins the ladder;
-the time per sample is always that of the full-frame runs. With ``--recon`` the
+the time per sample is always that of the full-frame runs. ``--pairs N``
+renders N seed pairs per angle for the ``--spp`` runs and the band runs (their
+noise figures pool them; the cost per sample pairs the first). With ``--recon`` the
 turbid and very_turbid cases are also rendered as stereo datasets (default
 sensor noise) and reconstructed: plane RMS and bias against the true plane.
 
@@ -48,7 +50,7 @@ first surface in expectation) and with the connection, side by side (rows
 
 Run: ``python -m tests.benchmarks.bench_turbid [--quick] [--recon] [--waters clear turbid]
 [--sampler auto independent] [--integrators sheet_volpath] [--spp 16]
-[--connection auto on] [--volpath-spp 16 256 384] [--volpath-band-spp 1024 2048]``.
+[--connection auto on] [--volpath-spp 16 256 384] [--volpath-band-spp 1024 2048] [--pairs 2]``.
 """
 from __future__ import annotations
 
@@ -162,9 +164,12 @@ def _band_stereos(scene_dict: dict, truths, width: int) -> list:
 
 
 def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5,
-        samplers=("auto",), integrators=INTEGRATORS, volpath_spp=None, connections=("auto",), volpath_band_spp=()):
+        samplers=("auto",), integrators=INTEGRATORS, volpath_spp=None, connections=("auto",), volpath_band_spp=(),
+        pairs: int = 1):
     """The side-by-side runs (module docstring); ``volpath_band_spp``: volpath also at these spp on the
-    stripe's band of columns only (noise figures; their time is not a frame's). Returns the rows."""
+    stripe's band of columns only (noise figures; their time is not a frame's); ``pairs``: seed pairs
+    per galvo angle of the runs at ``spp`` and the band runs (full-frame volpath runs at other spp:
+    one). Returns the rows."""
     from eval.stripe import row_centroid_errors
     from renderer.groundtruth import true_stripe
     from renderer.mitsuba_scene import MitsubaStereo
@@ -200,7 +205,8 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
             for n in volpath_band_spp:
                 runs.append(("volpath:band", n))
                 stereos["volpath:band", n] = bands
-        acc = {run: {"raw": [], "noise": [], "ext": [], "kept": [], "times": [], "ext_noise": [], "lines": []} for run in runs}
+        acc = {run: {"raw": [], "noise": [], "ext": [], "kept": [], "times": [], "times0": [], "ext_noise": [], "lines": []}
+               for run in runs}
         for k, (a, st) in enumerate(zip(np.deg2rad(angles_deg), truths)):
             for (kind, n_spp), stereo in stereos.items():
                 m = acc[kind, n_spp]
@@ -210,31 +216,34 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                 stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, a))
                 if k == 0 or lo is not None:
                     stereo.render("left", spp, 999)  # warm-up: compile
-                t0 = time.perf_counter()
-                img1 = stereo.render("left", n_spp, 100 + k)
-                m["times"].append(time.perf_counter() - t0)
-                t0 = time.perf_counter()
-                img2 = stereo.render("left", n_spp, 200 + k)
-                m["times"].append(time.perf_counter() - t0)
-                if lo is not None:
-                    img1, img2 = extend_band(img1, lo, width), extend_band(img2, lo, width)
-                e1 = row_centroid_errors(img1, st.uv_left)
-                e2 = row_centroid_errors(img2, st.uv_left)
-                m["raw"].append(e1.errors_px)
-                common, i1, i2 = np.intersect1d(e1.rows, e2.rows, return_indices=True)
-                m["noise"].append((e1.errors_px[i1] - e2.errors_px[i2]) / np.sqrt(2))
-                dn = sensor.expose(img1, noise_rng(0, k, 0), noise=True)
-                e, f, n_lines = _extractor_errors(dn, st.uv_left)
-                m["ext"].append(e)
-                m["kept"].append(f)
-                m["lines"].append(n_lines)
-                m["ext_noise"].append(_extractor_noise(sensor, img1, img2, st.uv_left))
+                for p in range(pairs if (n_spp == spp or lo is not None) else 1):
+                    t0 = time.perf_counter()
+                    img1 = stereo.render("left", n_spp, 100 + k + 1000 * p)
+                    t1 = time.perf_counter()
+                    img2 = stereo.render("left", n_spp, 200 + k + 1000 * p)
+                    t2 = time.perf_counter()
+                    m["times"] += [t1 - t0, t2 - t1]
+                    if p == 0:                      # the frames rendered next to the other runs' first pair
+                        m["times0"] += [t1 - t0, t2 - t1]
+                    if lo is not None:
+                        img1, img2 = extend_band(img1, lo, width), extend_band(img2, lo, width)
+                    e1 = row_centroid_errors(img1, st.uv_left)
+                    e2 = row_centroid_errors(img2, st.uv_left)
+                    m["raw"].append(e1.errors_px)
+                    common, i1, i2 = np.intersect1d(e1.rows, e2.rows, return_indices=True)
+                    m["noise"].append((e1.errors_px[i1] - e2.errors_px[i2]) / np.sqrt(2))
+                    dn = sensor.expose(img1, noise_rng(p, k, 0), noise=True)
+                    e, f, n_lines = _extractor_errors(dn, st.uv_left)
+                    m["ext"].append(e)
+                    m["kept"].append(f)
+                    m["lines"].append(n_lines)
+                    m["ext_noise"].append(_extractor_noise(sensor, img1, img2, st.uv_left))
         for (kind, n_spp), m in acc.items():
             r, nz, ex = np.concatenate(m["raw"]), np.concatenate(m["noise"]), np.concatenate(m["ext"])
             en = np.concatenate(m["ext_noise"])
             row = {"water": water, "sampler": sampler, "mitsuba_sampler": used, "integrator": kind, "spp": n_spp,
                    "ext_noise": float(np.sqrt(np.mean(en ** 2))) if en.size else float("nan"),
-                   "s_per_frame": min(m["times"]), "times": list(m["times"]),
+                   "s_per_frame": min(m["times"]), "times": list(m["times0"]), "pairs": len(m["times"]) // (2 * len(truths)),
                    "raw_rms": float(np.sqrt(np.mean(r ** 2))), "raw_p99": float(np.percentile(np.abs(r), 99)),
                    "noise": float(np.sqrt(np.mean(nz ** 2))),
                    "ext_rms": float(np.sqrt(np.mean(ex ** 2))) if ex.size else float("nan"),
@@ -246,26 +255,27 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
             print(f"{water:>11} {label:>24} {kind:>17} {row['s_per_frame']:7.2f} {row['raw_rms']:7.3f} "
                   f"{row['raw_p99']:7.3f} {row['noise']:6.3f} {row['ext_rms']:7.3f} {row['ext_p99']:7.3f} "
                   f"{row['kept']:5.2f} {row['ext_noise']:9.3f} {row['lines']:5.0f}" + (f"  ({n_spp} spp)" if n_spp != spp else "")
-                  + ("; s/frame: the band only" if kind == "volpath:band" else ""), flush=True)
+                  + ("; s/frame: the band only" if kind == "volpath:band" else "")
+                  + (f"; {row['pairs']} seed pairs" if row["pairs"] > 1 else ""), flush=True)
         sheets = [k for k, n in per if k.startswith("sheet_volpath") and n == spp]
         ladder = sorted(n for k, n in per if k == "volpath")
         # noise figures of every volpath run, the band's included (the same pixels' estimator)
-        noise_ladder = {n: per[k, n] for k, n in sorted(per, key=lambda kn: kn[1]) if k.startswith("volpath")}
+        noise_ladder = [(n, per[k, n]) for k, n in sorted(per, key=lambda kn: kn[1]) if k.startswith("volpath")]
         for sheet in sheets:
             s = per[sheet, spp]
-            costs = {n: cost_per_sample(s["times"], spp, per["volpath", n]["times"], n) for n in ladder}
+            costs = {n: cost_per_sample(s["times"], spp, per["volpath", n]["times"], n) for n in ladder}   # first pairs
             for n_spp, (cost, lo, hi) in costs.items():
                 print(f"{water:>11} {label:>24} cost per sample {sheet} / volpath at {n_spp} spp: {cost:.2f}x "
                       f"(median of {len(s['times'])} frames rendered next to each other; range {lo:.2f}-{hi:.2f})",
                       flush=True)
             for key, what in (("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")):
-                spp_eq, how = equal_noise_spp([(n, r[key]) for n, r in noise_ladder.items()], s[key])
+                spp_eq, how = equal_noise_spp([(n, r[key]) for n, r in noise_ladder], s[key])
                 # volpath's time per sample from its full-frame run nearest the equal-noise spp
                 n_t = min(ladder, key=lambda n: abs(np.log(n / spp_eq)))
                 t_eq = spp_eq / spp / costs[n_t][0]
                 print(f"{water:>11} {label:>24} {what}: {sheet} {s[key]:.3f} px at {spp} spp; volpath "
                       + ", ".join(f"{r[key]:.3f} px at {n}" + (" (band)" if r["integrator"] == "volpath:band" else "")
-                                  for n, r in noise_ladder.items())
+                                  for n, r in noise_ladder)
                       + f": volpath needs ~{spp_eq:.0f} spp ({how}); time to equal noise {t_eq:.1f}x in favour "
                       f"of {sheet} (volpath's time per sample at {n_t} spp)", flush=True)
     return rows
@@ -315,6 +325,9 @@ if __name__ == "__main__":
     ap.add_argument("--volpath-spp", type=int, nargs="+", default=None, metavar="SPP",
                     help="render volpath at these spp too (e.g. 16 64 256): time to equal noise measured, not "
                          "only extrapolated")
+    ap.add_argument("--pairs", type=int, default=1,
+                    help="seed pairs per galvo angle of the --spp runs and the band runs (the noise figures; "
+                         "the ext noise RMS of one pair scatters by +-10-20 %% in turbid water)")
     ap.add_argument("--volpath-band-spp", type=int, nargs="+", default=(), metavar="SPP",
                     help="and at these spp on the stripe's band of columns only (e.g. 1024 2048): noise figures "
                          "at ~1/6 of a frame's cost; the time per sample comes from the --volpath-spp runs")
@@ -322,6 +335,6 @@ if __name__ == "__main__":
     waters = tuple(args.waters) if args.waters else (("clear", "turbid") if args.quick else PRESET_ORDER)
     run(waters, spp=args.spp, samplers=tuple(args.sampler), integrators=tuple(args.integrators),
         volpath_spp=tuple(args.volpath_spp) if args.volpath_spp else None, connections=tuple(args.connection),
-        volpath_band_spp=tuple(args.volpath_band_spp))
+        volpath_band_spp=tuple(args.volpath_band_spp), pairs=args.pairs)
     if args.recon:
         run_recon()
