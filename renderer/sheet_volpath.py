@@ -812,8 +812,9 @@ def _make_class():
                 last_scatter_direction_pdf[non_null_bsdf] = bs.pdf
                 valid_ray |= non_null_bsdf
                 specular_chain |= non_null_bsdf & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-                specular_chain &= ~(active_surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Smooth))
-                fresh &= ~act_medium_scatter & ~(active_surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Smooth))
+                smooth_bounce = active_surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Smooth)
+                specular_chain &= ~smooth_bounce
+                fresh &= ~act_medium_scatter & ~smooth_bounce
                 has_medium_trans = active_surface & si.is_medium_transition()
                 medium[has_medium_trans] = si.target_medium(ray.d)
                 active &= active_surface | act_medium_scatter
