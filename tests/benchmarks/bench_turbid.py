@@ -214,8 +214,8 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                 if kind == "volpath:band":
                     stereo, lo = stereo[k]
                 stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, a))
-                if k == 0 or lo is not None:
-                    stereo.render("left", spp, 999)  # warm-up: compile
+                if k == 0 and lo is None:
+                    stereo.render("left", spp, 999)  # warm-up: compile (the band runs' times are not used)
                 for p in range(pairs if (n_spp == spp or lo is not None) else 1):
                     t0 = time.perf_counter()
                     img1 = stereo.render("left", n_spp, 100 + k + 1000 * p)
