@@ -120,6 +120,34 @@ beside it stays noisy, so the extractor sizes its median along the stripe
 from the centroid's own jitter, not only the peak height's (recon.centreline,
 "Noisy stripes"); with the height alone turbid got worse (0.11 px).
 
+The sheet's glow on the target (sheet NEE at surface vertices)
+-------------------------------------------------------------
+Light scattered out of the sheet at a small angle lands on the target beside
+the lit line: camera -> surface point ``y`` -> water segment through the
+sheet -> laser. By BSDF sampling at ``y`` the next segment's crossing term
+carries it, and that is heavy-tailed: the thin sheet's radiance along a ray
+is ``~ 1 / |n . d|`` (its path length through the sheet), so directions
+nearly in the sheet plane give rare, huge values (measured, turbid, 640x512,
+16 spp, galvo 0: this path type held 90-98 % of its variance in 0.1 % of the
+samples, and was the largest share of the per-pixel variance at the stripe
+and beside it). So surface points in the water within ``SHEET_NEE_ANGLE`` of
+the sheet plane (seen from the galvo) also draw a direction toward the sheet
+(:meth:`sample_sheet_direction`): the azimuth in the sheet plane from
+Student-t lobes about the galvo's direction, the elevation ``beta`` from the
+plane with density ``~ 1 / (|beta| + b0)``, ``b0`` = the sheet's angular
+thickness. That density cancels the ``1 / |n . d|``. Along that direction the
+crossing term is evaluated to the next surface; the two direction strategies
+are combined by the balance heuristic (the BSDF-sampled segment's crossing
+term is weighted ``p_bsdf / (p_bsdf + p_sheet)``, the new one
+``p_sheet / (p_bsdf + p_sheet)``), so every path is still counted once. At
+the camera's first surface it runs for every path in expectation, as the
+projector NEE does. Measured (docs/notes.md, session 8): turbid per-pixel
+std at the stripe core 2.4x lower, raw +-5 px centroid noise 0.85 -> 0.64 px
+(clear 0.044 -> 0.034), the extractor's figures unchanged within their
+scatter, +10 % time. ``sheet_nee: false`` turns it off. Paths whose last
+vertex before the sheet is in the water (the glow seen through one more
+scattering) keep phase sampling: the largest remaining heavy tail.
+
 The stripe connection (the halo of the lit line)
 -----------------------------------------------
 In turbid water most of the light around the stripe is the lit line on the
@@ -199,6 +227,7 @@ volpath), ``laser`` (the id of the projector emitter, default ``"laser"``),
 ``fan_angle_rad`` (the full fan angle), ``first_surface`` (default true: the camera's first surface in expectation),
 ``stripe_connection`` (default false; ``render.stripe_connection``),
 ``connection_vertices`` (default -1: every medium vertex; scenes: :data:`CONNECTION_VERTICES`),
+``sheet_nee`` (default true: the glow at surface points also by directions toward the sheet),
 ``sheet_support`` (``|x / z|`` beyond which the projector emits nothing: exact
 culling of segments outside it), ``guide_fraction`` / ``guide_surface`` (shares
 of guided directions at medium / diffuse surface vertices, defaults
@@ -220,7 +249,10 @@ GUIDE_FRACTION = 0.3
 GUIDE_SURFACE = 0.0
 FAN_WEIGHTS = (0.3, 0.3, 0.2)
 FAN_SCALES = (0.03, 0.15, 0.6)
-FAN_UNIFORM = 1.0 - sum(FAN_WEIGHTS)
+SHEET_AZ_WEIGHTS = (0.4, 0.4)
+SHEET_AZ_SCALES = (0.05, 0.3)
+SHEET_TOWARD = 0.9
+SHEET_NEE_ANGLE = 0.1
 CONNECTION_VERTICES = 1
 """The stripe connection runs at the first this-many medium vertices of a path (scenes' value)."""
 _classes: dict = {}
@@ -308,6 +340,35 @@ def _make_class():
         z = (t - mu) / w
         return dr.select(mass > MIN_MASS, dr.exp(-0.5 * z * z) * inv_sqrt2pi / (w * dr.maximum(mass, MIN_MASS)), 0.0)
 
+    def student_mixture_pdf(x, centre, scale, half, weights, scales):
+        """Density on ``[-half, half]`` of a mixture of Student-t (2 dof) lobes about ``centre``
+        (weights ``weights``, scales ``scales * scale``, each truncated to the interval) and a
+        uniform part (the remaining weight)."""
+        pdf = mi.Float((1.0 - sum(weights)) / (2.0 * half))
+        for w_k, s_k in zip(weights, scales):
+            a = dr.maximum(s_k * scale, 1e-6)
+            lo, hi = (-half - centre) / a, (half - centre) / a
+            mass = 0.5 * (hi / dr.sqrt(1.0 + hi * hi) - lo / dr.sqrt(1.0 + lo * lo))
+            z = (x - centre) / a
+            dens = 0.5 / (a * (1.0 + z * z) * dr.sqrt(1.0 + z * z))
+            pdf += w_k * dr.select(mass > 1e-9, dens / dr.maximum(mass, 1e-9), 0.0)
+        return dr.select(dr.abs(x) <= half, pdf, 0.0)
+
+    def sample_student_mixture(u_sel, u, centre, scale, half, weights, scales):
+        """Sample :func:`student_mixture_pdf` (``u_sel`` picks the component: the uniform part
+        below its weight, then the lobes in order; ``u`` places it)."""
+        x = (u - 0.5) * (2.0 * half)  # the uniform part
+        acc = mi.Float(1.0 - sum(weights))
+        for w_k, s_k in zip(weights, scales):
+            a = dr.maximum(s_k * scale, 1e-6)
+            lo, hi = (-half - centre) / a, (half - centre) / a
+            f_lo, f_hi = lo / dr.sqrt(1.0 + lo * lo), hi / dr.sqrt(1.0 + hi * hi)
+            zz = dr.clip(f_lo + u * (f_hi - f_lo), -1.0 + 1e-7, 1.0 - 1e-7)
+            pick = (u_sel >= acc) & (u_sel < acc + w_k)
+            x = dr.select(pick, dr.clip(centre + a * zz / dr.sqrt(1.0 - zz * zz), -half, half), x)
+            acc += w_k
+        return x
+
     class SheetVolpathIntegrator(ADIntegrator):
         """Volumetric path tracer with the laser sheet's single scattering in
         closed-form-guided sampling on every water segment (module docstring)."""
@@ -326,6 +387,8 @@ def _make_class():
             # false: projector NEE at medium vertices instead of the crossing term (volpath's
             # estimator in this code: the tests' cross-check of everything else)
             self.use_sheet_term = bool(props.get("sheet_term", True))
+            # the sheet's glow at surface vertices in the water also by directions toward the sheet
+            self.use_sheet_nee = bool(props.get("sheet_nee", True))
             # share of medium-vertex directions drawn from the phase lobe turned toward the galvo
             self.guide_fraction = float(props.get("guide_fraction", GUIDE_FRACTION))
             self.guide_surface = float(props.get("guide_surface", GUIDE_SURFACE))
@@ -388,31 +451,11 @@ def _make_class():
             """Density (1/rad) of the fan-angle proposal on ``[-F/2, F/2]``: a mixture of
             Student-t (2 dof) lobes about ``phi_c`` with scales ``FAN_SCALES * kappa``
             (the marginal of a forward-peaked phase lobe along the line) and a uniform part."""
-            half = 0.5 * self.fan_angle
-            pdf = mi.Float(FAN_UNIFORM / self.fan_angle)
-            for w_k, s_k in zip(FAN_WEIGHTS, FAN_SCALES):
-                a = dr.maximum(s_k * kappa, 1e-6)
-                lo, hi = (-half - phi_c) / a, (half - phi_c) / a
-                mass = 0.5 * (hi / dr.sqrt(1.0 + hi * hi) - lo / dr.sqrt(1.0 + lo * lo))
-                z = (phi - phi_c) / a
-                dens = 0.5 / (a * (1.0 + z * z) * dr.sqrt(1.0 + z * z))
-                pdf += w_k * dr.select(mass > 1e-9, dens / dr.maximum(mass, 1e-9), 0.0)
-            return dr.select(dr.abs(phi) <= half, pdf, 0.0)
+            return student_mixture_pdf(phi, phi_c, kappa, 0.5 * self.fan_angle, FAN_WEIGHTS, FAN_SCALES)
 
         def sample_fan(self, u_sel, u, phi_c, kappa):
             """Sample :meth:`fan_pdf` (``u_sel`` picks the component, ``u`` places it)."""
-            half = 0.5 * self.fan_angle
-            phi = (u - 0.5) * self.fan_angle  # the uniform part
-            acc = mi.Float(FAN_UNIFORM)
-            for w_k, s_k in zip(FAN_WEIGHTS, FAN_SCALES):
-                a = dr.maximum(s_k * kappa, 1e-6)
-                lo, hi = (-half - phi_c) / a, (half - phi_c) / a
-                f_lo, f_hi = lo / dr.sqrt(1.0 + lo * lo), hi / dr.sqrt(1.0 + hi * hi)
-                zz = dr.clip(f_lo + u * (f_hi - f_lo), -1.0 + 1e-7, 1.0 - 1e-7)
-                pick = (u_sel >= acc) & (u_sel < acc + w_k)
-                phi = dr.select(pick, dr.clip(phi_c + a * zz / dr.sqrt(1.0 - zz * zz), -half, half), phi)
-                acc += w_k
-            return phi
+            return sample_student_mixture(u_sel, u, phi_c, kappa, 0.5 * self.fan_angle, FAN_WEIGHTS, FAN_SCALES)
 
         def laser_direction_pdf(self, d, axes, phi_c, kappa):
             """Solid-angle density (1/sr) of :meth:`sample_laser_direction` for unit directions
@@ -432,6 +475,81 @@ def _make_class():
             phi = self.sample_fan(u_sel, u.x, phi_c, kappa)
             psi = self.sheet_sigma * math.sqrt(2.0) * dr.erfinv(2.0 * dr.clip(u.y, 1e-7, 1.0 - 1e-7) - 1.0)
             return dr.sin(psi) * ex + dr.cos(psi) * (dr.sin(phi) * ey + dr.cos(phi) * ez)
+
+        # ------------------------------------------- directions toward the sheet
+        def sheet_frame(self, p):
+            """(n, a1, a2, h, b0) at points ``p``: the sheet normal, the unit in-plane direction
+            toward the galvo's projection, ``a2 = n x a1``, the signed distance ``h = n . (p - c)``
+            and the elevation scale ``b0`` of :meth:`sample_sheet_direction` (rad)."""
+            c, n, _, ez = self.sheet_axes()
+            q = c - p
+            h = -dr.dot(n, q)
+            a1 = q + h * n
+            ok = dr.squared_norm(a1) > 1e-12
+            a1 = dr.select(ok, dr.normalize(dr.select(ok, a1, ez)), ez)
+            return n, a1, dr.cross(n, a1), h, mi.Float(self.sheet_sigma)
+
+        def near_sheet(self, p):
+            """Whether surface points ``p`` do the sheet NEE: within ``SHEET_NEE_ANGLE`` (rad) of
+            the sheet plane as seen from the galvo (farther, the glow that reaches them is weak;
+            BSDF sampling alone carries it there, with full weight)."""
+            c, n, _, _ = self.sheet_axes()
+            v = p - c
+            return dr.abs(dr.dot(n, v)) < SHEET_NEE_ANGLE * dr.norm(v)
+
+        def sheet_direction_pdf(self, d, p):
+            """Solid-angle density (1/sr) of :meth:`sample_sheet_direction` at unit directions
+            ``d`` from points ``p``."""
+            n, a1, a2, h, b0 = self.sheet_frame(p)
+            sb = dr.clip(dr.dot(n, d), -1.0, 1.0)
+            beta = dr.asin(sb)
+            alpha = dr.atan2(dr.dot(a2, d), dr.dot(a1, d))
+            toward = dr.select(dr.abs(h) > 3.0 * self.sheet_sigma * dr.norm(self.sheet_axes()[0] - p),
+                               SHEET_TOWARD, 0.5)
+            p_sign = dr.select((beta * h) <= 0.0, toward, 1.0 - toward)
+            p_beta = p_sign / ((dr.abs(beta) + b0) * dr.log(1.0 + 0.5 * math.pi / b0))
+            p_alpha = student_mixture_pdf(alpha, 0.0, 1.0, math.pi, SHEET_AZ_WEIGHTS, SHEET_AZ_SCALES)
+            return p_alpha * p_beta / dr.maximum(dr.sqrt(dr.maximum(1.0 - sb * sb, 0.0)), 1e-6)
+
+        def sample_sheet_direction(self, u_sel, u, p):
+            """A direction from points ``p`` toward the sheet's glow: the azimuth in the sheet
+            plane from Student-t lobes about the galvo's direction (plus a uniform part), the
+            elevation ``beta`` from the plane with density ``~ 1 / (|beta| + b0)`` toward the
+            plane (``SHEET_TOWARD``; both sides alike within 3 sigma of it). That density
+            cancels the thin sheet's ``1 / |n . d|`` (the path length through the sheet), which
+            makes the crossing term heavy-tailed under BSDF or phase sampling. ``u_sel``,
+            ``u``: (Float, Point2f). Returns (d, pdf)."""
+            n, a1, a2, h, b0 = self.sheet_frame(p)
+            alpha = sample_student_mixture(u_sel, u.x, 0.0, 1.0, math.pi, SHEET_AZ_WEIGHTS, SHEET_AZ_SCALES)
+            toward = dr.select(dr.abs(h) > 3.0 * self.sheet_sigma * dr.norm(self.sheet_axes()[0] - p),
+                               SHEET_TOWARD, 0.5)
+            # u.y picks the side (below ``toward``: toward the plane) and, rescaled, the magnitude
+            go_toward = u.y < toward
+            u_b = dr.select(go_toward, u.y / toward, (u.y - toward) / (1.0 - toward))
+            b = b0 * (dr.power(1.0 + 0.5 * math.pi / b0, dr.clip(u_b, 0.0, 1.0)) - 1.0)
+            side = dr.select(h > 0.0, -1.0, 1.0)
+            beta = dr.select(go_toward, side, -side) * dr.minimum(b, 0.5 * math.pi)
+            cb = dr.cos(beta)
+            d = cb * (dr.cos(alpha) * a1 + dr.sin(alpha) * a2) + dr.sin(beta) * n
+            return d, self.sheet_direction_pdf(d, p)
+
+        def sheet_nee(self, scene, sampler, si, bsdf, medium, u_sel, u, u_term, active):
+            """The sheet's glow arriving at the surface point ``si`` (in the water): a direction
+            from :meth:`sample_sheet_direction`, the crossing term along it to the next surface,
+            times the BSDF, MIS (balance) against BSDF sampling, whose next segment's crossing
+            term carries the other weight. Returns the Spectrum to multiply by the path
+            throughput."""
+            d, p_s = self.sample_sheet_direction(u_sel, u, si.p)
+            ctx = mi.BSDFContext()
+            wo = si.to_local(d)
+            f_r, p_b = bsdf.eval_pdf(ctx, si, wo, active)  # f_r includes the cosine
+            if self.guide_surface > 0.0:
+                p_b = mixture_pdf(p_b, self.guided_surface_pdf(sampler, si, medium, d, active), self.guide_surface)
+            active &= (p_s > 0.0) & dr.any(f_r > 0.0)
+            ray = si.spawn_ray(d)
+            si_end = scene.ray_intersect(ray, active)
+            value = f_r * self.sheet_term(scene, sampler, ray, si_end.t, medium, active, u_term) / (p_s + p_b)
+            return dr.select(active & dr.isfinite(p_s + p_b), value, 0.0)
 
         # ------------------------------------------------- stripe connection
         def stripe_connection(self, scene, sampler, u_sel, u, mei, phase, medium, active):
@@ -518,12 +636,7 @@ def _make_class():
             u_sel = sampler.next_1d(active)
             u1 = sampler.next_1d(active)
             u2 = sampler.next_2d(active)
-            at_si = dr.zeros(mi.MediumInteraction3f)
-            at_si.p = si.p
-            at_si.medium = medium
-            at_si.time = si.time
-            at_si.wavelengths = si.wavelengths
-            mei_g, ok_g = self.toward_galvo(at_si)
+            mei_g, ok_g = self.surface_lobe(si, medium)
             active &= ok_g
             phase = medium.phase_function()
             phase_ctx = mi.PhaseFunctionContext(sampler)
@@ -533,6 +646,24 @@ def _make_class():
             f_b, pdf_b = bsdf.eval_pdf(ctx, si, wo, active)
             _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, si.to_world(wo), active)
             return (wo, *mixture_weight(f_b, pdf_b, pdf_g, self.guide_surface, active))
+
+        def surface_lobe(self, si, medium):
+            """The water's phase lobe at the surface point ``si`` turned toward the galvo (a medium
+            interaction for ``phase.sample`` / ``eval_pdf``) and where it is defined."""
+            at_si = dr.zeros(mi.MediumInteraction3f)
+            at_si.p = si.p
+            at_si.medium = medium
+            at_si.time = si.time
+            at_si.wavelengths = si.wavelengths
+            return self.toward_galvo(at_si)
+
+        def guided_surface_pdf(self, sampler, si, medium, d, active):
+            """Solid-angle density of :meth:`sample_guided_surface`'s guided part at world
+            directions ``d`` from ``si``."""
+            mei_g, ok_g = self.surface_lobe(si, medium)
+            _, pdf_g = medium.phase_function().eval_pdf(mi.PhaseFunctionContext(sampler), mei_g, d,
+                                                                 active & ok_g)
+            return dr.select(ok_g, pdf_g, 0.0)
 
         def toward_galvo(self, mei):
             """A copy of the medium interaction ``mei`` whose incoming direction is turned so that
@@ -555,13 +686,20 @@ def _make_class():
             return sigma_s, sigma_t
 
         # ------------------------------------------------------- sheet term
-        def sheet_term(self, scene, sampler, ray, t_end, medium, active):
+        @staticmethod
+        def sheet_term_numbers(sampler, active):
+            """The random numbers :meth:`sheet_term` uses: (Float, Float, Point2f)."""
+            return sampler.next_1d(active), sampler.next_1d(active), sampler.next_2d(active)
+
+        def sheet_term(self, scene, sampler, ray, t_end, medium, active, u=None):
             """Laser single scattering along ``ray`` over ``[0, t_end)`` in
-            ``medium`` (Spectrum, to be multiplied by the path throughput)."""
+            ``medium`` (Spectrum, to be multiplied by the path throughput). ``u``: its random
+            numbers (Float, Float, Point2f), drawn by a caller inside a branch; None: from
+            ``sampler``."""
             c, n, _, _ = self.sheet_axes()
-            u_sel = sampler.next_1d(active)
-            u_t = sampler.next_1d(active)
-            u_e = sampler.next_2d(active)
+            if u is None:
+                u = self.sheet_term_numbers(sampler, active)
+            u_sel, u_t, u_e = u
 
             sigma_s, sigma_t = self.coefficients(medium, ray, active)
             rate = dr.maximum(dr.mean(sigma_t), 1e-12)
@@ -638,6 +776,7 @@ def _make_class():
             guide_surface = has_sheet and self.guide_surface > 0.0
             other_emitters = self.other_emitters or not has_sheet
             first_surface = has_sheet and self.first_surface and not self.other_emitters
+            sheet_nee = has_sheet and self.use_sheet_nee
 
             ray = mi.Ray3f(ray)
             depth = mi.UInt32(0)
@@ -654,6 +793,7 @@ def _make_class():
             fwd_prev = mi.Vector3f(0.0, 0.0, 1.0)  # -wi at that medium vertex (its phase lobe's axis)
             n_medium = mi.UInt32(0)  # medium vertices on the path so far
             fresh = mi.Bool(True)  # no medium vertex and no smooth surface bounce yet
+            sn_prev = mi.Bool(False)  # the last vertex was a surface that did the sheet NEE (MIS below)
             channel = 0
             if dr.hint(mi.is_rgb, mode="scalar"):
                 n_channels = dr.size_v(mi.Spectrum)
@@ -676,7 +816,14 @@ def _make_class():
                 # ------------------- laser single scattering on this water segment
                 if dr.hint(has_sheet, mode="scalar"):
                     on_sheet = active_medium & (depth + 1 < self.max_depth)
-                    L[on_sheet] += throughput * self.sheet_term(scene, sampler, ray, si.t, medium, on_sheet)
+                    w_dir = mi.Float(1.0)
+                    if dr.hint(sheet_nee, mode="scalar"):
+                        # this segment's direction came from BSDF sampling at a surface that also did the
+                        # sheet NEE: balance heuristic against it
+                        p_sn = self.sheet_direction_pdf(ray.d, last_scatter_event.p)
+                        p_dir = last_scatter_direction_pdf
+                        w_dir = dr.select(sn_prev & (p_dir + p_sn > 0.0), p_dir / (p_dir + p_sn), 1.0)
+                    L[on_sheet] += throughput * w_dir * self.sheet_term(scene, sampler, ray, si.t, medium, on_sheet)
 
                 # ------------------------------------------------ free flight
                 ray.maxt[active_medium] = si.t
@@ -691,6 +838,7 @@ def _make_class():
                     # every lane on the camera's first water segment does the surface NEE at its end,
                     # weighted by the segment's transmittance instead of the free flight's survival
                     fs_lane = active_medium & fresh & si.is_valid() & (depth + 1 < self.max_depth)
+                    fs_deep = depth + 2 < self.max_depth  # room for the sheet NEE's crossing vertex
                     _, sigma_t_seg = self.coefficients(medium, ray, fs_lane)
                     thr_fs = throughput * dr.exp(-sigma_t_seg * si.t)
                 escaped_medium = active_medium & ~mei.is_valid()
@@ -771,6 +919,20 @@ def _make_class():
                 if dr.hint(first_surface, mode="scalar"):
                     thr_nee[fs_nee] = thr_fs
                 contrib = thr_nee * nee_weight * mis_weight(ds.pdf, nee_directional_pdf) * emitted
+                sn_lane = mi.Bool(False)
+                if dr.hint(sheet_nee, mode="scalar"):
+                    # the sheet's glow at this surface point by a direction toward the sheet (MIS with
+                    # the BSDF's direction, whose next segment's crossing term takes the other weight)
+                    sn_lane = active_e_surface & (medium != None) & (depth + 2 < self.max_depth)  # noqa: E711
+                    if dr.hint(first_surface, mode="scalar"):
+                        sn_lane = (sn_lane & ~fresh) | (fs_nee & fs_deep)
+                    sn_lane &= self.near_sheet(si.p)
+                    u_sel_s = sampler.next_1d(sn_lane)
+                    u_s = sampler.next_2d(sn_lane)
+                    u_term = self.sheet_term_numbers(sampler, sn_lane)
+                    if sn_lane:  # a branch: packets with no lane near the sheet skip it
+                        L[sn_lane] += thr_nee * self.sheet_nee(scene, sampler, si, bsdf, medium, u_sel_s, u_s,
+                                                               u_term, sn_lane)
                 L[active_e] += contrib
 
                 # ------------------------------------ phase function sampling
@@ -806,6 +968,8 @@ def _make_class():
                 eta[active_surface] *= bs.eta
                 ray[active_surface] = si.spawn_ray(si.to_world(bs.wo))
                 non_null_bsdf = active_surface & ~mi.has_flag(bs.sampled_type, mi.BSDFFlags.Null)
+                sn_prev[act_medium_scatter] = False
+                sn_prev[active_surface] = sn_lane & non_null_bsdf
                 depth[non_null_bsdf] += 1
                 last_scatter_event[non_null_bsdf] = si
                 from_medium &= ~non_null_bsdf

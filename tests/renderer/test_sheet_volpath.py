@@ -130,6 +130,53 @@ def test_sheet_term_matches_quadrature(sheet_setup, case):
     assert abs(mean - quad) < 4 * se + 0.01 * quad, f"{case}: {mean:.6g} +- {se:.2g} vs quadrature {quad:.6g}"
 
 
+# ------------------------------------------------------ directions toward the sheet (sheet NEE)
+SHEET_POINTS = {  # surface points (mm) in the projector's frame: beside the lit line, on it, inside the sheet, far
+    "beside": [15.0, 40.0, 850.0], "below": [-15.0, -60.0, 850.0], "on_line": [0.2, 0.0, 850.0],
+    "far": [300.0, 0.0, 500.0], "near_galvo": [2.0, 1.0, 20.0],
+}
+
+
+def _cap(d, axis, cos_max):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    return d @ axis >= cos_max
+
+
+@pytest.mark.parametrize("point", sorted(SHEET_POINTS))
+def test_sheet_direction_density_matches_its_samples(sheet_setup, point):
+    """``sample_sheet_direction`` against ``sheet_direction_pdf`` and solid angles known in closed
+    form: the mean of ``1_A(d) / pdf(d)`` over its samples is the solid angle of A (the whole
+    sphere 4 pi; caps of half-angle 0.05 and 0.3 rad about the galvo and about the sheet normal;
+    the hemisphere toward the sheet plane). A density that did not match the sampler (a lost
+    Jacobian, the elevation's sign or rescaling) would miss these by far more than 4 standard
+    errors."""
+    import drjit as dr
+
+    mi, scene, integrator, med, medium = sheet_setup
+    p = np.asarray(SHEET_POINTS[point])
+    n_lanes = 400_000
+    rng = np.random.default_rng(11)
+    u = rng.random((3, n_lanes)).astype(np.float32)
+    P = mi.Point3f(*[dr.full(mi.Float, float(x), n_lanes) for x in p])
+    d, pdf = integrator.sample_sheet_direction(mi.Float(u[0]), mi.Point2f(u[1], u[2]), P)
+    d = np.stack([np.asarray(d.x), np.asarray(d.y), np.asarray(d.z)], axis=1).astype(np.float64)
+    pdf = np.asarray(pdf, np.float64)
+    assert np.all(pdf > 0) and np.all(np.isfinite(pdf))
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-5)
+    pdf_again = np.asarray(integrator.sheet_direction_pdf(mi.Vector3f(*[mi.Float(d[:, i]) for i in range(3)]), P))
+    np.testing.assert_allclose(pdf_again, pdf, rtol=2e-3)
+    c_dir = -p  # the galvo is the frame's origin
+    sets = {"sphere": (np.ones(n_lanes, bool), 4 * np.pi)}
+    for name, axis in (("galvo", c_dir), ("normal", [1.0, 0.0, 0.0]), ("minus_normal", [-1.0, 0.0, 0.0])):
+        for half in (0.05, 0.3):
+            sets[f"{name} cap {half}"] = (_cap(d, axis, np.cos(half)), 2 * np.pi * (1 - np.cos(half)))
+    sets["toward plane"] = (d[:, 0] * np.sign(p[0]) < 0, 2 * np.pi)
+    for name, (inside, omega) in sets.items():
+        est = np.where(inside, 1.0 / pdf, 0.0)
+        mean, se = est.mean(), est.std() / np.sqrt(n_lanes)
+        assert abs(mean - omega) < 4 * se + 2e-3 * omega, f"{point}, {name}: {mean:.5g} +- {se:.2g} vs {omega:.5g}"
+
+
 # ------------------------------------------------------ a single-scattering image vs quadrature
 def test_single_scattering_image_matches_quadrature():
     """Black plane at 0.85 m in turbid water, index-1 ports (a plain window: camera rays
@@ -215,6 +262,8 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
         d["integrator"].update(guide_fraction=0.0, guide_surface=0.0)
     elif kind == "sheet_volpath_surface_guided":
         d["integrator"].update(guide_surface=0.5)
+    elif kind == "sheet_volpath_no_sheet_nee":
+        d["integrator"].update(sheet_nee=False)
     if crop is not None:
         u0, v0, size = crop
         d["left"]["film"].update(crop_offset_x=u0 - size // 2, crop_offset_y=v0 - size // 2,
@@ -270,6 +319,16 @@ def test_guided_directions_do_not_change_the_mean(kind):
     a = _region_means(prep, kind, 32, 12, seed0=5000)
     b = _region_means(prep, "sheet_volpath_unguided", 32, 12, seed0=5000)
     _assert_same_mean(a, b, f"{kind} vs unguided")
+
+
+def test_sheet_nee_does_not_change_the_mean():
+    """The sheet's glow at surface points by directions toward the sheet, MIS with BSDF sampling
+    (the default) against BSDF sampling alone in the same walk: thick-sheet turbid scene, all
+    bounces, 24 passes each; image means within their standard errors."""
+    prep = _thick_sheet_prep()
+    a = _region_means(prep, "sheet_volpath", 32, 24, seed0=7000)
+    b = _region_means(prep, "sheet_volpath_no_sheet_nee", 32, 24, seed0=7000)
+    _assert_same_mean(a, b, "sheet NEE vs BSDF sampling alone")
 
 
 @pytest.mark.slow
