@@ -214,8 +214,8 @@ def integrator_dict(scene: SceneSpec, rig: StereoRig) -> dict:
                 "laser": "laser", "sheet_sigma_rad": float(rig.laser.sheet_sigma_rad),
                 "fan_angle_rad": float(rig.laser.fan_angle_rad),
                 "sheet_support": laser_support(rig.laser.fan_angle_rad, rig.laser.sheet_sigma_rad),
-                # the first surface in expectation unless the connection is asked for (docs/notes.md)
-                "first_surface": not connect, "stripe_connection": connect,
+                # the first surface in expectation always; the connection on top if asked for (docs/notes.md)
+                "first_surface": True, "stripe_connection": connect,
                 "connection_vertices": CONNECTION_VERTICES}
     else:
         kind = "volpath"

@@ -130,7 +130,7 @@ is ``~ 1 / |n . d|`` (its path length through the sheet), so directions
 nearly in the sheet plane give rare, huge values (measured, turbid, 640x512,
 16 spp, galvo 0: this path type held 90-98 % of its variance in 0.1 % of the
 samples, and was the largest share of the per-pixel variance at the stripe
-and beside it). So surface points in the water within ``SHEET_NEE_ANGLE`` of
+and beside it). So surface points in the water within ``NEAR_SHEET_ANGLE`` of
 the sheet plane (seen from the galvo) also draw a direction toward the sheet
 (:meth:`sample_sheet_direction`): the azimuth in the sheet plane from
 Student-t lobes about the galvo's direction, the elevation ``beta`` from the
@@ -171,18 +171,18 @@ the walk draws its next direction from at ``x``: the guided mixture below,
 ``p_B = p_w cos(theta_y,c) / |y-c|^2``) weights them, so every path is still
 counted once. The connection runs at the first ``connection_vertices`` medium
 vertices of a path (``-1``: all); strategy A is weighted at exactly those, so
-the choice is free. Off by default: scenes turn it on with
-``render.stripe_connection: true`` (:data:`CONNECTION_VERTICES` = 1), and
-the first surface in expectation off then. Measured against no connection
-and no first surface (turbid, plane 0.85 m, 640x512, 16 spp, galvo
--5/0/+5, max_depth 8; docs/notes.md, session 5): the extractor's Monte-Carlo
-noise 0.078 -> 0.057 px at the first vertex for 1.17x the time (0.053 px at
-the first two for 1.22x, 0.055 px at all for 1.32x); coastal 0.035 -> 0.028
-px for 1.27x; very_turbid 0.19 -> 0.23 px. The first surface in expectation
-beats it in every water (session 7: turbid 0.033 px against 0.049, and no
-gross errors at 1.25 m), so it is kept for comparison only. Both
-calls run inside branches (``if`` on the lane mask): SIMD packets with no
-lane at such a vertex skip them.
+the choice is free; it runs only at vertices near the sheet
+(:meth:`near_sheet`), a function of the vertex, so the weights stay exact.
+Off by default: ``render.stripe_connection: true`` adds it
+(:data:`CONNECTION_VERTICES` = 1) to the first surface in expectation and the
+sheet NEE. Alone (session 5, against neither) it lowered the extractor's
+Monte-Carlo noise 0.078 -> 0.057 px for 1.17x the time, and the first surface
+in expectation beat it (session 7). Together (session 8, turbid, plane 0.85 m,
+640x512, 16 spp, galvo -5/0/+5, 5 seed pairs): 0.042 -> 0.032-0.037 px, with no
+seed pair above 0.051, and a typical pixel 3-8 px beside the stripe holds 55 %
+of its expected radiance instead of 39 %; but 1.1x the time, 1.6x volpath's
+per sample, over the 1.5x budget. Both calls run inside branches (``if`` on
+the lane mask): SIMD packets with no lane at such a vertex skip them.
 
 Guided directions (the glow seen head-on)
 -----------------------------------------
@@ -252,7 +252,7 @@ FAN_SCALES = (0.03, 0.15, 0.6)
 SHEET_AZ_WEIGHTS = (0.4, 0.4)
 SHEET_AZ_SCALES = (0.05, 0.3)
 SHEET_TOWARD = 0.9
-SHEET_NEE_ANGLE = 0.1
+NEAR_SHEET_ANGLE = 0.1
 CONNECTION_VERTICES = 1
 """The stripe connection runs at the first this-many medium vertices of a path (scenes' value)."""
 _classes: dict = {}
@@ -490,12 +490,13 @@ def _make_class():
             return n, a1, dr.cross(n, a1), h, mi.Float(self.sheet_sigma)
 
         def near_sheet(self, p):
-            """Whether surface points ``p`` do the sheet NEE: within ``SHEET_NEE_ANGLE`` (rad) of
-            the sheet plane as seen from the galvo (farther, the glow that reaches them is weak;
-            BSDF sampling alone carries it there, with full weight)."""
+            """Whether points ``p`` are within ``NEAR_SHEET_ANGLE`` (rad) of the sheet plane as seen
+            from the galvo: where vertices do the sheet NEE and the stripe connection (farther, the
+            light they would find is faint; BSDF and phase sampling alone carry it there, with full
+            weight)."""
             c, n, _, _ = self.sheet_axes()
             v = p - c
-            return dr.abs(dr.dot(n, v)) < SHEET_NEE_ANGLE * dr.norm(v)
+            return dr.abs(dr.dot(n, v)) < NEAR_SHEET_ANGLE * dr.norm(v)
 
         def sheet_direction_pdf(self, d, p):
             """Solid-angle density (1/sr) of :meth:`sample_sheet_direction` at unit directions
@@ -541,8 +542,7 @@ def _make_class():
             throughput."""
             d, p_s = self.sample_sheet_direction(u_sel, u, si.p)
             ctx = mi.BSDFContext()
-            wo = si.to_local(d)
-            f_r, p_b = bsdf.eval_pdf(ctx, si, wo, active)  # f_r includes the cosine
+            f_r, p_b = bsdf.eval_pdf(ctx, si, si.to_local(d), active)  # f_r includes the cosine
             if self.guide_surface > 0.0:
                 p_b = mixture_pdf(p_b, self.guided_surface_pdf(sampler, si, medium, d, active), self.guide_surface)
             active &= (p_s > 0.0) & dr.any(f_r > 0.0)
@@ -596,12 +596,14 @@ def _make_class():
             value = f_ph * tr * f_r * e_val * cos_x / dist2 / p_b * (p_b / (p_a + p_b))
             return dr.select(active & (p_b > 0.0) & dr.isfinite(p_a + p_b), value, 0.0)
 
-        def connects(self, n_medium):
-            """Whether the stripe connection runs at a path's ``n_medium``-th medium vertex (the
-            first ``connection_vertices`` of them; all if that is negative)."""
+        def connects(self, n_medium, x):
+            """Whether the stripe connection runs at a path's ``n_medium``-th medium vertex at
+            ``x``: the first ``connection_vertices`` of them (all if that is negative), and only
+            near the sheet (:meth:`near_sheet`; farther the lit line's halo is faint)."""
+            near = self.near_sheet(x)
             if self.connection_vertices < 0:
-                return mi.Bool(True)
-            return n_medium <= self.connection_vertices
+                return near
+            return near & (n_medium <= self.connection_vertices)
 
         # --------------------------------------------- guided phase sampling
         def sample_guided_direction(self, sampler, mei, phase, phase_ctx, active):
@@ -894,7 +896,8 @@ def _make_class():
                 if dr.hint(connect, mode="scalar"):
                     # strategy A of the stripe connection: medium vertex -> (phase sampling) -> this
                     # surface point -> projector; MIS weight against strategy B
-                    mis_a = active_e_surface & from_medium & is_projector & self.connects(n_medium)
+                    mis_a = (active_e_surface & from_medium & is_projector
+                             & self.connects(n_medium, last_scatter_event.p))
                     if mis_a:
                         x_prev = last_scatter_event.p
                         p_a = (last_scatter_direction_pdf * dr.abs(dr.dot(si.n, ray.d))
@@ -905,7 +908,7 @@ def _make_class():
                                / dr.square(ds.dist))
                         emitted *= dr.select(p_a + p_b > 0.0, p_a / (p_a + p_b), 1.0)
                     # strategy B: connect this medium vertex to a laser-lit surface point
-                    on_stripe = act_medium_scatter & (depth + 1 < self.max_depth) & self.connects(n_medium)
+                    on_stripe = act_medium_scatter & (depth + 1 < self.max_depth) & self.connects(n_medium, mei.p)
                     u_sel_c = sampler.next_1d(on_stripe)
                     u_c = sampler.next_2d(on_stripe)
                     if on_stripe:  # a branch: packets with no lane at such a vertex skip it

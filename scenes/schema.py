@@ -498,13 +498,15 @@ class RenderSpec(Strict):
     every water segment, no fireflies) or Mitsuba's ``volpath`` (for
     comparison). Without water, or without the laser, both are plain
     path tracing (Mitsuba's ``path`` / ``volpath``).
-    ``stripe_connection`` (sheet_volpath only, default false): join the
-    first medium vertex of each camera path to a laser-lit surface point
-    sampled from the galvo (the halo of the lit line seen through
-    forward-scattering water). Off, the camera path's first surface is taken
-    in expectation over the free flight instead (sheet_volpath's
-    ``first_surface``), which measured better in every water (docs/notes.md,
-    session 7); the connection is kept for comparison.
+    ``stripe_connection`` (sheet_volpath only, default false): also join the
+    first medium vertex of each camera path near the sheet to a laser-lit
+    surface point sampled from the galvo (the halo of the lit line seen
+    through forward-scattering water), on top of the first surface in
+    expectation and the sheet NEE. Measured (turbid, plane 0.85 m, 640x512,
+    16 spp, docs/notes.md, session 8): the extractor's Monte-Carlo noise
+    0.042 -> 0.032-0.037 px, a typical pixel beside the stripe holds 55 %
+    of its expected radiance instead of 39 %, for ~1.1x the time (1.6x
+    volpath's per sample: over the 1.5x budget, hence off by default).
     ``sampler`` is Mitsuba's pixel sampler (:mod:`scenes.samplers`).
     ``auto`` (default) is ``multijitter`` on every render call whose sample
     count it keeps (spp = a x b with b = floor(sqrt(spp)): 1, 2, 3, 4, 6, 8,

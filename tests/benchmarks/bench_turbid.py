@@ -68,15 +68,14 @@ INTEGRATORS = ("sheet_volpath", "volpath")
 
 def _integrator(d: dict, kind: str, connection="auto") -> dict:
     """The scene dict with ``kind``'s integrator; ``connection`` (sheet_volpath): ``auto`` keeps
-    the scene's stripe connection, ``on`` / ``off`` force it (and the first surface in expectation
-    off / on, as ``render.stripe_connection``)."""
+    the scene's stripe connection, ``on`` / ``off`` force it (as ``render.stripe_connection``)."""
     d = copy.deepcopy(d)
     base = {k: d["integrator"][k] for k in ("max_depth", "hide_emitters")}
     if kind == "sheet_volpath":
         d["integrator"] = {**d["integrator"], "type": "sheet_volpath"}
         if connection != "auto":                            # as render.stripe_connection true / false
             on = connection == "on"
-            d["integrator"].update(stripe_connection=on, first_surface=not on)
+            d["integrator"].update(stripe_connection=on)
     else:
         d["integrator"] = {"type": "volpath", **base}
     return d

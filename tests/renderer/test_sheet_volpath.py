@@ -239,8 +239,9 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
     resolution) over independent passes of ``kind``: 'sheet_volpath' (the scene's default),
     'sheet_volpath_plain' (no stripe connection, no first surface in expectation),
     'sheet_volpath_connect' (the stripe connection at the first medium vertex, no first surface
-    in expectation: ``render.stripe_connection: true``), 'sheet_volpath_connect_all' (the
-    same at every medium vertex), 'volpath' (Mitsuba's) or 'sheet_volpath_nee' (this
+    in expectation), 'sheet_volpath_connect_fs' (the connection with the first surface in
+    expectation: ``render.stripe_connection: true``), 'sheet_volpath_connect_all' (the
+    connection at every medium vertex, no first surface), 'volpath' (Mitsuba's) or 'sheet_volpath_nee' (this
     integrator plain, with projector NEE at medium vertices in place of the crossing term:
     volpath's estimator inside the same code)."""
     from renderer.mitsuba_scene import MitsubaStereo
@@ -262,6 +263,8 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
         d["integrator"].update(guide_fraction=0.0, guide_surface=0.0)
     elif kind == "sheet_volpath_surface_guided":
         d["integrator"].update(guide_surface=0.5)
+    elif kind == "sheet_volpath_connect_fs":
+        d["integrator"].update(stripe_connection=True)
     elif kind == "sheet_volpath_no_sheet_nee":
         d["integrator"].update(sheet_nee=False)
     if crop is not None:
@@ -291,7 +294,7 @@ def _thick_sheet_prep():
     return prepare(plane_scene(0.85, water="turbid", scale=0.0625, spp=32, angles=(0.0,), sheet_sigma_mrad=20.0))
 
 
-@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_connect"])
+@pytest.mark.parametrize("kind", ["sheet_volpath", "sheet_volpath_connect", "sheet_volpath_connect_fs"])
 def test_all_bounces_equal_volpath_with_a_thick_sheet(kind):
     """Every light path counted once: all bounces (max_depth 8), turbid water (multiple
     scattering is more than half of the glow), a 20 mrad sheet: the image means of
@@ -367,8 +370,8 @@ def test_mean_equals_volpath_on_stripe_crop(water):
 
 @pytest.mark.parametrize("water", ["clear", "turbid", "very_turbid"])
 def test_stripe_connection_default_off(water):
-    """``render.stripe_connection`` defaults to false and the first surface in expectation is on;
-    ``true`` turns the connection on (first medium vertex) and the first surface off."""
+    """``render.stripe_connection`` defaults to false; the first surface in expectation and the
+    sheet NEE are on either way; ``true`` adds the connection (first medium vertex)."""
     from renderer.render_dataset import prepare
     from renderer.sheet_volpath import CONNECTION_VERTICES
 
@@ -379,7 +382,8 @@ def test_stripe_connection_default_off(water):
         spec = plane_scene(0.85, water=water, scale=0.0625)
         spec = spec.model_copy(update={"render": spec.render.model_copy(update={"stripe_connection": forced})})
         d = prepare(spec).scene_dict["integrator"]
-        assert d["stripe_connection"] is forced and d["first_surface"] is not forced
+        assert d["stripe_connection"] is forced and d["first_surface"] is True
+        assert d.get("sheet_nee", True) is True
 
 
 def test_scalar_fallback_renders_water_with_volpath():
