@@ -40,6 +40,14 @@ noise figures pool them; the cost per sample pairs the first). With ``--recon`` 
 turbid and very_turbid cases are also rendered as stereo datasets (default
 sensor noise) and reconstructed: plane RMS and bias against the true plane.
 
+``--reference-spp 1024`` renders each angle's band with sheet_volpath at that
+many spp and compares every render's extractor positions with those on it
+(``vs reference``): the stripe noise against the converged image, which also
+counts light a render leaves in rare samples (a median-filtering extractor
+ignores those, so two renders can agree with each other and not with the
+converged image); its equal-noise line uses that measure. The reference's
+own noise (half the difference of its two halves) is printed.
+
 ``--waters`` picks the water presets, ``--sampler`` one or more values of
 ``render.sampler`` (default ``auto``; several are measured side by side in one
 run), ``--integrators`` one or both integrators; each row names the sampler
@@ -146,8 +154,8 @@ def equal_noise_spp(ladder, target: float) -> tuple[float, str]:
     return spp, how
 
 
-def _band_stereos(scene_dict: dict, truths, width: int) -> list:
-    """One volpath renderer per galvo angle whose left film is cropped to that angle's true stripe
+def _band_stereos(scene_dict: dict, truths, width: int, kind: str = "volpath") -> list:
+    """One ``kind`` renderer per galvo angle whose left film is cropped to that angle's true stripe
     plus :data:`renderer.turbidity.CROP_MARGIN_PX` columns each side: ``[(stereo, lo), ...]``."""
     from renderer.mitsuba_scene import MitsubaStereo
     from renderer.turbidity import crop_columns
@@ -155,20 +163,39 @@ def _band_stereos(scene_dict: dict, truths, width: int) -> list:
     out = []
     for st in truths:
         lo, hi = crop_columns([st.uv_left], width)
-        d = _integrator(scene_dict, "volpath")
+        d = _integrator(scene_dict, kind)
         d["left"]["film"].update(crop_offset_x=lo, crop_offset_y=0, crop_width=hi - lo,
                                  crop_height=d["left"]["film"]["height"])
         out.append((MitsubaStereo(d), lo))
     return out
 
 
+def _reference_u(stereo, lo: int, width: int, sensor, spp: int, chunk: int = 64):
+    """The extractor's per-row positions ({row: u px}, sensor noise off) on a converged band render
+    (``spp`` in chunks of ``chunk``, seeds 70000 + k), and the reference's own noise (px: half the
+    RMS difference between the extractor on its two halves)."""
+    from renderer.turbidity import extend_band
+
+    ch = np.stack([stereo.render("left", chunk, 70000 + k) for k in range(max(spp // chunk, 2))])
+    u = [_extracted_u(sensor.expose(extend_band(x, lo, width), None, noise=False))[0]
+         for x in (ch.mean(0), ch[: len(ch) // 2].mean(0), ch[len(ch) // 2:].mean(0))]
+    return u[0], float(np.sqrt(np.mean(_row_differences(u[1], u[2]) ** 2)) / 2)
+
+
+def _row_differences(a: dict, b: dict) -> np.ndarray:
+    """``a[r] - b[r]`` (px) on the rows both hold."""
+    both = sorted(set(a) & set(b))
+    return np.array([a[r] - b[r] for r in both])
+
+
 def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: float = 0.85, scale: float = 0.5,
         samplers=("auto",), integrators=INTEGRATORS, volpath_spp=None, connections=("auto",), volpath_band_spp=(),
-        pairs: int = 1):
+        pairs: int = 1, reference_spp: int = 0):
     """The side-by-side runs (module docstring); ``volpath_band_spp``: volpath also at these spp on the
     stripe's band of columns only (noise figures; their time is not a frame's); ``pairs``: seed pairs
     per galvo angle of the runs at ``spp`` and the band runs (full-frame volpath runs at other spp:
-    one). Returns the rows."""
+    one); ``reference_spp``: also each render's extractor positions against those on a sheet_volpath
+    band render at this many spp (0: none). Returns the rows."""
     from eval.stripe import row_centroid_errors
     from renderer.groundtruth import true_stripe
     from renderer.mitsuba_scene import MitsubaStereo
@@ -204,8 +231,16 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
             for n in volpath_band_spp:
                 runs.append(("volpath:band", n))
                 stereos["volpath:band", n] = bands
-        acc = {run: {"raw": [], "noise": [], "ext": [], "kept": [], "times": [], "times0": [], "ext_noise": [], "lines": []}
-               for run in runs}
+        acc = {run: {"raw": [], "noise": [], "ext": [], "kept": [], "times": [], "times0": [], "ext_noise": [], "lines": [],
+                     "ref": []} for run in runs}
+        refs = []
+        if reference_spp:
+            for k, (a, (stereo, lo)) in enumerate(zip(np.deg2rad(angles_deg),
+                                                      _band_stereos(prep.scene_dict, truths, width, "sheet_volpath"))):
+                stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, a))
+                refs.append(_reference_u(stereo, lo, width, sensor, reference_spp))
+            print(f"{water}: reference: sheet_volpath, {reference_spp} spp on the band; its own noise "
+                  + ", ".join(f"{r[1]:.3f}" for r in refs) + " px (per angle)", flush=True)
         for k, (a, st) in enumerate(zip(np.deg2rad(angles_deg), truths)):
             for (kind, n_spp), stereo in stereos.items():
                 m = acc[kind, n_spp]
@@ -237,6 +272,9 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                     m["kept"].append(f)
                     m["lines"].append(n_lines)
                     m["ext_noise"].append(_extractor_noise(sensor, img1, img2, st.uv_left))
+                    if refs:
+                        m["ref"] += [_row_differences(_extracted_u(sensor.expose(img, None, noise=False))[0], refs[k][0])
+                                     for img in (img1, img2)]
         for (kind, n_spp), m in acc.items():
             r, nz, ex = np.concatenate(m["raw"]), np.concatenate(m["noise"]), np.concatenate(m["ext"])
             en = np.concatenate(m["ext_noise"])
@@ -248,14 +286,16 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                    "ext_rms": float(np.sqrt(np.mean(ex ** 2))) if ex.size else float("nan"),
                    "ext_p99": float(np.percentile(np.abs(ex), 99)) if ex.size else float("nan"),
                    "kept": float(np.mean(m["kept"])),
-                   "lines": float(np.median(np.concatenate(m["lines"]))) if ex.size else float("nan")}
+                   "lines": float(np.median(np.concatenate(m["lines"]))) if ex.size else float("nan"),
+                   "ref_err": float(np.sqrt(np.mean(np.concatenate(m["ref"]) ** 2))) if m["ref"] else float("nan")}
             per[kind, n_spp] = row
             rows.append(row)
             print(f"{water:>11} {label:>24} {kind:>17} {row['s_per_frame']:7.2f} {row['raw_rms']:7.3f} "
                   f"{row['raw_p99']:7.3f} {row['noise']:6.3f} {row['ext_rms']:7.3f} {row['ext_p99']:7.3f} "
                   f"{row['kept']:5.2f} {row['ext_noise']:9.3f} {row['lines']:5.0f}" + (f"  ({n_spp} spp)" if n_spp != spp else "")
                   + ("; s/frame: the band only" if kind == "volpath:band" else "")
-                  + (f"; {row['pairs']} seed pairs" if row["pairs"] > 1 else ""), flush=True)
+                  + (f"; {row['pairs']} seed pairs" if row["pairs"] > 1 else "")
+                  + (f"; vs reference {row['ref_err']:.3f} px" if refs else ""), flush=True)
         sheets = [k for k, n in per if k.startswith("sheet_volpath") and n == spp]
         ladder = sorted(n for k, n in per if k == "volpath")
         # noise figures of every volpath run, the band's included (the same pixels' estimator)
@@ -267,7 +307,10 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                 print(f"{water:>11} {label:>24} cost per sample {sheet} / volpath at {n_spp} spp: {cost:.2f}x "
                       f"(median of {len(s['times'])} frames rendered next to each other; range {lo:.2f}-{hi:.2f})",
                       flush=True)
-            for key, what in (("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")):
+            measures = [("noise", "raw +-5 px centroid"), ("ext_noise", "extractor, no sensor noise")]
+            if refs:
+                measures.append(("ref_err", f"extractor vs the {reference_spp}-spp reference"))
+            for key, what in measures:
                 spp_eq, how = equal_noise_spp([(n, r[key]) for n, r in noise_ladder], s[key])
                 # volpath's time per sample from its full-frame run nearest the equal-noise spp
                 n_t = min(ladder, key=lambda n: abs(np.log(n / spp_eq)))
@@ -327,6 +370,9 @@ if __name__ == "__main__":
     ap.add_argument("--pairs", type=int, default=1,
                     help="seed pairs per galvo angle of the --spp runs and the band runs (the noise figures; "
                          "the ext noise RMS of one pair scatters by +-10-20 %% in turbid water)")
+    ap.add_argument("--reference-spp", type=int, default=0, metavar="SPP",
+                    help="also every render's extractor positions against a sheet_volpath render of the band at "
+                         "this many spp (e.g. 1024): stripe noise against the converged image")
     ap.add_argument("--volpath-band-spp", type=int, nargs="+", default=(), metavar="SPP",
                     help="and at these spp on the stripe's band of columns only (e.g. 1024 2048): noise figures "
                          "at ~1/6 of a frame's cost; the time per sample comes from the --volpath-spp runs")
@@ -334,6 +380,6 @@ if __name__ == "__main__":
     waters = tuple(args.waters) if args.waters else (("clear", "turbid") if args.quick else PRESET_ORDER)
     run(waters, spp=args.spp, samplers=tuple(args.sampler), integrators=tuple(args.integrators),
         volpath_spp=tuple(args.volpath_spp) if args.volpath_spp else None, connections=tuple(args.connection),
-        volpath_band_spp=tuple(args.volpath_band_spp), pairs=args.pairs)
+        volpath_band_spp=tuple(args.volpath_band_spp), pairs=args.pairs, reference_spp=args.reference_spp)
     if args.recon:
         run_recon()
