@@ -265,8 +265,8 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
         d["integrator"].update(guide_surface=0.5)
     elif kind == "sheet_volpath_connect_fs":
         d["integrator"].update(stripe_connection=True)
-    elif kind == "sheet_volpath_no_sheet_nee":
-        d["integrator"].update(sheet_nee=False)
+    elif kind == "sheet_volpath_sheet_nee":
+        d["integrator"].update(sheet_nee=True)
     if crop is not None:
         u0, v0, size = crop
         d["left"]["film"].update(crop_offset_x=u0 - size // 2, crop_offset_y=v0 - size // 2,
@@ -326,11 +326,13 @@ def test_guided_directions_do_not_change_the_mean(kind):
 
 def test_sheet_nee_does_not_change_the_mean():
     """The sheet's glow at surface points by directions toward the sheet, MIS with BSDF sampling
-    (the default) against BSDF sampling alone in the same walk: thick-sheet turbid scene, all
-    bounces, 24 passes each; image means within their standard errors."""
+    (``sheet_nee``, off by default) against BSDF sampling alone in the same walk: thick-sheet
+    turbid scene, all bounces, 24 passes each; image means within their standard errors. Weak:
+    a 3 % shift of the image mean (suspected, session 8) is z ~ 1 here; dropping the MIS weight
+    on the BSDF-sampled segment gives z = 6."""
     prep = _thick_sheet_prep()
-    a = _region_means(prep, "sheet_volpath", 32, 24, seed0=7000)
-    b = _region_means(prep, "sheet_volpath_no_sheet_nee", 32, 24, seed0=7000)
+    a = _region_means(prep, "sheet_volpath_sheet_nee", 32, 24, seed0=7000)
+    b = _region_means(prep, "sheet_volpath", 32, 24, seed0=7000)
     _assert_same_mean(a, b, "sheet NEE vs BSDF sampling alone")
 
 
@@ -370,8 +372,8 @@ def test_mean_equals_volpath_on_stripe_crop(water):
 
 @pytest.mark.parametrize("water", ["clear", "turbid", "very_turbid"])
 def test_stripe_connection_default_off(water):
-    """``render.stripe_connection`` defaults to false; the first surface in expectation and the
-    sheet NEE are on either way; ``true`` adds the connection (first medium vertex)."""
+    """``render.stripe_connection`` defaults to false; the first surface in expectation is on and
+    the sheet NEE off either way; ``true`` adds the connection (first medium vertex)."""
     from renderer.render_dataset import prepare
     from renderer.sheet_volpath import CONNECTION_VERTICES
 
@@ -383,7 +385,7 @@ def test_stripe_connection_default_off(water):
         spec = spec.model_copy(update={"render": spec.render.model_copy(update={"stripe_connection": forced})})
         d = prepare(spec).scene_dict["integrator"]
         assert d["stripe_connection"] is forced and d["first_surface"] is True
-        assert d.get("sheet_nee", True) is True
+        assert d.get("sheet_nee", False) is False  # suspected bias (renderer/sheet_volpath.py)
 
 
 def test_scalar_fallback_renders_water_with_volpath():
