@@ -144,12 +144,13 @@ the camera's first surface it runs for every path in expectation, as the
 projector NEE does. Measured (docs/notes.md, session 8): turbid per-pixel
 std at the stripe core 2.4x lower, raw +-5 px centroid noise 0.85 -> 0.64 px
 (clear 0.044 -> 0.034), the extractor's figures unchanged within their
-scatter, +10 % time. **Off by default** (``sheet_nee: true`` turns it on): on a
-20-mrad turbid scene the glow-on-the-target paths came out 13-15 % higher with
-it (both with MIS and as NEE alone) than with BSDF sampling alone (z ~ 4-5 over
-256-1024 passes), and the whole image ~3 % higher against projector NEE in the
-same walk (z = 3.0 against 1.4 before); the cause is not found (session 8,
-docs/notes.md). Paths whose last
+scatter, +10 % time. ``sheet_nee: false`` turns it off. It also finds the
+glow of the sheet near the galvo (in the water): along rays that pass at a
+distance ``b`` from it the crossing term grows as ``1 / b``, integrable but of
+infinite variance under BSDF sampling, whose finite-sample means are then
+mostly low (on a 20-mrad scene the glow-on-the-target paths came out 13-15 %
+higher with the sheet NEE; with the segments stopped 150 mm short of the galvo
+the two agree to 0.2-1.2 %, tests/renderer/test_sheet_volpath.py). Paths whose last
 vertex before the sheet is in the water (the glow seen through one more
 scattering) keep phase sampling: the largest remaining heavy tail.
 
@@ -232,7 +233,7 @@ volpath), ``laser`` (the id of the projector emitter, default ``"laser"``),
 ``fan_angle_rad`` (the full fan angle), ``first_surface`` (default true: the camera's first surface in expectation),
 ``stripe_connection`` (default false; ``render.stripe_connection``),
 ``connection_vertices`` (default -1: every medium vertex; scenes: :data:`CONNECTION_VERTICES`),
-``sheet_nee`` (default false: the glow at surface points also by directions toward the sheet; suspected bias),
+``sheet_nee`` (default true: the glow at surface points also by directions toward the sheet),
 ``sheet_support`` (``|x / z|`` beyond which the projector emits nothing: exact
 culling of segments outside it), ``guide_fraction`` / ``guide_surface`` (shares
 of guided directions at medium / diffuse surface vertices, defaults
@@ -393,7 +394,7 @@ def _make_class():
             # estimator in this code: the tests' cross-check of everything else)
             self.use_sheet_term = bool(props.get("sheet_term", True))
             # the sheet's glow at surface vertices in the water also by directions toward the sheet
-            self.use_sheet_nee = bool(props.get("sheet_nee", False))
+            self.use_sheet_nee = bool(props.get("sheet_nee", True))
             # share of medium-vertex directions drawn from the phase lobe turned toward the galvo
             self.guide_fraction = float(props.get("guide_fraction", GUIDE_FRACTION))
             self.guide_surface = float(props.get("guide_surface", GUIDE_SURFACE))

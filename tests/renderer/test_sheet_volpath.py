@@ -177,6 +177,45 @@ def test_sheet_direction_density_matches_its_samples(sheet_setup, point):
         assert abs(mean - omega) < 4 * se + 2e-3 * omega, f"{point}, {name}: {mean:.5g} +- {se:.2g} vs {omega:.5g}"
 
 
+@pytest.mark.parametrize("point", ["beside", "on_line", "tilted"])
+def test_sheet_nee_matches_cosine_sampling_at_a_point(sheet_setup, point):
+    """The sheet NEE's estimate of the glow reaching a Lambertian point, ``E[cos / pi L(d) /
+    pdf(d)]`` over :meth:`sample_sheet_direction`, against cosine sampling of the same integral
+    written here (numpy directions about the normal, ``E[L(d)]``), with the crossing term ``L``
+    of the tested single-ray check. The segments stop 150 mm short of the galvo: along rays that
+    pass it closely ``L`` grows as 1 / distance, which gives cosine sampling an infinite variance
+    (there the two agreed only on average over many batches)."""
+    import drjit as dr
+
+    mi, scene, integrator, med, medium = sheet_setup
+    p, nrm = {"beside": ([15.0, 40.0, 850.0], [0.0, 0.0, -1.0]), "on_line": ([0.2, 0.0, 850.0], [0.0, 0.0, -1.0]),
+              "tilted": ([30.0, -20.0, 850.0], [0.3, 0.0, -1.0])}[point]
+    p, nrm = np.asarray(p), np.asarray(nrm) / np.linalg.norm(nrm)
+    n_lanes, t_end = 1_000_000, 700.0
+    rng = np.random.default_rng(23)
+    P = mi.Point3f(*[dr.full(mi.Float, float(x), n_lanes) for x in p])
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(31, n_lanes)
+    u = rng.random((3, n_lanes)).astype(np.float32)
+    d, pdf = integrator.sample_sheet_direction(mi.Float(u[0]), mi.Point2f(u[1], u[2]), P)
+    cos = np.stack([np.asarray(d.x), np.asarray(d.y), np.asarray(d.z)], axis=1).astype(np.float64) @ nrm
+    L = np.asarray(integrator.sheet_term(scene, sampler, mi.Ray3f(P, d), mi.Float(t_end), mi.MediumPtr(med),
+                                         mi.Bool(True)), np.float64).ravel()
+    nee = np.where(cos > 0, cos / np.pi * L / np.asarray(pdf, np.float64), 0.0)
+    u1, u2 = rng.random(n_lanes), rng.random(n_lanes)
+    t1 = np.cross(nrm, [0.0, 1.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(nrm, t1)
+    r, phi = np.sqrt(u1), 2 * np.pi * u2
+    dc = (r * np.cos(phi))[:, None] * t1 + (r * np.sin(phi))[:, None] * t2 + np.sqrt(1 - u1)[:, None] * nrm
+    sampler.seed(37, n_lanes)
+    ray_c = mi.Ray3f(P, mi.Vector3f(*[mi.Float(dc[:, i].astype(np.float32)) for i in range(3)]))
+    ref = np.asarray(integrator.sheet_term(scene, sampler, ray_c, mi.Float(t_end), mi.MediumPtr(med), mi.Bool(True)),
+                     np.float64).ravel()
+    se = np.hypot(nee.std(), ref.std()) / np.sqrt(n_lanes)
+    assert abs(nee.mean() - ref.mean()) < 4 * se, f"{point}: NEE {nee.mean():.5g} vs cosine {ref.mean():.5g} +- {se:.2g}"
+
+
 # ------------------------------------------------------ a single-scattering image vs quadrature
 def test_single_scattering_image_matches_quadrature():
     """Black plane at 0.85 m in turbid water, index-1 ports (a plain window: camera rays
@@ -265,8 +304,8 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
         d["integrator"].update(guide_surface=0.5)
     elif kind == "sheet_volpath_connect_fs":
         d["integrator"].update(stripe_connection=True)
-    elif kind == "sheet_volpath_sheet_nee":
-        d["integrator"].update(sheet_nee=True)
+    elif kind == "sheet_volpath_no_sheet_nee":
+        d["integrator"].update(sheet_nee=False)
     if crop is not None:
         u0, v0, size = crop
         d["left"]["film"].update(crop_offset_x=u0 - size // 2, crop_offset_y=v0 - size // 2,
@@ -326,13 +365,14 @@ def test_guided_directions_do_not_change_the_mean(kind):
 
 def test_sheet_nee_does_not_change_the_mean():
     """The sheet's glow at surface points by directions toward the sheet, MIS with BSDF sampling
-    (``sheet_nee``, off by default) against BSDF sampling alone in the same walk: thick-sheet
-    turbid scene, all bounces, 24 passes each; image means within their standard errors. Weak:
-    a 3 % shift of the image mean (suspected, session 8) is z ~ 1 here; dropping the MIS weight
-    on the BSDF-sampled segment gives z = 6."""
+    (the default) against BSDF sampling alone in the same walk: thick-sheet turbid scene, all
+    bounces, 24 passes each; image means within their standard errors (dropping the MIS weight
+    on the BSDF-sampled segment gives z = 6). BSDF sampling's share near the galvo is
+    heavy-tailed, so this test is coarse; test_sheet_nee_matches_cosine_sampling_at_a_point is
+    the sharp one."""
     prep = _thick_sheet_prep()
-    a = _region_means(prep, "sheet_volpath_sheet_nee", 32, 24, seed0=7000)
-    b = _region_means(prep, "sheet_volpath", 32, 24, seed0=7000)
+    a = _region_means(prep, "sheet_volpath", 32, 24, seed0=7000)
+    b = _region_means(prep, "sheet_volpath_no_sheet_nee", 32, 24, seed0=7000)
     _assert_same_mean(a, b, "sheet NEE vs BSDF sampling alone")
 
 
@@ -372,8 +412,8 @@ def test_mean_equals_volpath_on_stripe_crop(water):
 
 @pytest.mark.parametrize("water", ["clear", "turbid", "very_turbid"])
 def test_stripe_connection_default_off(water):
-    """``render.stripe_connection`` defaults to false; the first surface in expectation is on and
-    the sheet NEE off either way; ``true`` adds the connection (first medium vertex)."""
+    """``render.stripe_connection`` defaults to false; the first surface in expectation and the
+    sheet NEE are on either way; ``true`` adds the connection (first medium vertex)."""
     from renderer.render_dataset import prepare
     from renderer.sheet_volpath import CONNECTION_VERTICES
 
@@ -385,7 +425,7 @@ def test_stripe_connection_default_off(water):
         spec = spec.model_copy(update={"render": spec.render.model_copy(update={"stripe_connection": forced})})
         d = prepare(spec).scene_dict["integrator"]
         assert d["stripe_connection"] is forced and d["first_surface"] is True
-        assert d.get("sheet_nee", False) is False  # suspected bias (renderer/sheet_volpath.py)
+        assert d.get("sheet_nee", True) is True
 
 
 def test_scalar_fallback_renders_water_with_volpath():
