@@ -502,7 +502,7 @@ class RenderSpec(Strict):
     first medium vertex of each camera path near the sheet to a laser-lit
     surface point sampled from the galvo (the halo of the lit line seen
     through forward-scattering water), on top of the first surface in
-    expectation (figures measured with sheet_volpath's ``sheet_nee`` on). Measured (turbid, plane 0.85 m, 640x512,
+    expectation and the sheet NEE. Measured (turbid, plane 0.85 m, 640x512,
     16 spp, docs/notes.md, session 8): the extractor's Monte-Carlo noise
     0.042 -> 0.032-0.037 px, a typical pixel beside the stripe holds 55 %
     of its expected radiance instead of 39 %, for ~1.1x the time (1.6x
