@@ -484,16 +484,18 @@ def _make_class():
 
         # ------------------------------------------- directions toward the sheet
         def sheet_frame(self, p):
-            """(n, a1, a2, h, b0) at points ``p``: the sheet normal, the unit in-plane direction
+            """(n, a1, a2, h, toward) at points ``p``: the sheet normal, the unit in-plane direction
             toward the galvo's projection, ``a2 = n x a1``, the signed distance ``h = n . (p - c)``
-            and the elevation scale ``b0`` of :meth:`sample_sheet_direction` (rad)."""
+            and the probability that :meth:`sample_sheet_direction` heads toward the plane
+            (``SHEET_TOWARD``; 0.5 within 3 sigma of it)."""
             c, n, _, ez = self.sheet_axes()
             q = c - p
             h = -dr.dot(n, q)
             a1 = q + h * n
             ok = dr.squared_norm(a1) > 1e-12
             a1 = dr.select(ok, dr.normalize(dr.select(ok, a1, ez)), ez)
-            return n, a1, dr.cross(n, a1), h, mi.Float(self.sheet_sigma)
+            toward = dr.select(dr.abs(h) > 3.0 * self.sheet_sigma * dr.norm(q), SHEET_TOWARD, 0.5)
+            return n, a1, dr.cross(n, a1), h, toward
 
         def near_sheet(self, p):
             """Whether points ``p`` are within ``NEAR_SHEET_ANGLE`` (rad) of the sheet plane as seen
@@ -507,12 +509,15 @@ def _make_class():
         def sheet_direction_pdf(self, d, p):
             """Solid-angle density (1/sr) of :meth:`sample_sheet_direction` at unit directions
             ``d`` from points ``p``."""
-            n, a1, a2, h, b0 = self.sheet_frame(p)
+            return self.frame_direction_pdf(d, self.sheet_frame(p))
+
+        def frame_direction_pdf(self, d, frame):
+            """:meth:`sheet_direction_pdf` in a :meth:`sheet_frame` computed already."""
+            n, a1, a2, h, toward = frame
+            b0 = self.sheet_sigma
             sb = dr.clip(dr.dot(n, d), -1.0, 1.0)
             beta = dr.asin(sb)
             alpha = dr.atan2(dr.dot(a2, d), dr.dot(a1, d))
-            toward = dr.select(dr.abs(h) > 3.0 * self.sheet_sigma * dr.norm(self.sheet_axes()[0] - p),
-                               SHEET_TOWARD, 0.5)
             p_sign = dr.select((beta * h) <= 0.0, toward, 1.0 - toward)
             p_beta = p_sign / ((dr.abs(beta) + b0) * dr.log(1.0 + 0.5 * math.pi / b0))
             p_alpha = student_mixture_pdf(alpha, 0.0, 1.0, math.pi, SHEET_AZ_WEIGHTS, SHEET_AZ_SCALES)
@@ -526,10 +531,10 @@ def _make_class():
             cancels the thin sheet's ``1 / |n . d|`` (the path length through the sheet), which
             makes the crossing term heavy-tailed under BSDF or phase sampling. ``u_sel``,
             ``u``: (Float, Point2f). Returns (d, pdf)."""
-            n, a1, a2, h, b0 = self.sheet_frame(p)
+            frame = self.sheet_frame(p)
+            n, a1, a2, h, toward = frame
+            b0 = self.sheet_sigma
             alpha = sample_student_mixture(u_sel, u.x, 0.0, 1.0, math.pi, SHEET_AZ_WEIGHTS, SHEET_AZ_SCALES)
-            toward = dr.select(dr.abs(h) > 3.0 * self.sheet_sigma * dr.norm(self.sheet_axes()[0] - p),
-                               SHEET_TOWARD, 0.5)
             # u.y picks the side (below ``toward``: toward the plane) and, rescaled, the magnitude
             go_toward = u.y < toward
             u_b = dr.select(go_toward, u.y / toward, (u.y - toward) / (1.0 - toward))
@@ -538,7 +543,7 @@ def _make_class():
             beta = dr.select(go_toward, side, -side) * dr.minimum(b, 0.5 * math.pi)
             cb = dr.cos(beta)
             d = cb * (dr.cos(alpha) * a1 + dr.sin(alpha) * a2) + dr.sin(beta) * n
-            return d, self.sheet_direction_pdf(d, p)
+            return d, self.frame_direction_pdf(d, frame)
 
         def sheet_nee(self, scene, sampler, si, bsdf, medium, u_sel, u, u_term, active):
             """The sheet's glow arriving at the surface point ``si`` (in the water): a direction
@@ -669,8 +674,8 @@ def _make_class():
             """Solid-angle density of :meth:`sample_guided_surface`'s guided part at world
             directions ``d`` from ``si``."""
             mei_g, ok_g = self.surface_lobe(si, medium)
-            _, pdf_g = medium.phase_function().eval_pdf(mi.PhaseFunctionContext(sampler), mei_g, d,
-                                                                 active & ok_g)
+            phase_ctx = mi.PhaseFunctionContext(sampler)
+            _, pdf_g = medium.phase_function().eval_pdf(phase_ctx, mei_g, d, active & ok_g)
             return dr.select(ok_g, pdf_g, 0.0)
 
         def toward_galvo(self, mei):

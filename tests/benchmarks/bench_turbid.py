@@ -110,15 +110,19 @@ def _extractor_errors(dn: np.ndarray, uv_true: np.ndarray):
     return err, (len(err) / max(len(rows), 1)), lines
 
 
-def _extractor_noise(sensor, img1, img2, uv_true) -> np.ndarray:
-    """Monte-Carlo noise of the project's extractor: its per-row positions on two renders with
-    different seeds, sensor noise off, on the rows both keep; (differences / sqrt 2)."""
+def _clean_u(sensor, img: np.ndarray) -> dict:
+    """The extractor's per-row positions ({row: u px}) on a radiance image exposed without sensor noise."""
+    return _extracted_u(sensor.expose(img, None, noise=False))[0]
+
+
+def _extractor_noise(u1: dict, u2: dict, uv_true, height: int) -> np.ndarray:
+    """Monte-Carlo noise of the project's extractor: its per-row positions (:func:`_clean_u`) on two
+    renders with different seeds (``height`` rows), on the rows both keep where the true stripe is;
+    (differences / sqrt 2)."""
     from eval.stripe import true_u_per_row
 
-    a, b = (_extracted_u(sensor.expose(img, None, noise=False))[0] for img in (img1, img2))
-    rows, _ = true_u_per_row(uv_true, img1.shape[0])
-    both = sorted(set(a) & set(b) & set(rows.tolist()))
-    return np.array([(a[r] - b[r]) / np.sqrt(2) for r in both])
+    rows = set(true_u_per_row(uv_true, height)[0].tolist())
+    return _row_differences({r: u for r, u in u1.items() if r in rows}, u2) / np.sqrt(2)
 
 
 def cost_per_sample(times_a, spp_a: int, times_b, spp_b: int) -> tuple[float, float, float]:
@@ -177,8 +181,8 @@ def _reference_u(stereo, lo: int, width: int, sensor, spp: int, chunk: int = 64)
     from renderer.turbidity import extend_band
 
     ch = np.stack([stereo.render("left", chunk, 70000 + k) for k in range(max(spp // chunk, 2))])
-    u = [_extracted_u(sensor.expose(extend_band(x, lo, width), None, noise=False))[0]
-         for x in (ch.mean(0), ch[: len(ch) // 2].mean(0), ch[len(ch) // 2:].mean(0))]
+    u = [_clean_u(sensor, extend_band(x, lo, width)) for x in (ch.mean(0), ch[: len(ch) // 2].mean(0),
+                                                                ch[len(ch) // 2:].mean(0))]
     return u[0], float(np.sqrt(np.mean(_row_differences(u[1], u[2]) ** 2)) / 2)
 
 
@@ -271,10 +275,10 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
                     m["ext"].append(e)
                     m["kept"].append(f)
                     m["lines"].append(n_lines)
-                    m["ext_noise"].append(_extractor_noise(sensor, img1, img2, st.uv_left))
+                    u1, u2 = _clean_u(sensor, img1), _clean_u(sensor, img2)
+                    m["ext_noise"].append(_extractor_noise(u1, u2, st.uv_left, img1.shape[0]))
                     if refs:
-                        m["ref"] += [_row_differences(_extracted_u(sensor.expose(img, None, noise=False))[0], refs[k][0])
-                                     for img in (img1, img2)]
+                        m["ref"] += [_row_differences(u, refs[k][0]) for u in (u1, u2)]
         for (kind, n_spp), m in acc.items():
             r, nz, ex = np.concatenate(m["raw"]), np.concatenate(m["noise"]), np.concatenate(m["ext"])
             en = np.concatenate(m["ext_noise"])
