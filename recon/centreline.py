@@ -166,7 +166,12 @@ Noisy stripes (``max_median_lines``)
     the first surface in expectation, turbid, 16 spp: the height rule alone
     filters 3 lines, 0.11-0.14 px of Monte-Carlo noise; with the position
     rule 0.033 px). The median over lines keeps a straight stripe's profile
-    symmetric (no bias at any tilt); it shortens stripe ends and smooths
+    symmetric (no bias at any tilt); a line ``m < n / 2`` lines from the
+    image's top or bottom edge is filtered over the ``2 m + 1`` lines centred
+    on it, which stays symmetric (repeating the edge line, scipy's
+    ``"nearest"``, let one firefly in the edge line win the median of the
+    first ``n / 4`` lines: 1.8 px on two lines in a turbid render). It
+    shortens stripe ends and smooths
     depth steps by ``n / 2`` lines, which is the price of a usable point in
     such water. Blocks whose coarse columns jump about (no stripe, only
     noise) are not filtered: filtered noise forms streaks along the lines.
@@ -837,12 +842,14 @@ def _adaptive_median(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     the robust line-to-line noise (px) of the grey centroid of the raw lines from
     their second differences; clipped to
     ``[median_lines, max_median_lines]``. Blocks with ``n > median_lines``
-    are filtered in a band of ``+-_STEP_BAND`` px around their coarse columns.
+    are filtered in a band of ``+-_STEP_BAND`` px around their coarse columns;
+    a line ``m < n // 2`` lines from the image edge over the ``2 m + 1`` lines
+    centred on it (the edge line itself stays raw, see ``_edge_median``).
 
     Returns
     -------
     image : (H, W) array (the input's dtype), or None when no block is filtered.
-    lines : (H,) int64, the median length used per line.
+    lines : (H,) int64, the median length used per line (shorter at the image edges).
     """
     H, W = img.shape
     n_lines = np.full(H, p.median_lines, np.int64)
@@ -895,6 +902,13 @@ def _adaptive_median(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
         r0, r1 = max(v0 - n // 2, 0), min(v1 + n // 2, H)
         f = median_filter(img[r0:r1, c_lo:c_hi], size=(n, 1), mode="nearest")
         out[v0:v1, c_lo:c_hi] = f[v0 - r0:v1 - r0]
+        # lines closer than n // 2 to the image edge: the longest symmetric window that fits
+        # (scipy's "nearest" would repeat the edge row up to n // 2 times and let it win the median)
+        for v in range(v0, v1):
+            m = min(v, H - 1 - v)
+            if m < n // 2:
+                out[v, c_lo:c_hi] = _median_first(img[v - m:v + m + 1, c_lo:c_hi])
+                n_lines[v] = max(2 * m + 1, p.median_lines)
     return out, n_lines
 
 

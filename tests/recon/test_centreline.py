@@ -524,6 +524,31 @@ class TestTurbid:
         # (Steger with 3 lines keeps only ~75 % of the lines: those it keeps are less noisy)
         assert rms(e) < 0.12 and abs(e.mean()) < 0.04      # lines are correlated: ~27 independent
 
+    @pytest.mark.parametrize("method", METHODS)
+    def test_noisy_stripe_firefly_in_the_edge_line(self, method):
+        # a median-filtered block at the image's top and bottom: noisy tilted stripe (0.2 px/line) with a
+        # firefly (10x the peak, 3 px wide, 3 px beside the stripe) in the first and the last line; truth:
+        # the analytic centre. Repeating the edge line to fill the median's window let the firefly win
+        # the median of the first ~n/4 lines (measured: 0.46-0.83 px RMS over the 12 edge lines); the
+        # shrinking symmetric window keeps them at the noise of their shorter median (0.10-0.25 px)
+        e_edge, e_inner = [], []
+        for seed in (100, 101, 102):
+            rng = np.random.default_rng(seed)
+            signal, u = stripe(H, 256, u0=128.3, a=0.2, sigma=1.0, amp=300.0)
+            sig = signal * rng.gamma(4.0, 0.25, size=(H, 1)) * rng.gamma(4.0, 0.25, size=signal.shape)
+            for r in (0, H - 1):
+                c = int(round(u[r])) + 3
+                sig[r, c - 1:c + 2] += 3000.0
+            cl = extract_centreline(expose(sig, rng), method=method, axis="rows")
+            edge = (cl.line_index < 12) | (cl.line_index >= H - 12)
+            e = errors(cl, u)
+            e_edge.append(e[edge])
+            e_inner.append(e[~edge])
+            # the lines the edge points combine are reported: fewer than inside
+            assert cl.lines[edge].min() < np.median(cl.lines[~edge])
+        assert rms(np.concatenate(e_edge)) < 0.3
+        assert rms(np.concatenate(e_inner)) < 0.2
+
     def test_noisy_stripe_core_window(self):
         # turbid water: the stripe's peak jitters from line to line (gamma gain, ~35 % RMS: median-filtered
         # blocks), 100 DN of glow, and a lump of the halo 3 px to the right (sigma 1.5 px, 10 % of the
