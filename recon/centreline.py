@@ -170,8 +170,11 @@ Noisy stripes (``max_median_lines``)
     image's top or bottom edge is filtered over the ``2 m + 1`` lines centred
     on it, which stays symmetric (repeating the edge line, scipy's
     ``"nearest"``, let one firefly in the edge line win the median of the
-    first ``n / 4`` lines: 1.8 px on two lines in a turbid render). It
-    shortens stripe ends and smooths
+    first ``n / 4`` lines: 2.4-2.6 px on two lines in a turbid render); where
+    that window holds fewer than ``n / 6`` lines (more than ~2.4 times the
+    noise the block needs) the line is dropped: 2 lines at each edge for
+    ``n`` = 21 (turbid, 16 spp: the raw edge line was off by up to 2.6 px,
+    the 3-line median next to it by 0.8 px). It shortens stripe ends and smooths
     depth steps by ``n / 2`` lines, which is the price of a usable point in
     such water. Blocks whose coarse columns jump about (no stripe, only
     noise) are not filtered: filtered noise forms streaks along the lines.
@@ -844,18 +847,20 @@ def _adaptive_median(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     ``[median_lines, max_median_lines]``. Blocks with ``n > median_lines``
     are filtered in a band of ``+-_STEP_BAND`` px around their coarse columns;
     a line ``m < n // 2`` lines from the image edge over the ``2 m + 1`` lines
-    centred on it (the edge line itself stays raw, see ``_edge_median``).
+    centred on it, and marked ``short`` where ``2 m + 1 < n / 6``.
 
     Returns
     -------
     image : (H, W) array (the input's dtype), or None when no block is filtered.
     lines : (H,) int64, the median length used per line (shorter at the image edges).
+    short : (H,) bool, edge lines whose symmetric window holds fewer than ``n / 6`` lines (dropped).
     """
     H, W = img.shape
     n_lines = np.full(H, p.median_lines, np.int64)
+    short = np.zeros(H, bool)
     K = 2 * _STEP_HALF + 1
     if p.max_median_lines <= p.median_lines or H < 2 * _NOISE_BLOCK or W < K:
-        return None, n_lines
+        return None, n_lines, short
     view, start, fits = _windows(img, c0, _STEP_HALF)
     lines = np.arange(H)
     y = view[lines, start].astype(np.float64)                                # raw lines
@@ -890,7 +895,7 @@ def _adaptive_median(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
     n_blk = np.where(steady, n_blk, p.median_lines)
     n_lines = n_blk[np.minimum(lines // size, nblk - 1)]
     if not np.any(n_lines > p.median_lines):
-        return None, np.full(H, p.median_lines, np.int64)
+        return None, np.full(H, p.median_lines, np.int64), short
     from scipy.ndimage import median_filter
 
     out = img.copy()
@@ -903,13 +908,15 @@ def _adaptive_median(img: np.ndarray, c0: np.ndarray, p: CentrelineParams):
         f = median_filter(img[r0:r1, c_lo:c_hi], size=(n, 1), mode="nearest")
         out[v0:v1, c_lo:c_hi] = f[v0 - r0:v1 - r0]
         # lines closer than n // 2 to the image edge: the longest symmetric window that fits
-        # (scipy's "nearest" would repeat the edge row up to n // 2 times and let it win the median)
+        # (scipy's "nearest" would repeat the edge row up to n // 2 times and let it win the median);
+        # dropped where that window holds fewer than n / 6 lines (over sqrt 6 times the aimed noise)
         for v in range(v0, v1):
             m = min(v, H - 1 - v)
             if m < n // 2:
                 out[v, c_lo:c_hi] = _median_first(img[v - m:v + m + 1, c_lo:c_hi])
                 n_lines[v] = max(2 * m + 1, p.median_lines)
-    return out, n_lines
+                short[v] = 6 * (2 * m + 1) < n
+    return out, n_lines, short
 
 
 def _step_background(img: np.ndarray, c0: np.ndarray, p: CentrelineParams, is_int: bool, margin: int = 0):
@@ -1641,7 +1648,7 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
     is_int = bool(np.issubdtype(work.dtype, np.integer))
     c0 = _coarse_columns(work)
     raw_work = work
-    filtered, n_lines = _adaptive_median(work, c0, params)
+    filtered, n_lines, short = _adaptive_median(work, c0, params)
     if filtered is not None:
         work = filtered
         c0_all = _coarse_columns(work)
@@ -1653,6 +1660,7 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
         if filtered is None:
             n_lines = np.full(len(c0), params.median_lines, np.int64)
         dropped = n_weak == 0
+        short &= ~weak                                      # the weak-stripe pass has its own edge rule
         n_lines = np.where(weak, n_weak, n_lines)
         c0 = np.where(weak, c_weak, c0_all)
     else:
@@ -1696,6 +1704,7 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
     ok &= np.isfinite(u) & (width >= min_width) & (width <= params.max_width_px)
     if dropped is not None:
         ok &= ~dropped
+    ok &= ~short                                            # noisy-block lines at the image edge
     saturated = peak_pix >= sat_level if sat_level is not None else np.zeros(len(u), bool)
     if params.reject_saturated:
         ok &= ~saturated

@@ -519,7 +519,8 @@ class TestTurbid:
         fixed = extract_centreline(img, method=method, params=CentrelineParams(max_median_lines=3), axis="rows")
         adaptive = extract_centreline(img, method=method, axis="rows")
         e = errors(adaptive, u)
-        assert len(adaptive) >= 0.95 * H and len(adaptive) >= len(fixed)
+        # (the filtered blocks' edge lines with too short a window are dropped: 2 at each image edge)
+        assert len(adaptive) >= 0.95 * H and len(adaptive) >= len(fixed) - 4
         assert rms(e) < (0.6 if method == "gray_centroid" else 1.0) * rms(errors(fixed, u))
         # (Steger with 3 lines keeps only ~75 % of the lines: those it keeps are less noisy)
         assert rms(e) < 0.12 and abs(e.mean()) < 0.04      # lines are correlated: ~27 independent
@@ -530,7 +531,8 @@ class TestTurbid:
         # firefly (10x the peak, 3 px wide, 3 px beside the stripe) in the first and the last line; truth:
         # the analytic centre. Repeating the edge line to fill the median's window let the firefly win
         # the median of the first ~n/4 lines (measured: 0.46-0.83 px RMS over the 12 edge lines); the
-        # shrinking symmetric window keeps them at the noise of their shorter median (0.10-0.25 px)
+        # shrinking symmetric window keeps them at the noise of their shorter median (0.10-0.25 px), and
+        # drops the lines whose window is too short (the first and last two here)
         e_edge, e_inner = [], []
         for seed in (100, 101, 102):
             rng = np.random.default_rng(seed)
@@ -562,7 +564,7 @@ class TestTurbid:
             img = expose(signal * rng.gamma(8.0, 1 / 8.0, size=(400, 1)) + lump + 100.0, rng)
             new = extract_centreline(img, method="gray_centroid", axis="rows")
             old = extract_centreline(img, method="gray_centroid", params=wide, axis="rows")
-            assert len(new) == 400
+            assert len(new) >= 400 - 4                       # (edge lines of the filtered blocks)
             # measured: 0.09 px RMS (mean +0.08) against 0.27 (+0.26)
             assert rms(errors(new, u)) < 0.12 and rms(errors(new, u)) < 0.5 * rms(errors(old, u))
 
@@ -579,7 +581,7 @@ class TestTurbid:
             img = expose(signal + halo * rng.gamma(1.0, 1.0, size=halo.shape) + 100.0, rng)
             new = extract_centreline(img, method=method, axis="rows")
             old = extract_centreline(img, method=method, params=CentrelineParams(position_noise=None), axis="rows")
-            assert len(new) == 400 and len(old) == 400
+            assert len(new) >= 400 - 4 and len(old) == 400   # (edge lines of the filtered blocks)
             assert (old.lines == 3).all() and np.median(new.lines) >= 15     # the height rule alone: 3 lines
             e_new, e_old = errors(new, u), errors(old, u)
             # measured: grey 0.030-0.041 px against 0.088-0.094, Steger 0.027-0.033 against 0.040-0.046
