@@ -832,10 +832,12 @@ def _make_class():
                     w_dir = mi.Float(1.0)
                     if dr.hint(sheet_nee, mode="scalar"):
                         # this segment's direction came from BSDF sampling at a surface that also did the
-                        # sheet NEE: balance heuristic against it
-                        p_sn = self.sheet_direction_pdf(ray.d, last_scatter_event.p)
-                        p_dir = last_scatter_direction_pdf
-                        w_dir = dr.select(sn_prev & (p_dir + p_sn > 0.0), p_dir / (p_dir + p_sn), 1.0)
+                        # sheet NEE: balance heuristic against it (a branch: only such lanes pay for the pdf)
+                        mis_sn = on_sheet & sn_prev
+                        if mis_sn:
+                            p_sn = self.sheet_direction_pdf(ray.d, last_scatter_event.p)
+                            p_dir = last_scatter_direction_pdf
+                            w_dir = dr.select(mis_sn & (p_dir + p_sn > 0.0), p_dir / (p_dir + p_sn), 1.0)
                     L[on_sheet] += throughput * w_dir * self.sheet_term(scene, sampler, ray, si.t, medium, on_sheet)
 
                 # ------------------------------------------------ free flight
