@@ -257,7 +257,10 @@ def centreline_errors(uv_points: np.ndarray, uv_true: np.ndarray, height: int) -
     return out
 
 
-def plane_errors(points_L: np.ndarray, true_point_L, true_normal_L, min_points: int = 10) -> dict:
+PLANE_MIN_POINTS = 10   # points of a frame's stripe that count towards a plane fit (two such stripes needed)
+
+
+def plane_errors(points_L: np.ndarray, true_point_L, true_normal_L, min_points: int = PLANE_MIN_POINTS) -> dict:
     """Reconstructed points against the true plane: fitted-plane RMS and bias (mm).
 
     Parameters
@@ -332,7 +335,9 @@ COLUMNS = ("water", "absorption_per_m", "scattering_per_m", "hg_g", "c_per_m", "
 def flatten(cell: dict) -> dict:
     """One table row from a cell record ``{"water": Water, "range_m", "settings", "frames": [analyse_cell...],
     "model", "model_far": single_scatter_model 6-16 / 30-45 px, "plane": (a point, the normal) of the true
-    plane in L}``: frame figures pooled (medians of contrast / SNR, RMS over all points)."""
+    plane in L}``: frame figures pooled (medians of contrast / SNR, RMS over all points). The plane RMS
+    needs the stripes of two frames (``PLANE_MIN_POINTS`` points each; else None); bias and RMS to the
+    true plane are given from any ``PLANE_MIN_POINTS`` points."""
     w: Water = cell["water"]
     row = {"water": w.name, "absorption_per_m": w.absorption_per_m, "scattering_per_m": w.scattering_per_m,
            "hg_g": w.hg_g, "c_per_m": w.c_per_m, "range_m": cell["range_m"], "c_range": w.c_per_m * cell["range_m"]}
@@ -365,6 +370,9 @@ def flatten(cell: dict) -> dict:
         row[f"{m}_kept_fraction"] = kept / truth if truth else None
         points = np.concatenate([f[m]["points"] for f in frames]) if frames else np.zeros((0, 3))
         plane = plane_errors(points, *cell["plane"])
+        if sum(len(f[m]["points"]) >= PLANE_MIN_POINTS for f in frames) < 2:
+            # one stripe is a curve: the fitted plane turns about it and its RMS hides any error
+            plane["plane_rms_mm"] = None
         row[f"{m}_recon_points"] = plane["points"]
         row[f"{m}_plane_rms_mm"] = plane["plane_rms_mm"]
         row[f"{m}_bias_mm"] = plane["bias_mm"]
@@ -495,8 +503,8 @@ def report_markdown(rows: list[dict], settings: dict) -> str:
              f"Errors are against the true stripe of the measurement model (renderer.groundtruth), "
              f"plane figures against the true plane.", "",
              "| water | c [1/m] | range [m] | c x range | contrast | model | SNR | grey RMS / p99 [px] | kept | "
-             "Steger RMS / p99 [px] | kept | plane RMS [mm] | bias [mm] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "Steger RMS / p99 [px] | kept | plane RMS [mm] | bias [mm] | to truth [mm] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         m, s = "gray_centroid", "steger"
         lines.append(
@@ -504,9 +512,11 @@ def report_markdown(rows: list[dict], settings: dict) -> str:
             f"{f(r['contrast'], '.3g')} | {f(r['model_contrast'], '.3g')} | {f(r['snr'], '.3g')} | "
             f"{f(r[m + '_rms_px'], '.3f')} / {f(r[m + '_p99_px'], '.2f')} | {f(r[m + '_kept_fraction'], '.0%')} | "
             f"{f(r[s + '_rms_px'], '.3f')} / {f(r[s + '_p99_px'], '.2f')} | {f(r[s + '_kept_fraction'], '.0%')} | "
-            f"{f(r[m + '_plane_rms_mm'], '.3f')} | {f(r[m + '_bias_mm'], '+.3f')} |")
-    lines += ["", "Plane RMS (about the plane fitted to the points of all galvo angles) and bias (against the true "
-              "plane) are those of the grey-centroid reconstruction (the JSON table has both "
+            f"{f(r[m + '_plane_rms_mm'], '.3f')} | {f(r[m + '_bias_mm'], '+.3f')} | "
+            f"{f(r[m + '_rms_to_truth_mm'], '.3f')} |")
+    lines += ["", "Plane RMS (about the plane fitted to the points of all galvo angles; `-` unless two frames give "
+              "a stripe of points: one stripe is a curve, and a plane turned about it hides the error), bias and "
+              "RMS to the true plane are those of the grey-centroid reconstruction (the JSON table has both "
               "methods). Contrast: stripe peak over the glow-side background 6-16 px away (radiance); SNR: "
               "peak height over background noise (DN); `-`: not measurable (no stripe found, no background).", "",
               "## Against the single-scattering model", ""]

@@ -150,6 +150,37 @@ class TestMeasurements:
         assert plane_errors(np.zeros((3, 3)), (0, 0, 1), (0, 0, 1))["bias_mm"] is None
 
 
+def test_flatten_needs_two_stripes_for_a_plane_rms():
+    """Known answer: stripes of points 8 mm in front of the true plane z = 1 m. Two stripes (two galvo
+    angles) give a plane RMS of ~0 and the 8 mm bias; one stripe alone is a curve, so its plane RMS is not
+    reported (a plane turned about it would hide the error), while bias and RMS to truth still are."""
+    from eval.turbidity import METHODS, flatten
+
+    t = np.linspace(-0.2, 0.2, 50)
+
+    def frame(x_m):
+        pts = np.column_stack([x_m + 0.1 * t ** 2, t, np.full_like(t, 1.0 - 8e-3)])    # a curved stripe
+        c = {k: 1.0 for k in ("peak", "glow", "other", "contrast", "snr")}
+        cl = {"kept": 50, "rows_truth": 50, "rms_px": 0.1, "p99_px": 0.2, "mean_px": 0.0}
+        return {"contrast": c, "contrast_far": c, **{m: {"centreline": cl, "points": pts} for m in METHODS}}
+
+    def cell(frames):
+        model = {"peak": 1.0, "glow": 1.0, "contrast": 1.0}
+        return {"water": Water("clear", 0.1, 0.05, 0.9), "range_m": 1.0, "settings": {}, "frames": frames,
+                "model": model, "model_far": model, "plane": (np.array([0.0, 0.0, 1.0]), (0.0, 0.0, 1.0))}
+
+    empty = frame(0.0)
+    for m in METHODS:
+        empty[m]["points"] = np.zeros((0, 3))
+    two, one = flatten(cell([frame(-0.05), frame(0.05)])), flatten(cell([frame(-0.05), empty]))
+    for m in METHODS:
+        assert two[f"{m}_plane_rms_mm"] == pytest.approx(0.0, abs=1e-6)
+        assert one[f"{m}_plane_rms_mm"] is None
+        for r in (one, two):
+            assert r[f"{m}_bias_mm"] == pytest.approx(8.0, rel=1e-6)
+            assert r[f"{m}_rms_to_truth_mm"] == pytest.approx(8.0, rel=1e-6)
+
+
 def row(**kw):
     from eval.turbidity import COLUMNS
 
