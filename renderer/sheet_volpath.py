@@ -551,6 +551,7 @@ def _make_class():
             times the BSDF, MIS (balance) against BSDF sampling, whose next segment's crossing
             term carries the other weight. Returns the Spectrum to multiply by the path
             throughput."""
+            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
             d, p_s = self.sample_sheet_direction(u_sel, u, si.p)
             ctx = mi.BSDFContext()
             f_r, p_b = bsdf.eval_pdf(ctx, si, si.to_local(d), active)  # f_r includes the cosine
@@ -569,6 +570,7 @@ def _make_class():
             with phase sampling + surface NEE (strategy A, weighted in :meth:`sample`).
             ``u_sel``, ``u``: its random numbers (drawn by the caller, outside the branch).
             Returns the Spectrum to multiply by the path throughput."""
+            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
             axes = self.sheet_axes()
             c = axes[0]
             phi_c, kappa = self.fan_proposal(mei.p, -mei.wi, axes)
@@ -624,6 +626,7 @@ def _make_class():
             head-on (forward scattering at the crossing). Returns (wo, f / p, p) like
             ``phase.sample``; ``p`` is the mixture's density, so every estimator after this
             vertex stays unbiased."""
+            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
             u_sel = sampler.next_1d(active)
             u1 = sampler.next_1d(active)
             u2 = sampler.next_2d(active)
@@ -646,6 +649,7 @@ def _make_class():
             of the BSDF's own sample ``bs`` (``1 - guide_surface``) and the water's phase lobe
             turned toward the galvo (``guide_surface``): the sheet's forward-scattered glow
             above a lit line. Returns (local wo, f cos / p, p), ``p`` the mixture's density."""
+            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
             u_sel = sampler.next_1d(active)
             u1 = sampler.next_1d(active)
             u2 = sampler.next_2d(active)
@@ -709,6 +713,7 @@ def _make_class():
             ``medium`` (Spectrum, to be multiplied by the path throughput). ``u``: its random
             numbers (Float, Float, Point2f), drawn by a caller inside a branch; None: from
             ``sampler``."""
+            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
             c, n, _, _ = self.sheet_axes()
             if u is None:
                 u = self.sheet_term_numbers(sampler, active)

@@ -216,6 +216,66 @@ def test_sheet_nee_matches_cosine_sampling_at_a_point(sheet_setup, point):
     assert abs(nee.mean() - ref.mean()) < 4 * se, f"{point}: NEE {nee.mean():.5g} vs cosine {ref.mean():.5g} +- {se:.2g}"
 
 
+@pytest.mark.parametrize("helper", ["sheet_term", "sheet_nee", "stripe_connection", "sample_guided_direction",
+                                    "sample_guided_surface"])
+def test_helpers_leave_the_callers_mask_alone(sheet_setup, helper):
+    """Dr.Jit's ``active &= x`` narrows the caller's array in place: a helper that did so without
+    copying its mask first changed the integrator's bookkeeping. ``sheet_nee`` narrowed the lanes
+    that had run the sheet NEE to those whose sample survived, so the next segment's crossing
+    term lost its MIS weight wherever the NEE's sample was zero (turbid, 320x256, 16 spp: 7 % of
+    the pixels, image means 1.3-2.7 % high). Two lanes: one on the sheet, one that every test
+    drops (off the sheet, no surface to connect to, at the galvo)."""
+    import drjit as dr
+
+    mi, scene, integrator, med, medium = sheet_setup
+    c = np.asarray([integrator.sheet_axes()[0].x[0], integrator.sheet_axes()[0].y[0], integrator.sheet_axes()[0].z[0]])
+    at = {"sheet_term": [[-50.0, 0.0, 0.0], [50.0, 0.0, 100.0]],
+          "sheet_nee": [[15.0, 40.0, 850.0], [15.0, 3000.0, 100.0]],
+          "stripe_connection": [[5.0, 0.0, 400.0], [5.0, 0.0, 600.0]],
+          "sample_guided_direction": [[5.0, 0.0, 400.0], list(c)],
+          "sample_guided_surface": [[15.0, 40.0, 850.0], list(c)]}[helper]
+    P = mi.Point3f(*[mi.Float([a[i] for a in at]) for i in range(3)])
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(5, 2)
+    mask = mi.Bool(True, True)
+    medium_ptr = mi.MediumPtr(med)
+    wi = mi.Vector3f(0.0, 0.0, -1.0)
+    if helper == "sheet_term":
+        from renderer.scene_builder import laser_support
+
+        support = integrator.sheet_support
+        integrator.sheet_support = laser_support(np.deg2rad(FAN_DEG), SIGMA)  # culls the second lane's segment
+        try:
+            d = mi.Vector3f(mi.Float(2 ** -0.5, 0.0), 0.0, mi.Float(2 ** -0.5, 1.0))
+            integrator.sheet_term(scene, sampler, mi.Ray3f(P, d), mi.Float(3000.0), medium_ptr, mask)
+        finally:
+            integrator.sheet_support = support
+    elif helper in ("stripe_connection", "sample_guided_direction"):
+        mei = dr.zeros(mi.MediumInteraction3f, 2)
+        mei.p, mei.wi, mei.sh_frame, mei.medium, mei.t = P, wi, mi.Frame3f(wi), medium_ptr, mi.Float(1.0)
+        phase = med.phase_function()
+        if helper == "stripe_connection":
+            integrator.stripe_connection(scene, sampler, sampler.next_1d(), sampler.next_2d(), mei, phase, medium_ptr,
+                                         mask)
+        else:
+            integrator.sample_guided_direction(sampler, mei, phase, mi.PhaseFunctionContext(sampler), mask)
+    else:
+        bsdf = mi.load_dict({"type": "diffuse"})
+        si = dr.zeros(mi.SurfaceInteraction3f, 2)
+        si.p, si.t = P, mi.Float(1.0)
+        si.n = mi.Normal3f(0.0, 0.0, -1.0)
+        si.sh_frame = mi.Frame3f(si.n)
+        si.wi = mi.Vector3f(0.0, 0.0, 1.0)
+        if helper == "sheet_nee":
+            integrator.sheet_nee(scene, sampler, si, bsdf, medium_ptr, sampler.next_1d(), sampler.next_2d(),
+                                 integrator.sheet_term_numbers(sampler, mask), mask)
+        else:
+            ctx = mi.BSDFContext()
+            bs, _ = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), mask)
+            integrator.sample_guided_surface(sampler, si, bsdf, ctx, bs, medium_ptr, mask)
+    assert np.asarray(mask).tolist() == [True, True], f"{helper} narrowed its caller's mask"
+
+
 # ------------------------------------------------------ a single-scattering image vs quadrature
 def test_single_scattering_image_matches_quadrature():
     """Black plane at 0.85 m in turbid water, index-1 ports (a plain window: camera rays
