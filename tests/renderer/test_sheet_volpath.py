@@ -334,8 +334,8 @@ def test_single_scattering_image_matches_quadrature():
 
 # ------------------------------------------------------------------ unbiased against volpath
 def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int = 1000) -> np.ndarray:
-    """(n_pass,) mean radiance of the left image (or of ``crop`` = (u0, v0, size) at the film's
-    resolution) over independent passes of ``kind``: 'sheet_volpath' (the scene's default),
+    """(n_pass,) mean radiance of the left image (or of ``crop`` = (u0, v0, size) or (u0, v0, width,
+    height), centred on (u0, v0) at the film's resolution) over independent passes of ``kind``: 'sheet_volpath' (the scene's default),
     'sheet_volpath_plain' (no stripe connection, no first surface in expectation),
     'sheet_volpath_connect' (the stripe connection at the first medium vertex, no first surface
     in expectation), 'sheet_volpath_connect_fs' (the connection with the first surface in
@@ -367,9 +367,8 @@ def _region_means(prep, kind: str, spp: int, n_pass: int, crop=None, seed0: int 
     elif kind == "sheet_volpath_no_sheet_nee":
         d["integrator"].update(sheet_nee=False)
     if crop is not None:
-        u0, v0, size = crop
-        d["left"]["film"].update(crop_offset_x=u0 - size // 2, crop_offset_y=v0 - size // 2,
-                                 crop_width=size, crop_height=size)
+        u0, v0, w, h = crop if len(crop) == 4 else (*crop, crop[2])
+        d["left"]["film"].update(crop_offset_x=u0 - w // 2, crop_offset_y=v0 - h // 2, crop_width=w, crop_height=h)
     stereo = MitsubaStereo(d)
     stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, 0.0))
     return np.array([stereo.render("left", spp, seed0 + k).mean() for k in range(n_pass)])
@@ -434,6 +433,26 @@ def test_sheet_nee_does_not_change_the_mean():
     a = _region_means(prep, "sheet_volpath", 32, 24, seed0=7000)
     b = _region_means(prep, "sheet_volpath_no_sheet_nee", 32, 24, seed0=7000)
     _assert_same_mean(a, b, "sheet NEE vs BSDF sampling alone")
+
+
+@pytest.mark.slow
+def test_sheet_nee_does_not_change_the_mean_on_the_rig_sheet():
+    """The rig's 0.7 mrad sheet, turbid, 320x256, plane at 0.85 m: the stripe's band (+-32 px, all
+    rows), sheet NEE + MIS (the default) against BSDF sampling alone, 16 passes of 256 spp each.
+    Here the NEE's own sample is often zero, so a lost MIS weight on the BSDF-sampled segment
+    shows: the code before the helpers copied their masks read ~5 % high there (z = 3.8 with
+    8 passes on a 96 px band). BSDF sampling's heavy tail is bounded here (no galvo in the band)."""
+    from renderer.groundtruth import true_stripe
+    from renderer.render_dataset import prepare
+
+    prep = prepare(plane_scene(0.85, water="turbid", scale=0.25, spp=16, angles=(0.0,)))
+    st = true_stripe(prep.rig, prep.T_W_L, 0.0, prep.caster)
+    cam = prep.rig.camera("left")
+    u0 = int(round(np.nanmedian(st.uv_left[:, 0])))
+    crop = (u0, cam.height // 2, 64, cam.height)
+    a = _region_means(prep, "sheet_volpath", 256, 16, crop=crop, seed0=5000)
+    b = _region_means(prep, "sheet_volpath_no_sheet_nee", 256, 16, crop=crop, seed0=5000)
+    _assert_same_mean(a, b, "rig sheet: sheet NEE vs BSDF sampling alone")
 
 
 @pytest.mark.slow
