@@ -708,6 +708,21 @@ def _make_class():
             """The random numbers :meth:`sheet_term` uses: (Float, Float, Point2f)."""
             return sampler.next_1d(active), sampler.next_1d(active), sampler.next_2d(active)
 
+        def crossing_lanes(self, ray, t_end, active):
+            """``active`` less the lanes whose segment ``[0, t_end)`` of ``ray`` lies outside the
+            projector's support, where the crossing term is zero (a new mask). Exact: {x : +-n.(x - c)
+            >= s |x - c|} is a convex cone outside the support (sin psi <= tan psi), and a segment
+            with both ends in one cone lies in it. No culling where ``sheet_support`` is 0."""
+            if self.sheet_support <= 0.0:
+                return mi.Bool(active)
+            c, n, _, _ = self.sheet_axes()
+            s_max = 1.02 * self.sheet_support
+            v0 = ray.o - c
+            s0 = dr.dot(n, v0) / dr.maximum(dr.norm(v0), 1e-12)
+            v1 = v0 + dr.minimum(t_end, 1e30) * ray.d
+            s1 = dr.select(dr.isinf(t_end), dr.dot(n, ray.d), dr.dot(n, v1) / dr.maximum(dr.norm(v1), 1e-12))
+            return active & ~(((s0 > s_max) & (s1 > s_max)) | ((s0 < -s_max) & (s1 < -s_max)))
+
         def sheet_term(self, scene, sampler, ray, t_end, medium, active, u=None):
             """Laser single scattering along ``ray`` over ``[0, t_end)`` in
             ``medium`` (Spectrum, to be multiplied by the path throughput). ``u``: its random
@@ -722,17 +737,8 @@ def _make_class():
             sigma_s, sigma_t = self.coefficients(medium, ray, active)
             rate = dr.maximum(dr.mean(sigma_t), 1e-12)
 
+            active = self.crossing_lanes(ray, t_end, active)
             nd = dr.dot(n, ray.d)
-            if self.sheet_support > 0.0:
-                # exact culling: {x : +-n.(x - c) >= s |x - c|} is a convex cone outside the
-                # projector's support (sin psi <= tan psi); a segment with both ends in one
-                # cone lies in it, so its crossing term is zero (saves the shadow ray)
-                s_max = 1.02 * self.sheet_support
-                v0 = ray.o - c
-                s0 = dr.dot(n, v0) / dr.maximum(dr.norm(v0), 1e-12)
-                v1 = v0 + dr.minimum(t_end, 1e30) * ray.d
-                s1 = dr.select(dr.isinf(t_end), nd, dr.dot(n, v1) / dr.maximum(dr.norm(v1), 1e-12))
-                active &= ~(((s0 > s_max) & (s1 > s_max)) | ((s0 < -s_max) & (s1 < -s_max)))
             nd_safe = dr.select(nd >= 0.0, dr.maximum(nd, 1e-7), dr.minimum(nd, -1e-7))
             t_star = dr.dot(n, c - ray.o) / nd_safe
             r_star = dr.norm(ray.o + t_star * ray.d - c)
@@ -834,16 +840,20 @@ def _make_class():
                 # ------------------- laser single scattering on this water segment
                 if dr.hint(has_sheet, mode="scalar"):
                     on_sheet = active_medium & (depth + 1 < self.max_depth)
+                    u_st = self.sheet_term_numbers(sampler, on_sheet)
+                    crossing = self.crossing_lanes(ray, si.t, on_sheet)
                     w_dir = mi.Float(1.0)
                     if dr.hint(sheet_nee, mode="scalar"):
                         # this segment's direction came from BSDF sampling at a surface that also did the
                         # sheet NEE: balance heuristic against it (a branch: only such lanes pay for the pdf)
-                        mis_sn = on_sheet & sn_prev
+                        mis_sn = crossing & sn_prev
                         if mis_sn:
                             p_sn = self.sheet_direction_pdf(ray.d, last_scatter_event.p)
                             p_dir = last_scatter_direction_pdf
                             w_dir = dr.select(mis_sn & (p_dir + p_sn > 0.0), p_dir / (p_dir + p_sn), 1.0)
-                    L[on_sheet] += throughput * w_dir * self.sheet_term(scene, sampler, ray, si.t, medium, on_sheet)
+                    if crossing:  # a branch: packets whose segments all miss the sheet's support skip it
+                        L[crossing] += throughput * w_dir * self.sheet_term(scene, sampler, ray, si.t, medium,
+                                                                            crossing, u_st)
 
                 # ------------------------------------------------ free flight
                 ray.maxt[active_medium] = si.t
