@@ -139,7 +139,12 @@ thickness. That density cancels the ``1 / |n . d|``. Along that direction the
 crossing term is evaluated to the next surface; the two direction strategies
 are combined by the balance heuristic (the BSDF-sampled segment's crossing
 term is weighted ``p_bsdf / (p_bsdf + p_sheet)``, the new one
-``p_sheet / (p_bsdf + p_sheet)``), so every path is still counted once. At
+``p_sheet / (p_bsdf + p_sheet)``), so every path is still counted once. The
+BSDF-sampled segment takes its weight wherever the sheet NEE ran, whatever
+the NEE's own sample gave (zero below the surface, off the sheet, in shadow):
+until session 10 a helper narrowed that mask in place (Dr.Jit's ``&=``), the
+weight was lost where the NEE's sample was zero, and turbid images read 4-6 %
+high (``test_sheet_nee_does_not_change_the_mean_on_the_rig_sheet``). At
 the camera's first surface it runs for every path in expectation, as the
 projector NEE does. Measured (docs/notes.md, session 8): turbid per-pixel
 std at the stripe core 2.4x lower, raw +-5 px centroid noise 0.85 -> 0.64 px
@@ -148,9 +153,10 @@ scatter, +10 % time. ``sheet_nee: false`` turns it off. It also finds the
 glow of the sheet near the galvo (in the water): along rays that pass at a
 distance ``b`` from it the crossing term grows as ``1 / b``, integrable but of
 infinite variance under BSDF sampling, whose finite-sample means are then
-mostly low (on a 20-mrad scene the glow-on-the-target paths came out 13-15 %
-higher with the sheet NEE; with the segments stopped 150 mm short of the galvo
-the two agree to 0.2-1.2 %, tests/renderer/test_sheet_volpath.py). Paths whose last
+mostly low (with the segments stopped 150 mm short of the galvo the two agree
+to 0.2-1.2 %, tests/renderer/test_sheet_volpath.py; session 8's 13-15 % excess
+of the sheet NEE on a 20-mrad scene was measured with the lost MIS weight
+above). Paths whose last
 vertex before the sheet is in the water (the glow seen through one more
 scattering) keep phase sampling: the largest remaining heavy tail.
 
