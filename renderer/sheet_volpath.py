@@ -566,7 +566,8 @@ def _make_class():
             active &= (p_s > 0.0) & dr.any(f_r > 0.0)
             ray = si.spawn_ray(d)
             si_end = scene.ray_intersect(ray, active)
-            value = f_r * self.sheet_term(scene, sampler, ray, si_end.t, medium, active, u_term) / (p_s + p_b)
+            crossing = self.crossing_lanes(ray, si_end.t, active)
+            value = f_r * self.sheet_term(scene, sampler, ray, si_end.t, medium, crossing, u_term) / (p_s + p_b)
             return dr.select(active & dr.isfinite(p_s + p_b), value, 0.0)
 
         # ------------------------------------------------- stripe connection
@@ -733,7 +734,8 @@ def _make_class():
             """Laser single scattering along ``ray`` over ``[0, t_end)`` in
             ``medium`` (Spectrum, to be multiplied by the path throughput). ``u``: its random
             numbers (Float, Float, Point2f), drawn by a caller inside a branch; None: from
-            ``sampler``."""
+            ``sampler``. Callers pass ``active`` through :meth:`crossing_lanes` first (lanes
+            outside the support would give zero after a shadow ray)."""
             active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
             c, n, _, _ = self.sheet_axes()
             if u is None:
@@ -743,7 +745,6 @@ def _make_class():
             sigma_s, sigma_t = self.coefficients(medium, ray, active)
             rate = dr.maximum(dr.mean(sigma_t), 1e-12)
 
-            active = self.crossing_lanes(ray, t_end, active)
             nd = dr.dot(n, ray.d)
             nd_safe = dr.select(nd >= 0.0, dr.maximum(nd, 1e-7), dr.minimum(nd, -1e-7))
             t_star = dr.dot(n, c - ray.o) / nd_safe

@@ -222,18 +222,19 @@ def test_helpers_leave_the_callers_mask_alone(sheet_setup, helper):
     """Dr.Jit's ``active &= x`` narrows the caller's array in place: a helper that did so without
     copying its mask first changed the integrator's bookkeeping. ``sheet_nee`` narrowed the lanes
     that had run the sheet NEE to those whose sample survived, so the next segment's crossing
-    term lost its MIS weight wherever the NEE's sample was zero (turbid, 320x256, 16 spp: 7 % of
-    the pixels, image means 1.3-2.7 % high). Two lanes: one on the sheet, one that every test
+    term lost its MIS weight wherever the NEE's sample was zero (turbid, 320x256, 16 spp: 12-13 %
+    of the pixels, image means 3.7-5.8 % high). Two lanes: one on the sheet, one that every test
     drops (off the sheet, no surface to connect to, at the galvo)."""
     import drjit as dr
 
     mi, scene, integrator, med, medium = sheet_setup
-    c = np.asarray([integrator.sheet_axes()[0].x[0], integrator.sheet_axes()[0].y[0], integrator.sheet_axes()[0].z[0]])
+    galvo = integrator.sheet_axes()[0]
+    c = [galvo.x[0], galvo.y[0], galvo.z[0]]
     at = {"sheet_term": [[-50.0, 0.0, 0.0], [50.0, 0.0, 100.0]],
           "sheet_nee": [[15.0, 40.0, 850.0], [15.0, 3000.0, 100.0]],
           "stripe_connection": [[5.0, 0.0, 400.0], [5.0, 0.0, 600.0]],
-          "sample_guided_direction": [[5.0, 0.0, 400.0], list(c)],
-          "sample_guided_surface": [[15.0, 40.0, 850.0], list(c)]}[helper]
+          "sample_guided_direction": [[5.0, 0.0, 400.0], c],
+          "sample_guided_surface": [[15.0, 40.0, 850.0], c]}[helper]
     P = mi.Point3f(*[mi.Float([a[i] for a in at]) for i in range(3)])
     sampler = mi.load_dict({"type": "independent"})
     sampler.seed(5, 2)
@@ -241,15 +242,8 @@ def test_helpers_leave_the_callers_mask_alone(sheet_setup, helper):
     medium_ptr = mi.MediumPtr(med)
     wi = mi.Vector3f(0.0, 0.0, -1.0)
     if helper == "sheet_term":
-        from renderer.scene_builder import laser_support
-
-        support = integrator.sheet_support
-        integrator.sheet_support = laser_support(np.deg2rad(FAN_DEG), SIGMA)  # culls the second lane's segment
-        try:
-            d = mi.Vector3f(mi.Float(2 ** -0.5, 0.0), 0.0, mi.Float(2 ** -0.5, 1.0))
-            integrator.sheet_term(scene, sampler, mi.Ray3f(P, d), mi.Float(3000.0), medium_ptr, mask)
-        finally:
-            integrator.sheet_support = support
+        d = mi.Vector3f(mi.Float(2 ** -0.5, 0.0), 0.0, mi.Float(2 ** -0.5, 1.0))  # the second misses the sheet
+        integrator.sheet_term(scene, sampler, mi.Ray3f(P, d), mi.Float(3000.0), medium_ptr, mask)
     elif helper in ("stripe_connection", "sample_guided_direction"):
         mei = dr.zeros(mi.MediumInteraction3f, 2)
         mei.p, mei.wi, mei.sh_frame, mei.medium, mei.t = P, wi, mi.Frame3f(wi), medium_ptr, mi.Float(1.0)
@@ -440,8 +434,7 @@ def test_sheet_nee_does_not_change_the_mean_on_the_rig_sheet():
     """The rig's 0.7 mrad sheet, turbid, 320x256, plane at 0.85 m: the stripe's band (+-32 px, all
     rows), sheet NEE + MIS (the default) against BSDF sampling alone, 16 passes of 256 spp each.
     Here the NEE's own sample is often zero, so a lost MIS weight on the BSDF-sampled segment
-    shows: the code before the helpers copied their masks read ~5 % high there (z = 3.8 with
-    8 passes on a 96 px band). BSDF sampling's heavy tail is bounded here (no galvo in the band)."""
+    shows: the code before the helpers copied their masks read 6 % high there (z = 7.41). BSDF sampling's heavy tail is bounded here (no galvo in the band)."""
     from renderer.groundtruth import true_stripe
     from renderer.render_dataset import prepare
 
