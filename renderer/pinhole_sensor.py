@@ -43,16 +43,18 @@ def register(mi) -> None:
             self.cx, self.cy = float(props["cx"]), float(props["cy"])
             self.near = float(props.get("near_clip", 1e-2))
             self.far = float(props.get("far_clip", 1e4))
-            film = self.film()
-            # the integrator's position sample is relative to the film's crop window
-            self.offset = tuple(float(x) for x in film.crop_offset())
-            self.size = tuple(float(x) for x in film.crop_size())
             self.m_needs_sample_3 = False
 
         def sample_ray(self, time, wavelength_sample, position_sample, aperture_sample, active=True):
             wav, weight = self.sample_wavelengths(dr.zeros(mi.SurfaceInteraction3f), wavelength_sample, active)
-            u = self.offset[0] + position_sample.x * self.size[0] - 0.5
-            v = self.offset[1] + position_sample.y * self.size[1] - 0.5
+            # The integrator's position sample is relative to the film's crop window. The film is
+            # read here, at trace time, not in __init__: a ``batch`` sensor resizes its children's
+            # films after constructing them (Mitsuba's batch.cpp: ``film()->set_size``).
+            film = self.film()
+            offset = [float(x) for x in film.crop_offset()]
+            size = [float(x) for x in film.crop_size()]
+            u = offset[0] + position_sample.x * size[0] - 0.5
+            v = offset[1] + position_sample.y * size[1] - 0.5
             # OpenCV (x right, y down) -> Mitsuba's camera frame (x left, y up): negate x and y
             d = dr.normalize(mi.Vector3f(-(u - self.cx) / self.fx, -(v - self.cy) / self.fy, 1.0))
             inv_z = dr.rcp(d.z)
