@@ -21,14 +21,11 @@ from scipy.spatial.transform import Rotation
 
 from base.errors import BslError
 from recon.se3 import invert_transform
+from recon.tum import DEFAULT_EPOCH_NS
 
 __all__ = ["DEFAULT_EPOCH_NS", "ExportError", "FRAME", "R_BASE_OPTICAL", "T_W_base", "T_base_L", "quat_xyzw",
            "rig_yaml_text",
            "scene_trajectory", "stamps_ns", "static_frames"]
-
-DEFAULT_EPOCH_NS = 1_700_000_000 * 10 ** 9
-"""Time 0 of the dataset's camera clock in the exports: 2023-11-14T22:13:20Z, ns since the Unix epoch
-(non-zero: tools treat a zero stamp as "no time")."""
 
 FRAME = {"rig": "base_link", "left": "left_camera_optical", "right": "right_camera_optical", "imu": "imu",
          "dvl": "dvl", "pressure": "pressure", "world": "map", "odom": "odom"}

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from recon.tum import TumError, read_tum, write_tum
+from recon.tum import DEFAULT_EPOCH_NS, TumError, read_tum, tum_text, write_tum
 
 
 def _poses(n, seed=0):
@@ -22,12 +22,13 @@ def test_round_trip(tmp_path):
 
 
 def test_evo_reads_our_files(tmp_path):
-    """evo (an independent reader) sees the same positions and orientations."""
+    """evo (an independent reader) sees the same positions and orientations, at epoch-based seconds
+    (DEFAULT_EPOCH_NS + t: the exports' clock; 1.7e9 s in a float64 resolves 2.4e-7 s)."""
     file_interface = pytest.importorskip("evo.tools.file_interface")
     t, T = _poses(20, seed=3)
     write_tum(tmp_path / "a.tum", t, T)
     traj = file_interface.read_tum_trajectory_file(str(tmp_path / "a.tum"))
-    np.testing.assert_allclose(traj.timestamps, t, atol=1e-9)
+    np.testing.assert_allclose(traj.timestamps - DEFAULT_EPOCH_NS / 1e9, t, atol=1e-6)
     np.testing.assert_allclose(np.array(traj.poses_se3), T, atol=5e-9)
 
 
@@ -44,3 +45,21 @@ def test_bad_files(tmp_path):
         read_tum(p)
     with pytest.raises(TumError, match="cannot read"):
         read_tum(tmp_path / "missing.tum")
+
+
+def test_clock_line_round_trip_exact(tmp_path):
+    """Epoch-based stamps are written exactly to the ns and read back on the camera clock; a file
+    without the clock line (someone else's) is read as written; epoch_ns=None writes t as given."""
+    t = np.array([0.0, 0.0025, 0.01, 12.345678901])
+    T = np.tile(np.eye(4), (4, 1, 1))
+    text = tum_text(t, T, epoch_ns=1_403_636_579_000_000_001)
+    assert text.splitlines()[1].endswith("epoch_ns 1403636579000000001")
+    assert text.splitlines()[2].startswith("1403636579.000000001 ")
+    assert text.splitlines()[5].startswith("1403636591.345678902 ")
+    (tmp_path / "a.tum").write_text(text)
+    t2, _ = read_tum(tmp_path / "a.tum")
+    np.testing.assert_array_equal(t2, [0.0, 0.0025, 0.01, 12.345678901])
+    (tmp_path / "b.tum").write_text("\n".join(text.splitlines()[:1] + text.splitlines()[2:]) + "\n")
+    t3, _ = read_tum(tmp_path / "b.tum")
+    assert t3[0] == pytest.approx(1403636579.0)
+    assert tum_text(t, T, epoch_ns=None).splitlines()[1].startswith("0.000000000 ")
