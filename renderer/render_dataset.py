@@ -20,6 +20,8 @@ Layout (DESIGN.md)::
                                looks away from that camera);
                              with a moving rig: T_W_L (4,4), the rig pose of that frame (every other
                                array of the frame is computed at that pose)
+    log/000000.json          per frame: the render's self-check (:mod:`renderer.self_check`): per camera,
+                             the median offset of the image stripe from its truth and the lines found
     poses_gt.tum             T_W_L per frame: t tx ty tz qx qy qz qw (one distinct pose per frame
                              when the rig moves)
     imu.csv, dvl.csv, pressure.csv, ...
@@ -46,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from base.errors import BslError
+from base.jsonio import dumps_strict
 from renderer.dataset_reader import cameras_json  # noqa: F401 (the writer lives beside its reader)
 from recon.tum import tum_text
 from recon.rig import StereoRig
@@ -55,6 +58,7 @@ from renderer.groundtruth import (HousingError, SceneRaycaster, check_housings, 
                                   true_board_corners, true_stripe)
 from renderer.mitsuba_frames import MM_PER_M
 from renderer.scene_builder import build_scene_dict, laser_to_world, render_rig, target_id
+from renderer.self_check import frame_log, log_problems
 from renderer.sensor import SensorModel
 from scenes.geometry import moving_board_T_W_B, scene_meshes, target_mesh_world
 from scenes.loader import dump_scene
@@ -311,6 +315,8 @@ class RenderStats:
     t_other: float = 0.0
     t_setup: float = 0.0
     per_frame: list = field(default_factory=list)
+    check_warnings: list = field(default_factory=list)
+    """One line per frame and camera whose image stripe disagrees with its truth (:mod:`renderer.self_check`)."""
 
 
 def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None, base_dir=None,
@@ -400,6 +406,9 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None
                                          unit="frame", disable=not progress, file=sys.stderr):
             t1 = time.perf_counter()
             writer.write_frame(i, files)
+            for line in log_problems(json.loads(files[f"log/{writer.frame_key(i)}.json"]), f"frame {i:06d}"):
+                stats.check_warnings.append(line)
+                tqdm.write(f"bsl: warning: {Path(out)}: {line}", file=sys.stderr)
             t_o += time.perf_counter() - t1
             stats.t_render += t_r
             stats.t_other += t_o
@@ -472,7 +481,11 @@ def render_frame(stereo, prep: Prepared, i: int) -> tuple[dict, float, float]:
         if prep.scene.render.exr:
             files[f"{name}/{key}.exr"] = encode_exr(radiance, exr_attributes(
                 "L" if name == "left" else "R", sensor.exposure_s, sensor.f_number, sensor.wavelength_m * 1e9))
-    files[f"gt/{key}.npz"] = encode_npz(**frame_truth(prep, i))
+    truth = frame_truth(prep, i)
+    files[f"gt/{key}.npz"] = encode_npz(**truth)
+    log = frame_log({n: dn for n, (dn, _) in images.items()},
+                    {n: prep.sensors[n].black_level_dn for n in images}, truth)
+    files[f"log/{key}.json"] = (dumps_strict(log, indent=1, sort_keys=True) + "\n").encode()
     return files, t_render, time.perf_counter() - t0 - t_render
 
 

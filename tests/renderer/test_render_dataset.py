@@ -139,5 +139,5 @@ def test_a_failed_first_frame_does_not_block_the_corrected_run(tmp_path, monkeyp
     assert stats.frames_rendered == 2
     m = read_manifest(out)
     assert m["complete"] and m["scene"]["render"]["spp"] == 4 and verify_dataset(out) == []
-    assert sorted(p.name for p in out.iterdir()) == ["cameras.json", "gt", "left", "manifest.json",
+    assert sorted(p.name for p in out.iterdir()) == ["cameras.json", "gt", "left", "log", "manifest.json",
                                                      "poses_gt.tum", "right", "scene.yaml"]

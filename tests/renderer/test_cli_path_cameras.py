@@ -1,0 +1,67 @@
+"""Every camera model through the path ``bsl render`` takes: both cameras, the two-camera ``batch``
+sensor, stripe-region sampling and ``--full-frame``, several resolutions, fx / fy ratios and tilted ports.
+
+The rendered stripe of each camera is compared with its own ground truth (``gt/<frame>.npz``
+``uv_left`` / ``uv_right``: refractive ray casting of the laser sheet, :mod:`renderer.groundtruth`),
+which Mitsuba does not produce. The per-row peak of the image (independent of the truth's
+position: the whole row is searched) must lie within 0.25 px of the true stripe in the median and
+cover most of the image lines (rows, or columns for a horizontal stripe). No water, no sensor noise, 4 spp, galvo +5 deg.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from bsl.cli import main
+from renderer.dataset_reader import open_dataset
+from renderer.self_check import stripe_offset
+from tests.renderer.scenes_for_tests import plane_scene
+
+pytestmark = pytest.mark.render
+
+CASES = {  # id: (resolution scale, fy / fx, port normal, full frame, horizontal stripe[, distortion])
+    "square 160x128 stripe": (0.125, 1.0, (0.0, 0.0, 1.0), False, False),
+    "fx/fy 1.003 160x128 stripe": (0.125, 1 / 1.003, (0.0, 0.0, 1.0), False, False),
+    "fx/fy 1.003 320x256 full frame": (0.25, 1 / 1.003, (0.0, 0.0, 1.0), True, False),
+    "fx/fy 0.97 tilted port 320x256 stripe": (0.25, 1 / 0.97, (0.08, -0.05, 1.0), False, False),
+    "fx/fy 1.003 tilted port 320x256 horizontal stripe": (0.25, 1 / 1.003, (0.08, -0.05, 1.0), False, True),
+    "square tilted port 160x128 full frame": (0.125, 1.0, (0.08, -0.05, 1.0), True, False),
+    "fx/fy 1.003 radtan lens 320x256 stripe": (0.25, 1 / 1.003, (0.0, 0.0, 1.0), False, False,
+                                                (-0.12, 0.05, 0.001, -0.0005, 0.0)),
+}
+
+
+def _scene_file(tmp_path, scale, fy_over_fx, normal, horizontal, distortion=None):
+    d = plane_scene(0.85, water=None, scale=scale, spp=4, angles=(5.0,), noise=False).model_dump(mode="json")
+    for cam in ("left", "right"):
+        d["rig"][cam]["fy_px"] = d["rig"][cam]["fx_px"] * fy_over_fx
+        d["rig"][cam]["port"]["normal"] = list(normal)
+        if distortion is not None:
+            d["rig"][cam]["distortion"] = list(distortion)
+    if horizontal:  # the sheet turned 90 deg about the optical axis: the stripe's position checks fy
+        d["rig"]["laser"]["pose"]["rotation_deg"] = [0.0, 0.0, 90.0]
+    f = tmp_path / "scene.yaml"
+    f.write_text(yaml.safe_dump(d))
+    return f
+
+
+@pytest.mark.parametrize("case", list(CASES), ids=list(CASES))
+def test_both_cameras_render_on_their_true_stripe(tmp_path, capsys, case):
+    scale, fy_over_fx, normal, full_frame, horizontal, *distortion = CASES[case]
+    out = tmp_path / "ds"
+    scene = _scene_file(tmp_path, scale, fy_over_fx, normal, horizontal, *distortion)
+    args = ["render", str(scene), "--out", str(out), "-q"]
+    assert main(args + (["--full-frame"] if full_frame else [])) == 0, capsys.readouterr().err
+    ds = open_dataset(out)
+    truth = ds.truth(0)
+    for cam in ("left", "right"):
+        img = ds.image(cam, 0).astype(np.float64) - ds.black_level(cam)
+        chk = stripe_offset(img, truth[f"uv_{cam}"])
+        n_true = np.count_nonzero(np.isfinite(truth[f"uv_{cam}"][:, 0]))
+        msg = f"{case} {cam}: {chk}"
+        print(msg)
+        assert chk["axis"] == ("columns" if horizontal else "rows"), msg
+        assert chk["lines"] >= 0.6 * (img.shape[1] if horizontal else img.shape[0]), msg
+        assert abs(chk["median_offset_px"]) < 0.25, msg
+        assert n_true > 0
