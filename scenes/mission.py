@@ -13,7 +13,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
 
-from scenes.schema import Finite, NonNegFloat, PosFloat, Strict
+from scenes.schema import MAX_DURATION_S, Angle360, Coord, Range, Strict
 
 __all__ = ["MissionSpec", "RandomLayoutSpec", "StartSpec", "TargetsSpec"]
 
@@ -21,15 +21,15 @@ __all__ = ["MissionSpec", "RandomLayoutSpec", "StartSpec", "TargetsSpec"]
 class StartSpec(Strict):
     """Start pose of the vehicle frame V: position in W (m), heading (deg from W's x, counter-clockwise)."""
 
-    position_m: tuple[Finite, Finite, Finite]
-    yaw_deg: Finite = 0.0
+    position_m: tuple[Coord, Coord, Coord]
+    yaw_deg: Angle360 = 0.0
 
 
 class TargetsSpec(Strict):
     """Circular target areas in W's xy-plane, one radius for all."""
 
-    radius_m: PosFloat = 0.15
-    centres_m: tuple[tuple[Finite, Finite], ...]
+    radius_m: Range(0.01, 100) = 0.15
+    centres_m: tuple[tuple[Coord, Coord], ...]
 
     @field_validator("centres_m")
     @classmethod
@@ -49,12 +49,12 @@ class RandomLayoutSpec(Strict):
 
     count: Annotated[int, Field(ge=1, le=50)] = 3
     seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
-    size_range_m: tuple[PosFloat, PosFloat] = (0.3, 0.5)
-    height_m: PosFloat = 0.8
-    keep_clear_m: PosFloat = 0.8
-    gap_m: PosFloat = 0.8
-    wall_margin_m: PosFloat = 0.6
-    corridor_m: NonNegFloat = 0.5
+    size_range_m: tuple[Range(0.01, 100), Range(0.01, 100)] = (0.3, 0.5)
+    height_m: Range(0.01, 100) = 0.8
+    keep_clear_m: Range(gt=0, le=100) = 0.8
+    gap_m: Range(gt=0, le=100) = 0.8
+    wall_margin_m: Range(gt=0, le=100) = 0.6
+    corridor_m: Range(0, 100) = 0.5
 
     @field_validator("size_range_m")
     @classmethod
@@ -77,12 +77,13 @@ class MissionSpec(Strict):
 
     scene: str
     start: StartSpec
-    cruise_z_m: Finite | None = None
+    cruise_z_m: Coord | None = None
     targets: TargetsSpec
     order: Literal["given", "nearest"] = "given"
-    target_timeout_s: PosFloat | None = None
-    timeout_s: PosFloat = 600.0
-    speed_m_s: PosFloat = 0.1
+    target_timeout_s: Range(gt=0, le=MAX_DURATION_S) | None = None
+    timeout_s: Range(gt=0, le=MAX_DURATION_S) = 600.0
+    speed_m_s: Range(gt=0, le=10) = 0.1
+    """Horizontal speed limit, m/s (an ROV: up to ~2 m/s; 10 m/s at most)."""
     random_layout: RandomLayoutSpec | None = None
 
     def start_yaw_rad(self) -> float:

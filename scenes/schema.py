@@ -20,9 +20,36 @@ from scenes.water import WATER_PRESETS
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
-Vec3 = tuple[Finite, Finite, Finite]
-Vec2Pos = tuple[PosFloat, PosFloat]
-Vec3Pos = tuple[PosFloat, PosFloat, PosFloat]
+
+
+def Range(ge: float | None = None, le: float | None = None, *, gt: float | None = None, lt: float | None = None):
+    """A finite float within the given bounds (every numeric field has a physical range: a value
+    such as ``1e308`` would overflow Mitsuba's float32 or an array size downstream)."""
+    return Annotated[float, Field(ge=ge, le=le, gt=gt, lt=lt, allow_inf_nan=False)]
+
+
+MAX_COORD_M = 1e4
+"""Largest |coordinate| of a position, displacement or translation, m (10 km; Mitsuba works in
+float32, whose step at 1e4 m is 1 mm)."""
+MIN_SIZE_M, MAX_SIZE_M = 1e-4, 1e3
+"""Smallest and largest target dimension (side, radius, length), m: 0.1 mm to 1 km."""
+MIN_BASELINE_M = 1e-3
+"""Shortest stereo baseline ``|t_L_R|``, m: below it the two views coincide and triangulation is void."""
+MAX_CAMERA_RATE_HZ = 1e3
+"""Largest frame / scan / pressure rate, Hz (a 1 kHz machine-vision camera; the paper's 100 Hz)."""
+MAX_IMU_RATE_HZ = 1e4
+"""Largest IMU rate, Hz (a 10 kHz tactical IMU; the paper's 400 Hz)."""
+MAX_DVL_RATE_HZ = 100.0
+"""Largest DVL rate, Hz (bottom-tracking DVLs report at up to ~25-50 Hz; the paper's 12 Hz)."""
+MAX_DURATION_S = 1e5
+"""Longest motion, hold, mission or timeout, s (~28 h)."""
+
+Coord = Range(-MAX_COORD_M, MAX_COORD_M)
+Length = Range(MIN_SIZE_M, MAX_SIZE_M)
+Angle360 = Range(-360.0, 360.0)
+Vec3 = tuple[Coord, Coord, Coord]
+Vec2Pos = tuple[Length, Length]
+Vec3Pos = tuple[Length, Length, Length]
 Index = Annotated[float, Field(ge=1.0, le=3.0, allow_inf_nan=False)]
 
 ORTHO_TOL = 5e-3
@@ -50,8 +77,8 @@ class Pose(Strict):
     """
 
     position_m: Vec3 | None = None
-    rotation_deg: Vec3 | None = None
-    matrix: tuple[tuple[Finite, Finite, Finite, Finite], ...] | None = None
+    rotation_deg: tuple[Angle360, Angle360, Angle360] | None = None
+    matrix: tuple[tuple[Coord, Coord, Coord, Coord], ...] | None = None
 
     @model_validator(mode="after")
     def _check(self) -> "Pose":
@@ -94,7 +121,7 @@ IDENTITY = Pose()
 class PortSpec(Strict):
     """Flat port of one camera, in that camera's frame (DESIGN.md)."""
 
-    normal: Vec3 = (0.0, 0.0, 1.0)
+    normal: tuple[Range(-1e3, 1e3), Range(-1e3, 1e3), Range(-1e3, 1e3)] = (0.0, 0.0, 1.0)
     distance_m: Annotated[float, Field(gt=0, le=0.5, allow_inf_nan=False)] = 0.02
     thickness_m: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 0.01
     n_air: Index = 1.0
@@ -126,15 +153,15 @@ class PortSpec(Strict):
 class SensorSpec(Strict):
     """Physical sensor of one camera (radiometry and noise)."""
 
-    exposure_s: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 1e-4
-    f_number: Annotated[float, Field(ge=0.5, le=64, allow_inf_nan=False)] = 8.0
-    pixel_pitch_um: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 4.8
-    quantum_efficiency: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 0.6
-    read_noise_e: NonNegFloat = 2.5
-    dark_current_e_per_s: NonNegFloat = 5.0
-    full_well_e: PosFloat = 10500.0
+    exposure_s: Range(1e-9, 10) = 1e-4
+    f_number: Range(0.5, 64) = 8.0
+    pixel_pitch_um: Range(0.1, 100) = 4.8
+    quantum_efficiency: Range(1e-4, 1) = 0.6
+    read_noise_e: Range(0, 1e4) = 2.5
+    dark_current_e_per_s: Range(0, 1e7) = 5.0
+    full_well_e: Range(10, 1e8) = 10500.0
     bit_depth: Annotated[int, Field(ge=8, le=16)] = 12
-    gain_dn_per_e: PosFloat | None = None
+    gain_dn_per_e: Range(1e-6, 1e4) | None = None
     black_level_dn: Annotated[int, Field(ge=0, le=4096)] = 0
 
 
@@ -143,11 +170,13 @@ class CameraSpec(Strict):
 
     width: Annotated[int, Field(ge=8, le=16384)] = 1280
     height: Annotated[int, Field(ge=8, le=16384)] = 1024
-    fx_px: PosFloat = 1250.0
-    fy_px: PosFloat = 1250.0
-    cx_px: Finite = 639.5
-    cy_px: Finite = 511.5
-    distortion: tuple[Finite, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    fx_px: Range(1.0, 1e6) = 1250.0
+    """Focal lengths, px: 1 px to 1e6 px (a 2000 mm lens on 2 um pixels)."""
+    fy_px: Range(1.0, 1e6) = 1250.0
+    cx_px: Range(-1e6, 1e6) = 639.5
+    """Principal point, px (inside the image: checked against width and height)."""
+    cy_px: Range(-1e6, 1e6) = 511.5
+    distortion: tuple[Range(-1e4, 1e4), ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
     port: PortSpec = PortSpec()
     sensor: SensorSpec = SensorSpec()
 
@@ -170,7 +199,7 @@ class CameraSpec(Strict):
 
 
 class GalvoSpec(Strict):
-    mechanical_range_deg: Annotated[float, Field(gt=0, le=45)] = 20.0
+    mechanical_range_deg: Range(0.01, 45) = 20.0
 
 
 class LaserSpec(Strict):
@@ -182,10 +211,10 @@ class LaserSpec(Strict):
     sheet turns by twice the mechanical angle (positive turns z towards +x).
     """
 
-    wavelength_nm: Annotated[float, Field(ge=350, le=1100)] = 450.0
-    power_mw: Annotated[float, Field(gt=0, le=1e5)] = 400.0
-    fan_angle_deg: Annotated[float, Field(gt=0, lt=120)] = 35.0
-    sheet_sigma_mrad: Annotated[float, Field(gt=0.01, le=20)] = 0.7
+    wavelength_nm: Range(350, 1100) = 450.0
+    power_mw: Range(gt=0, le=1e5) = 400.0
+    fan_angle_deg: Range(0.1, lt=120) = 35.0
+    sheet_sigma_mrad: Range(gt=0.01, le=20) = 0.7
     mount: Literal["water"] = "water"
     pose: Pose = Pose(position_m=(0.0687, 0.0, 0.05))
     galvo: GalvoSpec = GalvoSpec()
@@ -208,6 +237,15 @@ class RigSpec(Strict):
     DVL's origin (``T_L_D``), or at L's origin when the rig has no DVL."""
     laser: LaserSpec = LaserSpec()
 
+    @field_validator("T_L_R")
+    @classmethod
+    def _baseline(cls, v: Pose) -> Pose:
+        b = float(np.linalg.norm(v.as_matrix()[:3, 3]))
+        if b < MIN_BASELINE_M:
+            raise ValueError(f"stereo baseline |t_L_R| is {b:.3g} m; expected >= {MIN_BASELINE_M:g} m "
+                             f"(two cameras at one point see no disparity)")
+        return v
+
     def pressure_sensor_pose(self) -> np.ndarray:
         """``T_L_P`` (4, 4): the pressure sensor in L (see ``T_L_P``)."""
         for p in (self.T_L_P, self.T_L_D):
@@ -221,9 +259,10 @@ class WaterSpec(Strict):
     """Homogeneous water: absorption and scattering (1/m), HG asymmetry."""
 
     preset: str | None = None
-    absorption_per_m: NonNegFloat = 0.0
-    scattering_per_m: NonNegFloat = 0.0
-    hg_g: Annotated[float, Field(gt=-1, lt=1)] = 0.0
+    absorption_per_m: Range(0, 1e3) = 0.0
+    """1/m; up to 1000 /m (a 1 mm attenuation length: mud)."""
+    scattering_per_m: Range(0, 1e3) = 0.0
+    hg_g: Range(gt=-1, lt=1) = 0.0
 
     @model_validator(mode="before")
     @classmethod
@@ -245,7 +284,7 @@ class WaterSpec(Strict):
 # ----------------------------------------------------------------- targets
 class _Target(Strict):
     name: str | None = None
-    albedo: Annotated[float, Field(ge=0, le=1)] = 0.5
+    albedo: Range(0, 1) = 0.5
     pose: Pose = IDENTITY
 
 
@@ -263,7 +302,7 @@ class BoxTarget(_Target):
 
 class SphereTarget(_Target):
     type: Literal["sphere"]
-    radius_m: PosFloat
+    radius_m: Length
     subdivisions: Annotated[int, Field(ge=1, le=7)] = 5
 
 
@@ -271,8 +310,8 @@ class CylinderTarget(_Target):
     """Cylinder along local z, centred."""
 
     type: Literal["cylinder"]
-    radius_m: PosFloat
-    length_m: PosFloat
+    radius_m: Length
+    length_m: Length
     sections: Annotated[int, Field(ge=8, le=4096)] = 256
 
 
@@ -281,7 +320,7 @@ class MeshTarget(_Target):
 
     type: Literal["mesh"]
     file: str
-    scale: PosFloat = 1.0
+    scale: Range(1e-6, 1e6) = 1.0
 
 
 class TankTarget(_Target):
@@ -316,11 +355,11 @@ class BoardTarget(_Target):
     type: Literal["board"]
     pattern: Literal["charuco", "checkerboard"]
     squares: tuple[Annotated[int, Field(ge=3, le=64)], Annotated[int, Field(ge=3, le=64)]]
-    square_m: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
-    marker_m: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = None
+    square_m: Range(1e-4, 1)
+    marker_m: Range(1e-4, 1) | None = None
     dictionary: str = "DICT_5X5_100"
     px_per_square: Annotated[int, Field(ge=8, le=1024)] = 128
-    albedo: Annotated[float, Field(gt=BOARD_BLACK_ALBEDO, le=1)] = 0.8
+    albedo: Range(gt=BOARD_BLACK_ALBEDO, le=1) = 0.8
 
     @field_validator("marker_m")
     @classmethod
@@ -375,11 +414,12 @@ Target = Annotated[
 class SineDrive(Strict):
     """Mechanical mirror angle(t) = offset + amplitude * sin(2 pi f t + phase)."""
 
-    amplitude_deg: Annotated[float, Field(ge=0, le=45)] = 20.0
-    frequency_hz: PosFloat = 10.0
-    frame_rate_hz: PosFloat = 100.0
-    phase_deg: Finite = 0.0
-    offset_deg: Finite = 0.0
+    amplitude_deg: Range(0, 45) = 20.0
+    frequency_hz: Range(gt=0, le=1e4) = 10.0
+    """Mirror oscillation, Hz (up to a 10 kHz resonant scanner)."""
+    frame_rate_hz: Range(gt=0, le=MAX_CAMERA_RATE_HZ) = 100.0
+    phase_deg: Angle360 = 0.0
+    offset_deg: Range(-45, 45) = 0.0
 
     def mirror_angle_rad(self, t_s) -> np.ndarray:
         """Mechanical mirror angle at times ``t_s`` (s; any shape), rad."""
@@ -396,7 +436,7 @@ class RandomBoardPoses(Strict):
 
     count: Annotated[int, Field(ge=1, le=10_000)]
     seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
-    distance_range_m: tuple[PosFloat, PosFloat] = (0.5, 1.2)
+    distance_range_m: tuple[Range(0.01, 100), Range(0.01, 100)] = (0.5, 1.2)
     max_tilt_deg: Annotated[float, Field(ge=10, le=80, allow_inf_nan=False)] = 40.0
 
     @field_validator("distance_range_m")
@@ -416,7 +456,7 @@ class BoardPoses(Strict):
     board: str | None = None
     poses: tuple[Pose, ...] | None = None
     random: RandomBoardPoses | None = None
-    frame_rate_hz: PosFloat = 10.0
+    frame_rate_hz: Range(gt=0, le=MAX_CAMERA_RATE_HZ) = 10.0
 
     @model_validator(mode="after")
     def _one_way(self) -> "BoardPoses":
@@ -434,7 +474,7 @@ class SequenceSpec(Strict):
     """Frames to render: explicit mechanical galvo angles, a sine drive, or
     the poses of a moving calibration board (the mirror then stays at 0)."""
 
-    galvo_angles_deg: tuple[Finite, ...] | None = None
+    galvo_angles_deg: tuple[Range(-90, 90), ...] | None = None
     sine: SineDrive | None = None
     board_poses: BoardPoses | None = None
     frames: Annotated[int, Field(ge=1, le=1_000_000)] | None = None
@@ -534,13 +574,13 @@ class RenderSpec(Strict):
     """
 
     spp: Annotated[int, Field(ge=1, le=65536)] = 16
-    resolution_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
+    resolution_scale: Range(1e-3, 1) = 1.0
     max_depth: Annotated[int, Field(ge=4, le=64)] = 8
     variant: Literal["auto", "llvm_ad_mono", "cuda_ad_mono", "scalar_rgb"] = "auto"
     threads: Annotated[int, Field(ge=0, le=1024)] = 0
     noise: bool = True
     exr: bool = False
-    ambient_radiance: NonNegFloat = 0.0
+    ambient_radiance: Range(0, 1e6) = 0.0
     laser: bool = True
     port: bool = True
     sampler: Literal["auto", "independent", "multijitter", "stratified", "ldsampler", "orthogonal"] = "auto"
@@ -566,8 +606,8 @@ class PointLight(Strict):
 
 # ------------------------------------------------------------------ motion
 class _Timed(Strict):
-    duration_s: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)]
-    hold_s: Annotated[float, Field(ge=0, le=1e5, allow_inf_nan=False)] = 0.0
+    duration_s: Range(gt=0, le=MAX_DURATION_S)
+    hold_s: Range(0, MAX_DURATION_S) = 0.0
     """Rest at the start pose before, and at the end pose after, the motion (s)."""
 
 
@@ -592,7 +632,7 @@ class RotationMotion(_Timed):
     ``axis`` through ``center_m``, both in ``frame`` (``world``: W; ``body``:
     the start pose L0); ``center_m`` None: L0's origin. Smootherstep profile."""
 
-    angle_deg: Annotated[float, Field(allow_inf_nan=False, ge=-36000, le=36000)]
+    angle_deg: Range(-36000, 36000)
     axis: Vec3 = (0.0, 0.0, 1.0)
     center_m: Vec3 | None = None
     frame: Literal["world", "body"] = "world"
@@ -603,7 +643,9 @@ class RotationMotion(_Timed):
         return _nonzero_axis(v)
 
 
-_Deg90 = Annotated[float, Field(ge=0, le=90, allow_inf_nan=False)]
+_Deg90 = Range(0, 90)
+_Amp = Range(0, 100)
+"""A translation amplitude, m."""
 
 
 class RandomMotion(Strict):
@@ -617,13 +659,13 @@ class RandomMotion(Strict):
     the point the rotation turns about (e.g. a point on the scene ahead, so
     the camera orbits it and keeps it in view); None: L0's origin."""
 
-    duration_s: Annotated[float, Field(gt=0, le=1e5, allow_inf_nan=False)]
+    duration_s: Range(gt=0, le=MAX_DURATION_S)
     seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
-    translation_amplitude_m: tuple[NonNegFloat, NonNegFloat, NonNegFloat] = (0.2, 0.2, 0.05)
+    translation_amplitude_m: tuple[_Amp, _Amp, _Amp] = (0.2, 0.2, 0.05)
     rotation_amplitude_deg: tuple[_Deg90, _Deg90, _Deg90] = (5.0, 5.0, 15.0)
-    frequency_hz: tuple[PosFloat, PosFloat] = (0.05, 0.3)
+    frequency_hz: tuple[Range(gt=0, le=100), Range(gt=0, le=100)] = (0.05, 0.3)
     n_sines: Annotated[int, Field(ge=1, le=32)] = 3
-    ramp_s: NonNegFloat = 1.0
+    ramp_s: Range(0, MAX_DURATION_S) = 1.0
     frame: Literal["world", "body"] = "world"
     pivot_m: Vec3 | None = None
 
@@ -666,10 +708,10 @@ class StopAndGoMotion(Strict):
     waypoints: Annotated[int, Field(ge=2, le=10_000)]
     seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
     rotation_amplitude_deg: tuple[_Deg90, _Deg90, _Deg90] = (15.0, 15.0, 15.0)
-    translation_amplitude_m: tuple[NonNegFloat, NonNegFloat, NonNegFloat] = (0.1, 0.1, 0.1)
+    translation_amplitude_m: tuple[_Amp, _Amp, _Amp] = (0.1, 0.1, 0.1)
     pivot_m: Vec3 | None = None
-    move_s: Annotated[float, Field(gt=0, le=1e4, allow_inf_nan=False)] = 1.5
-    hold_s: Annotated[float, Field(gt=0, le=1e4, allow_inf_nan=False)] = 1.0
+    move_s: Range(gt=0, le=1e4) = 1.5
+    hold_s: Range(gt=0, le=1e4) = 1.0
 
 
 MOTION_KINDS = ("straight", "rotation", "random", "poses_file", "stop_and_go")
@@ -717,23 +759,27 @@ class MotionSpec(Strict):
 
 # -------------------------------------------------------------- navigation
 class NavRates(Strict):
-    """Sensor rates on one clock (Hz): the paper's Table I by default."""
+    """Sensor rates on one clock (Hz): the paper's Table I by default; at most
+    :data:`MAX_CAMERA_RATE_HZ` (camera, scan, pressure), :data:`MAX_IMU_RATE_HZ`,
+    :data:`MAX_DVL_RATE_HZ`."""
 
-    camera: PosFloat = 100.0
-    scan: PosFloat = 40.0
-    imu: PosFloat = 400.0
-    dvl: PosFloat = 12.0
-    pressure: PosFloat = 60.0
+    camera: Range(gt=0, le=MAX_CAMERA_RATE_HZ) = 100.0
+    scan: Range(gt=0, le=MAX_CAMERA_RATE_HZ) = 40.0
+    imu: Range(gt=0, le=MAX_IMU_RATE_HZ) = 400.0
+    dvl: Range(gt=0, le=MAX_DVL_RATE_HZ) = 12.0
+    pressure: Range(gt=0, le=MAX_CAMERA_RATE_HZ) = 60.0
 
 
 class ImuNoiseSpec(Strict):
     """Continuous-time IMU noise densities (Kalibr names and units; defaults:
     :class:`renderer.imu.ImuNoise`, the EuRoC ADIS16448 values)."""
 
-    gyro_noise_density: NonNegFloat = 1.6968e-4
-    accel_noise_density: NonNegFloat = 2.0e-3
-    gyro_random_walk: NonNegFloat = 1.9393e-5
-    accel_random_walk: NonNegFloat = 3.0e-3
+    gyro_noise_density: Range(0, 1) = 1.6968e-4
+    """rad/s/sqrt(Hz); consumer MEMS ~1e-2."""
+    accel_noise_density: Range(0, 10) = 2.0e-3
+    """m/s^2/sqrt(Hz)."""
+    gyro_random_walk: Range(0, 1) = 1.9393e-5
+    accel_random_walk: Range(0, 10) = 3.0e-3
 
 
 class DvlNoiseSpec(Strict):
@@ -744,13 +790,13 @@ class DvlNoiseSpec(Strict):
     Defaults: Water Linked DVL A50 (22.5 deg beams, 0.05-50 m, 1 % long-term
     accuracy) and Teledyne Pathfinder (0.2 cm/s); see :class:`renderer.dvl.DvlNoise`."""
 
-    velocity_sigma_m_s: NonNegFloat = 0.002
-    scale_factor_sigma: Annotated[float, Field(ge=0, le=0.2, allow_inf_nan=False)] = 0.005
-    heading_random_walk_rad_per_sqrt_s: NonNegFloat = 1.0e-3
-    beam_angle_deg: Annotated[float, Field(gt=0, lt=60, allow_inf_nan=False)] = 22.5
-    beam_azimuth_deg: Finite = 45.0
-    min_range_m: NonNegFloat = 0.05
-    max_range_m: PosFloat = 50.0
+    velocity_sigma_m_s: Range(0, 1) = 0.002
+    scale_factor_sigma: Range(0, 0.2) = 0.005
+    heading_random_walk_rad_per_sqrt_s: Range(0, 1) = 1.0e-3
+    beam_angle_deg: Range(gt=0, lt=60) = 22.5
+    beam_azimuth_deg: Angle360 = 45.0
+    min_range_m: Range(0, 1e4) = 0.05
+    max_range_m: Range(gt=0, le=1e4) = 50.0
 
     @model_validator(mode="after")
     def _range(self) -> "DvlNoiseSpec":
@@ -764,8 +810,8 @@ class PressureNoiseSpec(Strict):
     defaults: the paper's 0.2 mbar resolution (Table I), which is also the RMS
     noise of a Blue Robotics Bar30 (MS5837-30BA) at its finest oversampling."""
 
-    sigma_mbar: NonNegFloat = 0.2
-    resolution_mbar: NonNegFloat = 0.2
+    sigma_mbar: Range(0, 1e3) = 0.2
+    resolution_mbar: Range(0, 1e3) = 0.2
 
 
 class NavigationSpec(Strict):
@@ -782,7 +828,7 @@ class NavigationSpec(Strict):
     dvl: DvlNoiseSpec = DvlNoiseSpec()
     pressure: PressureNoiseSpec = PressureNoiseSpec()
     water: Literal["fresh", "sea"] = "fresh"
-    surface_z_m: Finite = 0.0
+    surface_z_m: Coord = 0.0
 
 
 class SceneSpec(Strict):

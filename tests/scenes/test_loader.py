@@ -179,7 +179,7 @@ ERROR_CASES = {
     "negative thickness": (_set("rig.left.port.thickness_m", -0.01),
                            "rig.left.port.thickness_m: Input should be greater than 0 (got -0.01)"),
     "negative size element": (_set("targets.0.size_m", [2.0, -1.0]),
-                              "targets.0.size_m.1: Input should be greater than 0 (got -1.0)"),
+                              "targets.0.size_m.1: Input should be greater than or equal to 0.0001 (got -1.0)"),
     "albedo > 1": (_set("targets.0.albedo", 1.5), "targets.0.albedo: Input should be less than or equal to 1 (got 1.5)"),
     "bit depth > 16": (_set("rig.right.sensor.bit_depth", 20),
                        "rig.right.sensor.bit_depth: Input should be less than or equal to 16 (got 20)"),
