@@ -13,12 +13,19 @@
                                      ..., b_w_RS_S_x [rad s^-1], ..., b_a_RS_S_z [m s^-2]
     DIR/mav0/bsl_rig.yaml            what the layout cannot hold: the flat ports (:func:`export.common.rig_yaml_text`)
 
-The body frame B (EuRoC's S) is the IMU I when the rig has one (as in
-EuRoC), else the left camera L; R is our world W. The ground truth is the
-pose and velocity of B at the IMU times when the scene's motion can be
-rebuilt (else at the camera times, velocity from the same motion or zero
-for a static rig); the true IMU biases are not stored in a dataset and are
-written as ``nan``. Stamps: ``epoch_ns + t * 1e9`` of the camera-clock time.
+The body frame B of the sensors' ``T_BS`` is the IMU I when the rig has one
+(as in EuRoC), else the left camera L; R is our world W. The ground truth's
+S is the left camera L, the body of every trajectory file we write (the TUM
+files are ``T_W_L``; ``state_groundtruth_estimate0/sensor.yaml`` states it:
+``T_BS`` = L in B): the pose and velocity of L at the IMU times and the camera
+times when the scene's motion can be rebuilt (else at the camera times,
+velocity from the same motion or zero for a static rig); the true IMU biases
+are not stored in a dataset and are written as ``nan``. Stamps:
+``epoch_ns + t * 1e9`` of the camera-clock time, the clock of our TUM files
+(:mod:`recon.tum`), so ``evo_ape euroc .../data.csv fusion.tum`` matches every
+pose without ``--t_offset`` when both use the same (default) epoch. An
+estimator that reports the IMU (OpenVINS) is compared after
+``evo_traj --transform_right`` with T_I_L (``bsl export openvins`` writes it).
 The ``mav0`` folder appears whole or not at all.
 """
 from __future__ import annotations
@@ -146,25 +153,23 @@ def export_euroc(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool 
                 IMU_HEADER + "\n" + _rows(stamps_ns(imu.t_s, epoch_ns), np.hstack([imu.gyro_rad_s, imu.accel_m_s2])))
             counts["imu0"] = len(imu)
         traj = scene_trajectory(ds)
-        if traj is not None:
-            t_gt = imu.t_s if imu is not None else t_f
+        if traj is not None:  # the IMU times and the camera times (each TUM pose of the run has its row)
+            t_gt = t_f if imu is None else np.unique(np.round(np.concatenate([imu.t_s, t_f]) * 1e9)) / 1e9
             t_gt = t_gt[(t_gt >= traj.t_start_s - 1e-12) & (t_gt <= traj.t_end_s + 1e-12)]
             T_W_L = np.asarray(traj.pose(np.clip(t_gt, traj.t_start_s, traj.t_end_s)), float).reshape(-1, 4, 4)
             v_W_L = np.asarray(traj.velocity_world(np.clip(t_gt, traj.t_start_s, traj.t_end_s)), float).reshape(-1, 3)
-            w_L = np.asarray(traj.angular_velocity_body(np.clip(t_gt, traj.t_start_s, traj.t_end_s)),
-                             float).reshape(-1, 3)
         else:
             t_gt = t_f
             T_W_L = np.stack([ds.T_W_L(i) for i in frames])
-            v_W_L, w_L = np.zeros((len(t_f), 3)), np.zeros((len(t_f), 3))
-        T_W_B = T_W_L @ T_L_B
-        # velocity of B's origin: v_B = v_L + omega x r, with r = R_W_L t_L_B
-        r_W = np.einsum("nij,j->ni", T_W_L[:, :3, :3], T_L_B[:3, 3])
-        w_W = np.einsum("nij,nj->ni", T_W_L[:, :3, :3], w_L)
-        v_W_B = v_W_L + np.cross(w_W, r_W)
-        q = np.array([quat_xyzw(T) for T in T_W_B])
-        gt = np.hstack([T_W_B[:, :3, 3], q[:, [3, 0, 1, 2]], v_W_B, np.full((len(t_gt), 6), np.nan)])
+            v_W_L = np.zeros((len(t_f), 3))
+        q = np.array([quat_xyzw(T) for T in T_W_L])
+        gt = np.hstack([T_W_L[:, :3, 3], q[:, [3, 0, 1, 2]], v_W_L, np.full((len(t_gt), 6), np.nan)])
         (mav / "state_groundtruth_estimate0").mkdir()
+        (mav / "state_groundtruth_estimate0" / "sensor.yaml").write_bytes(_dump({
+            "sensor_type": "visual-inertial",
+            "comment": "bsl-workbench ground truth of the LEFT CAMERA L (the body of all our trajectory files, "
+                       "T_W_L); T_BS = L in the body frame B of the other sensors",
+            "T_BS": _T_BS(T_B_L)}, "General sensor definitions."))
         (mav / "state_groundtruth_estimate0" / "data.csv").write_text(
             GT_HEADER + "\n" + _rows(stamps_ns(t_gt, epoch_ns), gt))
         counts["state_groundtruth_estimate0"] = len(t_gt)

@@ -79,8 +79,9 @@ def test_imu(euroc, moving_dataset):
 
 
 def test_ground_truth_read_by_evo(euroc, moving_dataset):
-    """evo's EuRoC reader: the body (IMU) pose T_W_L T_L_I at the camera times equals poses_gt.tum
-    composed with the rig file's T_L_I; the velocity is the analytic one of the straight motion."""
+    """evo's EuRoC reader: the ground truth is the left camera L (the body of our TUM files; its
+    sensor.yaml states T_BS = inv(T_L_I), L in the IMU body of the sensors): at the camera times it equals
+    poses_gt.tum; the velocity is the analytic one of the straight motion."""
     from evo.tools import file_interface
 
     mav, _ = euroc
@@ -92,11 +93,13 @@ def test_ground_truth_read_by_evo(euroc, moving_dataset):
     rel = np.round(imu.t_s * 1e9).astype(np.int64)
     for t, T in zip(t_cam, T_W_L):
         k = int(np.flatnonzero(rel == round(t * 1e9))[0])
-        T_W_I = T @ T_L_I_FILE
-        np.testing.assert_allclose(traj.positions_xyz[k], T_W_I[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(traj.positions_xyz[k], T[:3, 3], atol=1e-9)
         q = traj.orientations_quat_wxyz[k]
         R = Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()
-        np.testing.assert_allclose(R, T_W_I[:3, :3], atol=2e-3)
+        np.testing.assert_allclose(R, T[:3, :3], atol=1e-9)
+    sensor = yaml.safe_load((mav / "state_groundtruth_estimate0" / "sensor.yaml").read_text())
+    T_BS = np.array(sensor["T_BS"]["data"]).reshape(4, 4)
+    np.testing.assert_allclose(T_L_I_FILE[:3, 3], np.linalg.inv(T_BS)[:3, 3], atol=1e-9)
     rows = np.array([[float(x) for x in r[1:]] for r in _csv(mav / "state_groundtruth_estimate0" / "data.csv")])
     d, dur = np.array([0.02, 0.0, -0.1]), 0.04
     tau = imu.t_s / dur
