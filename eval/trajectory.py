@@ -55,9 +55,17 @@ __all__ = [
     "relative_pose_error",
     "comparison_table",
     "evaluate_tum_files",
+    "check_time_bases",
+    "MIN_MATCHED_POSES",
 ]
 
 ALIGNMENTS = ("none", "se3", "sim3")
+MIN_MATCHED_POSES = 10
+"""The fewest matched poses ``bsl eval trajectory`` (:func:`evaluate_tum_files`) scores: an RMSE of
+one or two poses says nothing (and is what a units mix-up that leaves one pose in the overlap gives)."""
+TIME_BASE_ORDERS = 3
+"""Estimate and truth timestamps whose magnitudes differ by this many orders of magnitude or more
+(and whose spans do not nest) are refused as different time bases (ns vs s, ...)."""
 _TIME_TOL_S = 1e-9
 """Two times closer than this count as equal (TUM files store 9 decimals)."""
 
@@ -372,14 +380,22 @@ class TrajectoryErrors:
 
 
 def trajectory_errors(t_est, T_W_est, t_true, T_W_true, align: str = "none", match: str = "interpolate",
-                      max_dt_s: float = 0.01) -> TrajectoryErrors:
+                      max_dt_s: float = 0.01, min_poses: int = 1) -> TrajectoryErrors:
     """Match (:func:`match_trajectories`), align (:func:`align_trajectory`) and compare.
 
     t_est (N,), T_W_est (N, 4, 4): the estimate; t_true (M,), T_W_true (M, 4, 4): the truth.
+    Fewer than ``min_poses`` matched poses is a TrajectoryEvalError (``bsl eval trajectory``
+    asks for :data:`MIN_MATCHED_POSES`).
     """
     if align not in ALIGNMENTS:
         raise TrajectoryEvalError(f"alignment: expected one of {', '.join(ALIGNMENTS)}, got {align!r}")
     m = match_trajectories(t_est, T_W_est, t_true, T_W_true, method=match, max_dt_s=max_dt_s)
+    if len(m.t_s) < min_poses:
+        n_est = len(m.t_s) + m.n_dropped
+        how = ("inside the truth's span" if match == "interpolate" else f"within {max_dt_s} s of a truth time")
+        raise TrajectoryEvalError(f"only {len(m.t_s)} of {n_est} estimated poses match the truth ({how}); "
+                                  f"at least {min_poses} matched poses are needed for an error figure "
+                                  f"(--min-poses)")
     a = align_trajectory(m, align)
     return TrajectoryErrors(m.t_s, a.apply(m.T_W_est), m.T_W_true, a, m.method, m.n_dropped)
 
@@ -525,9 +541,45 @@ def _path_length(T: np.ndarray) -> float:
 # --------------------------------------------------------------------------- files
 
 
+def _order(x: float) -> int:
+    return int(math.floor(math.log10(x)))
+
+
+def check_time_bases(t_est, t_true) -> None:
+    """Refuse an estimate and a truth on different time bases: their largest timestamps differ by
+    :data:`TIME_BASE_ORDERS` or more orders of magnitude and the estimate's span is not inside the
+    truth's (a short estimate inside a long truth is fine). The message names both magnitudes and
+    guesses the units (e.g. ``estimate timestamps are ~1e18, truth ~1e2: the time bases differ by
+    16 orders of magnitude (ns vs s?)``)."""
+    te, tg = np.asarray(t_est, float), np.asarray(t_true, float)
+    a, b = float(np.max(np.abs(te))), float(np.max(np.abs(tg)))
+    if a == 0.0 or b == 0.0 or not (math.isfinite(a) and math.isfinite(b)):
+        return
+    if te.min() >= tg.min() - _TIME_TOL_S and te.max() <= tg.max() + _TIME_TOL_S:
+        return
+    oa, ob = _order(a), _order(b)
+    d = abs(oa - ob)
+    if abs(math.log10(a / b)) < TIME_BASE_ORDERS or d < TIME_BASE_ORDERS:
+        return
+    big = max(a, b)
+    if big >= 1e15 or d in (8, 9, 10):
+        hint = "ns vs s?"
+    elif d in (5, 6, 7):
+        hint = "us vs s?" if big < 1e8 else "seconds since the Unix epoch vs from the start?"
+    elif d in (2, 3, 4):
+        hint = "ms vs s?"
+    else:
+        hint = "another unit or clock origin?"
+    raise TrajectoryEvalError(f"estimate timestamps are ~1e{oa}, truth ~1e{ob}: the time bases differ by {d} "
+                              f"orders of magnitude ({hint}); write both in seconds on one clock")
+
+
 def evaluate_tum_files(est_path, true_path, align: str = "none", match: str = "interpolate",
-                       max_dt_s: float = 0.01) -> TrajectoryErrors:
-    """:func:`trajectory_errors` of two TUM files (``recon.tum.read_tum``); errors name the files."""
+                       max_dt_s: float = 0.01, min_poses: int = MIN_MATCHED_POSES) -> TrajectoryErrors:
+    """:func:`trajectory_errors` of two TUM files (``recon.tum.read_tum``); errors name the files.
+
+    Refuses two different time bases (:func:`check_time_bases`) and fewer than ``min_poses``
+    matched poses (default :data:`MIN_MATCHED_POSES`)."""
     from recon.tum import read_tum
 
     t_est, T_est = read_tum(est_path)
@@ -537,6 +589,8 @@ def evaluate_tum_files(est_path, true_path, align: str = "none", match: str = "i
     if t_true.size == 0:
         raise TrajectoryEvalError(f"{true_path}: no poses")
     try:
-        return trajectory_errors(t_est, T_est, t_true, T_true, align=align, match=match, max_dt_s=max_dt_s)
+        check_time_bases(t_est, t_true)
+        return trajectory_errors(t_est, T_est, t_true, T_true, align=align, match=match, max_dt_s=max_dt_s,
+                                 min_poses=min_poses)
     except TrajectoryEvalError as e:
         raise TrajectoryEvalError(f"{est_path} vs {true_path}: {e}") from None

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from base.atomic import atomic_write_bytes
 from base.jsonio import dumps_strict
-from eval.trajectory import TrajectoryEvalError, evaluate_tum_files, relative_pose_error
+from eval.trajectory import MIN_MATCHED_POSES, TrajectoryEvalError, evaluate_tum_files, relative_pose_error
 
 __all__ = ["MapFileEvaluation", "TrajectoryFilesEvaluation", "evaluate_map_file", "evaluate_trajectory_files",
            "write_json"]
@@ -43,8 +43,13 @@ class TrajectoryFilesEvaluation:
 
 
 def evaluate_trajectory_files(files, align: str = "none", match: str = "interpolate", max_dt_s=None,
-                              rpe_delta=None, rpe_unit: str = "m", out_dir=None) -> TrajectoryFilesEvaluation:
+                              rpe_delta=None, rpe_unit: str = "m", out_dir=None,
+                              min_poses: int = MIN_MATCHED_POSES) -> TrajectoryFilesEvaluation:
     """Per-axis errors (Tables VII / VIII) of ``EST.tum [EST.tum ...] GT.tum`` (the truth last).
+
+    Each estimate needs ``min_poses`` poses matched to the truth (default
+    :data:`eval.trajectory.MIN_MATCHED_POSES`) on the truth's time base
+    (:func:`eval.trajectory.check_time_bases`); otherwise one TrajectoryEvalError line.
 
     With ``out_dir``: ``trajectory_errors.json``, ``<tag>_aligned.tum`` /
     ``<tag>_truth.tum`` per estimate (``evo_ape tum <truth> <aligned>`` gives
@@ -63,7 +68,8 @@ def evaluate_trajectory_files(files, align: str = "none", match: str = "interpol
     tags = dict(zip(names, prefixes))
     results, rpes = {}, {}
     for name, path in zip(names, estimates):
-        results[name] = e = evaluate_tum_files(path, truth, align=align, match=match, max_dt_s=max_dt_s)
+        results[name] = e = evaluate_tum_files(path, truth, align=align, match=match, max_dt_s=max_dt_s,
+                                               min_poses=min_poses)
         if rpe_delta is not None:
             try:
                 rpes[name] = relative_pose_error(e, rpe_delta, rpe_unit)
