@@ -1,7 +1,8 @@
 """A dataset in the ASL/EuRoC MAV folder layout, which the VIO benchmarks read
 (OpenVINS, VINS-Fusion, ORB-SLAM3, Basalt; evo reads its ground truth)::
 
-    DIR/mav0/cam0/data/<ns>.png      left images, 8-bit mono (the DN shifted right by bit_depth - 8)
+    DIR/mav0/cam0/data/<ns>.png      left images, 8-bit mono, no sBIT: the top 8 of the sensor's bits
+                                     (``DN >> (bit_depth - 8)``; the full 0..255 range, as the benchmarks expect)
     DIR/mav0/cam0/data.csv           #timestamp [ns],filename
     DIR/mav0/cam0/sensor.yaml        T_BS (camera in the body frame), rate_hz, resolution, pinhole
                                      intrinsics [fu, fv, cu, cv] as rendered, radial-tangential [k1, k2, p1, p2]
@@ -127,7 +128,7 @@ def export_euroc(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool 
                 "intrinsics": [float(cam.K[0, 0]), float(cam.K[1, 1]), float(cam.K[0, 2]), float(cam.K[1, 2])],
                 "distortion_model": "radial-tangential", "distortion_coefficients": _radtan(cam, name)},
                 "General sensor definitions."))
-            bits = ds.bit_depth(name)
+            bits = ds.bit_depth[name]
             lines = [CAM_HEADER]
             for i, s in tqdm(list(zip(frames, st_f)), desc=f"euroc cam{k}", unit="frame", disable=not progress,
                              file=sys.stderr):

@@ -7,8 +7,10 @@ camera-clock time ``t``; each message's bag time equals its header stamp):
 ================================  ======================================  =====================================
 topic                             type                                    content
 ================================  ======================================  =====================================
-``/left/image_raw``, ``/right/…`` ``sensor_msgs/msg/Image``               ``mono16``, the raw DN as stored in the
-                                                                          PNGs (0 .. 2**bit_depth - 1, not rescaled)
+``/left/image_raw``, ``/right/…`` ``sensor_msgs/msg/Image``               ``mono16``, MSB-aligned as the PNGs:
+                                                                          ``DN << (16 - bit_depth)`` (a camera's
+                                                                          Mono12-in-16; ``>> (16 - bit_depth)``
+                                                                          gives the raw DN back)
 ``/left/camera_info``, ``/right…`` ``sensor_msgs/msg/CameraInfo``         ``plumb_bob``: K, D of the air lens; R = I,
                                                                           P = [K | 0] (images are not rectified)
 ``/imu/data``                     ``sensor_msgs/msg/Imu``                 gyro, specific force in ``imu``; no
@@ -34,7 +36,9 @@ topic                             type                                    conten
 ================================  ======================================  =====================================
 
 The flat port cannot be expressed in CameraInfo: the rig YAML is on ``/rig``
-and in the bag's ``custom_data`` (``bsl.rig_yaml``) of ``metadata.yaml``.
+and in the bag's ``custom_data`` (``bsl.rig_yaml``) of ``metadata.yaml``; so are
+the sensors' bits (``bsl.bit_depth_left``, ``bsl.bit_depth_right``), by which the
+``mono16`` images are shifted.
 The bag folder appears whole or not at all (staged, then renamed).
 ``metadata.yaml`` is rosbag2 format version 8, the oldest rosbags writes; an
 older ``ros2 bag`` that refuses it can rebuild it with ``ros2 bag reindex``.
@@ -92,9 +96,11 @@ class _Msgs:
     def quat(self, q):
         return self.T["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
 
-    def image(self, stamp, frame_id, dn: np.ndarray):
+    def image(self, stamp, frame_id, dn: np.ndarray, bit_depth: int = 16):
+        """``mono16`` of raw DN with ``bit_depth`` bits, MSB-aligned: ``dn << (16 - bit_depth)``."""
         h, w = dn.shape
-        data = np.frombuffer(np.ascontiguousarray(dn, dtype="<u2").tobytes(), dtype=np.uint8)
+        shifted = np.asarray(dn, np.uint16) << np.uint16(16 - int(bit_depth))
+        data = np.frombuffer(np.ascontiguousarray(shifted, dtype="<u2").tobytes(), dtype=np.uint8)
         return self.T["sensor_msgs/msg/Image"](header=self.header(stamp, frame_id), height=h, width=w,
                                                encoding="mono16", is_bigendian=0, step=2 * w, data=data)
 
@@ -202,7 +208,9 @@ def _streams(ds, m: _Msgs, epoch_ns: int, recon=None):
     st_f = stamps_ns(t_f, epoch_ns)
     out = {}
     for cam in ("left", "right"):
-        out[f"{cam}_image"] = [(s, (lambda i=i, s=s, cam=cam: m.image(s, FRAME[cam], ds.image(cam, i))))
+        bits = ds.bit_depth[cam]
+        out[f"{cam}_image"] = [(s, (lambda i=i, s=s, cam=cam, bits=bits: m.image(s, FRAME[cam], ds.image(cam, i),
+                                                                                  bits)))
                                for i, s in zip(frames, st_f)]
         out[f"{cam}_info"] = [(s, (lambda s=s, cam=cam: m.camera_info(s, FRAME[cam], ds.rig.camera(cam))))
                               for s in st_f]
@@ -309,6 +317,8 @@ def export_rosbag(dataset, out, storage: str = "mcap", recon=None, epoch_ns: int
         w.set_custom_data("bsl.rig_yaml", rig_yaml_text(ds))
         w.set_custom_data("bsl.dataset", Path(dataset).resolve().name)
         w.set_custom_data("bsl.epoch_ns", str(int(epoch_ns)))
+        for cam in ("left", "right"):
+            w.set_custom_data(f"bsl.bit_depth_{cam}", str(ds.bit_depth[cam]))
         w.open()
         try:
             conns = {k: w.add_connection(TOPICS[k], _TYPES[k], typestore=m.ts,

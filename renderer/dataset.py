@@ -2,7 +2,7 @@
 
 Layout::
 
-    root/manifest.json   {"format": "bsl-dataset/1", **header,
+    root/manifest.json   {"format": "bsl-dataset/2", **header,
                           "files": {relpath: sha256}, "frames": {"000000": [relpath, ...]},
                           "complete": bool}
     root/<relpath>       every file listed in "files" (frame files and static files)
@@ -27,6 +27,13 @@ manifest was replaced, i.e. already folded in, is ignored); each further line
 is ``{"frame": "000042", "files": [[relpath, sha256], ...]}`` or
 ``{"static": [[relpath, sha256], ...]}``. A last line without its newline or
 unreadable (a write cut short) is ignored.
+
+Format versions: ``bsl-dataset/2`` stores the PNGs MSB-aligned (``DN << (16 -
+bit_depth)`` with ``sBIT`` = bit_depth, :func:`encode_png16`); ``bsl-dataset/1``
+(before issue 23) stored the DN unshifted under the same ``sBIT``. Both are read
+(:func:`png_msb_aligned` tells which layout a manifest's PNGs have); a
+``bsl-dataset/1`` folder is not resumed by this writer. docs/dataset.md
+describes every file.
 """
 
 from __future__ import annotations
@@ -65,6 +72,8 @@ __all__ = [
     "encode_npz",
     "encode_png16",
     "exr_attributes",
+    "png_msb_aligned",
+    "png_significant_bits",
     "read_exr",
     "read_exr_attributes",
     "read_manifest",
@@ -73,7 +82,10 @@ __all__ = [
     "verify_report",
 ]
 
-FORMAT = "bsl-dataset/1"
+FORMAT = "bsl-dataset/2"
+"""The manifest format this writer writes: PNG samples MSB-aligned (``DN << (16 - sBIT)``)."""
+LEGACY_FORMATS = ("bsl-dataset/1",)
+"""Older manifest formats still read: ``bsl-dataset/1`` stored the PNGs' DN unshifted (under ``sBIT``)."""
 MANIFEST = "manifest.json"
 JOURNAL = ".manifest.journal"
 """What was recorded since the manifest was last written (one JSON line per frame); not listed in it."""
@@ -152,16 +164,24 @@ def _png_chunk(kind: bytes, data: bytes) -> bytes:
 
 
 def encode_png16(dn: np.ndarray, bit_depth: int | None = None) -> bytes:
-    """Encode a 16-bit single-channel image as PNG.
+    """Encode a single-channel image of digital numbers as a 16-bit PNG.
+
+    The PNG specification's layout (section 12.5, "sample depth rescaling"): the
+    ``bit_depth`` significant bits are the sample's *top* bits and ``sBIT`` says how
+    many there are. So the file holds ``dn << (16 - bit_depth)`` (MSB-aligned, as a
+    camera's Mono12-in-16 pixel format), viewers show the full range, and a reader
+    that honours ``sBIT`` (pypng ``asDirect()``, :func:`decode_png16`) gets the DN back;
+    a raw 16-bit read (OpenCV ``IMREAD_UNCHANGED``) gets ``dn << (16 - bit_depth)``.
 
     Parameters
     ----------
     dn : numpy.ndarray, shape (H, W), uint16
         Digital numbers.
     bit_depth : int, optional
-        The sensor's ADC bits (1..16): written as the PNG ``sBIT`` chunk (significant
-        bits), so viewers scale e.g. 12-bit data in a 16-bit PNG to full range.
-        Every DN must be below ``2**bit_depth``.
+        The sensor's ADC bits (1..16): the samples are shifted left by
+        ``16 - bit_depth`` and ``bit_depth`` is written as the ``sBIT`` chunk.
+        Every DN must be below ``2**bit_depth``. Without it the DN are stored as
+        they are, with no ``sBIT`` (all 16 bits significant).
 
     Returns
     -------
@@ -171,12 +191,14 @@ def encode_png16(dn: np.ndarray, bit_depth: int | None = None) -> bytes:
     if not isinstance(dn, np.ndarray) or dn.dtype != np.uint16 or dn.ndim != 2:
         raise ValueError(f"encode_png16 needs a uint16 (H, W) array, got {getattr(dn, 'dtype', type(dn))} "
                          f"shape {getattr(dn, 'shape', None)}")
+    shift = 0
     if bit_depth is not None:
         if isinstance(bit_depth, bool) or not isinstance(bit_depth, (int, np.integer)) or not 1 <= bit_depth <= 16:
             raise ValueError(f"encode_png16: bit_depth: expected an integer 1..16, got {bit_depth!r}")
         if dn.size and int(dn.max()) >= 1 << int(bit_depth):
             raise ValueError(f"encode_png16: DN {int(dn.max())} does not fit in bit_depth {bit_depth}")
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(dn))
+        shift = 16 - int(bit_depth)
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(dn << np.uint16(shift) if shift else dn))
     if not ok:
         raise DatasetError("OpenCV failed to encode a PNG")
     data = buf.tobytes()
@@ -187,22 +209,47 @@ def encode_png16(dn: np.ndarray, bit_depth: int | None = None) -> bytes:
     return data[:ihdr_end] + _png_chunk(b"sBIT", bytes([int(bit_depth)])) + data[ihdr_end:]
 
 
-def decode_png16(path) -> np.ndarray:
-    """Read a 16-bit single-channel PNG.
+def png_significant_bits(data: bytes) -> int | None:
+    """The ``sBIT`` of a greyscale PNG (its bytes): significant bits per sample, None without the chunk
+    (or for a file that is not a PNG: the decoder says so)."""
+    pos = 8
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        return None
+    while pos + 8 <= len(data):
+        length = struct.unpack(">I", data[pos:pos + 4])[0]
+        kind = data[pos + 4:pos + 8]
+        if kind == b"sBIT" and length >= 1 and pos + 9 <= len(data):
+            return data[pos + 8]
+        if kind in (b"IDAT", b"IEND"):  # sBIT comes before the image data
+            return None
+        pos += 12 + length
+    return None
+
+
+def decode_png16(path, msb_aligned: bool = True) -> np.ndarray:
+    """Read a 16-bit single-channel PNG as digital numbers.
 
     Parameters
     ----------
     path : str or os.PathLike
         PNG file.
+    msb_aligned : bool
+        True (the layout :func:`encode_png16` writes, the PNG specification's):
+        a file with ``sBIT`` = b < 16 holds ``DN << (16 - b)``; the DN are returned
+        (shifted back). False: the samples are returned as stored, ``sBIT`` ignored
+        (datasets of format ``bsl-dataset/1``, which stored 12-bit DN unshifted).
 
     Returns
     -------
     numpy.ndarray, shape (H, W), uint16
+        DN (0 .. 2**b - 1).
 
     Raises
     ------
     DatasetError
-        If the file is missing, not a decodable image, or not 16-bit single channel.
+        If the file is missing, not a decodable image, not 16-bit single channel,
+        or (``msb_aligned``) has samples whose bits below its ``sBIT`` are set (an
+        unshifted ``bsl-dataset/1`` file: read it with ``open_dataset``).
     """
     raw = _read_bytes(path, "image")
     img = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_UNCHANGED) if raw else None
@@ -211,7 +258,15 @@ def decode_png16(path) -> np.ndarray:
     if img.dtype != np.uint16 or img.ndim != 2:
         chans = 1 if img.ndim == 2 else img.shape[2]
         raise DatasetError(f"image {path} is {img.dtype} with {chans} channel(s); expected 16-bit single channel")
-    return img
+    bits = png_significant_bits(raw) if msb_aligned else None
+    if bits is None or not 1 <= bits < 16:
+        return img
+    shift = np.uint16(16 - bits)
+    if np.any(img & np.uint16((1 << int(shift)) - 1)):
+        raise DatasetError(f"image {path}: its sBIT says {bits} significant bits but the low {int(shift)} bits are "
+                           f"set: the DN are stored unshifted (a bsl-dataset/1 file); read it through open_dataset, "
+                           f"or with decode_png16(path, msb_aligned=False)")
+    return img >> shift
 
 
 def encode_exr(radiance: np.ndarray, attributes: dict | None = None) -> bytes:
@@ -432,9 +487,10 @@ def _load(root: Path) -> tuple[dict, str, list | None, bool]:
         m = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise DatasetError(f"dataset manifest {path} is not valid JSON: {exc}") from None
-    if not isinstance(m, dict) or m.get("format") != FORMAT:
+    if not isinstance(m, dict) or m.get("format") not in (FORMAT, *LEGACY_FORMATS):
         got = m.get("format") if isinstance(m, dict) else type(m).__name__
-        raise DatasetError(f"dataset manifest {path} has format {got!r}; expected {FORMAT!r}")
+        raise DatasetError(f"dataset manifest {path} has format {got!r}; expected {FORMAT!r} "
+                           f"(or the older {', '.join(map(repr, LEGACY_FORMATS))})")
     if not isinstance(m.get("files"), dict) or not isinstance(m.get("frames"), dict):
         raise DatasetError(f"dataset manifest {path} lacks 'files'/'frames' tables")
     sha = hashlib.sha256(raw).hexdigest()
@@ -457,9 +513,16 @@ def read_manifest(root) -> dict:
     Raises
     ------
     DatasetError
-        If it is missing, not JSON, or not a "bsl-dataset/1" manifest, or the journal is corrupt.
+        If it is missing, not JSON, or not a "bsl-dataset/2" (or "bsl-dataset/1") manifest, or the
+        journal is corrupt.
     """
     return _load(Path(root))[0]
+
+
+def png_msb_aligned(manifest: dict) -> bool:
+    """True if the PNGs of the dataset with this manifest hold ``DN << (16 - sBIT)`` (format
+    ``bsl-dataset/2``), False if they hold the DN unshifted (``bsl-dataset/1``)."""
+    return manifest.get("format") not in LEGACY_FORMATS
 
 
 def _file_ok(root: Path, relpath: str, sha: str | None) -> bool:
@@ -517,6 +580,23 @@ def _live_writer(root: Path) -> str | None:
     return None
 
 
+def _self_check_problems(root: Path, manifest: dict) -> list[str]:
+    """The lines of :func:`renderer.self_check.log_problems` for every frame log (``log/<frame>.json``)
+    that is intact: frames whose image stripe disagrees with their ground truth."""
+    from renderer.self_check import log_problems
+
+    lines = []
+    for key in sorted(manifest["frames"]):
+        rel = f"log/{key}.json"
+        if rel in manifest["frames"][key] and _file_ok(root, rel, manifest["files"].get(rel)):
+            try:
+                log = json.loads((root / rel).read_text())
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+                continue  # listed with a matching sha256: cannot happen short of a race
+            lines += log_problems(log, str(root / rel))
+    return lines
+
+
 def verify_report(root) -> VerifyReport:
     """Check every file the manifest lists (frame and static files) against its sha256.
 
@@ -524,7 +604,9 @@ def verify_report(root) -> VerifyReport:
     -------
     VerifyReport
         ``problems``: one line per missing file, per file whose sha256 differs
-        (corrupt, truncated or edited), per frame file without a sha256, and one
+        (corrupt, truncated or edited), per frame file without a sha256, per frame
+        and camera whose image stripe lies more than the threshold from its ground
+        truth (the frame's ``log/<frame>.json``, :mod:`renderer.self_check`), and one
         if the dataset is not marked complete; sorted by file.
 
     Raises
@@ -549,6 +631,7 @@ def verify_report(root) -> VerifyReport:
             problems.append(f"{p}: missing (the manifest lists it)")
         elif sha256_file(p) != sha:
             problems.append(f"{p}: sha256 differs from the manifest (corrupt, truncated or edited)")
+    problems += _self_check_problems(root, m)
     if not m.get("complete", False):
         writer = _live_writer(root)
         problems.append(f"{root / MANIFEST}: incomplete ({len(m['frames'])} frame(s) written); "
@@ -746,6 +829,10 @@ class DatasetWriter:
         if (self.root / MANIFEST).exists():
             m, sha, entries, journal = _load(self.root)
             old_header = {k: v for k, v in m.items() if k not in ("files", "frames", "complete")}
+            if m["format"] != FORMAT and m["frames"]:
+                raise DatasetError(f"{self.root} holds a {m['format']} dataset (PNG DN stored unshifted, written "
+                                   f"by an older bsl-workbench); it cannot be resumed as {FORMAT}: choose another "
+                                   "--out or delete it (it can still be read)")
             if old_header != self.header and m["frames"]:
                 n = len(m["frames"])
                 raise DatasetError(f"{self.root} holds a dataset of a different scene or seed ({n} frame(s) "

@@ -32,13 +32,58 @@ from recon.navdata import (DvlDeadReckoning, DvlStream, ImuStream, PressureStrea
 from recon.refraction import FlatPort, RefractiveCamera
 from recon.rig import StereoRig, rig_for_images, rig_from_spec, scaled_intrinsics
 from recon.tum import read_tum
-from renderer.dataset import DatasetError, decode_png16, read_exr, read_manifest, sha256_file
+from renderer.dataset import DatasetError, decode_png16, png_msb_aligned, read_exr, read_manifest, sha256_file
 from scenes.loader import scene_from_dict
 from scenes.schema import RigSpec, SceneSpec
 
-__all__ = ["CAMERAS", "Dataset", "Frame", "open_dataset"]
+__all__ = ["CAMERAS", "CameraValues", "Dataset", "Frame", "SameForBothCameras", "open_dataset"]
 
 CAMERAS = ("left", "right")
+
+
+def _check_camera(cam) -> str:
+    if cam not in CAMERAS:
+        raise DatasetError(f"no camera {cam!r} in a dataset; the cameras are {', '.join(CAMERAS)}")
+    return cam
+
+
+class CameraValues(dict):
+    """A per-camera value of a :class:`Dataset` whose cameras differ: ``{"left": v, "right": v}``;
+    ``ds.bit_depth["left"]``, or (the older form) ``ds.bit_depth("left")``."""
+
+    def __call__(self, cam: str):
+        return self[cam]
+
+    def __missing__(self, cam):
+        _check_camera(cam)
+        raise KeyError(cam)
+
+    def __int__(self):
+        raise DatasetError(f"the cameras differ ({', '.join(f'{k} {v}' for k, v in self.items())}); "
+                           "ask for one camera: ds.bit_depth['left']")
+
+
+class SameForBothCameras(int):
+    """A per-camera integer of a :class:`Dataset` both cameras share: the value itself
+    (``ds.bit_depth == 12``), also indexable and callable by camera name like :class:`CameraValues`
+    (``ds.bit_depth["left"]``, ``ds.bit_depth("left")``), so code written for either form works."""
+
+    def __new__(cls, per_camera: dict):
+        obj = super().__new__(cls, next(iter(per_camera.values())))
+        obj._per_camera = dict(per_camera)
+        return obj
+
+    def __getitem__(self, cam: str) -> int:
+        return int(self._per_camera[_check_camera(cam)])
+
+    __call__ = __getitem__
+
+    def __repr__(self) -> str:
+        return repr(int(self))
+
+
+def _per_camera(values: dict):
+    return SameForBothCameras(values) if len(set(values.values())) == 1 else CameraValues(values)
 
 
 def _camera_from_json(d: dict) -> RefractiveCamera:
@@ -99,7 +144,9 @@ class Frame:
         Radiance at the film, W m^-2 sr^-1 (only datasets rendered with
         ``render.exr``; otherwise a DatasetError).
     truth : dict of str -> numpy.ndarray
-        ``gt/NNNNNN.npz`` (keys in :mod:`renderer.render_dataset`).
+        ``gt/NNNNNN.npz`` (every key in docs/dataset.md), plus ``target_name``
+        (N,) str beside the stripe's ``target`` index (the target's ``name``, or
+        ``targets.<k>`` for an unnamed one).
     T_W_L : numpy.ndarray, shape (4, 4)
         True rig pose (left camera in the world), m.
     time_s : float
@@ -178,12 +225,29 @@ class Dataset:
             raise IndexError(f"{self.root}: frame position {k} out of range (the dataset has {len(self)} frames)") \
                 from None
 
-    def black_level(self, cam: str) -> int:
-        return int(getattr(self.scene.rig, cam).sensor.black_level_dn)
+    @property
+    def black_level(self) -> "SameForBothCameras | CameraValues":
+        """Sensor black level (DN, the offset of a dark pixel): an int when both cameras agree, else
+        ``{"left": ..., "right": ...}``; ``ds.black_level["left"]`` and ``ds.black_level("left")`` always work."""
+        return _per_camera({c: int(getattr(self.scene.rig, c).sensor.black_level_dn) for c in CAMERAS})
 
-    def bit_depth(self, cam: str) -> int:
-        """Sensor bit depth of ``cam`` (the DN range is 0 .. 2**bit_depth - 1)."""
-        return int(getattr(self.scene.rig, cam).sensor.bit_depth)
+    @property
+    def bit_depth(self) -> "SameForBothCameras | CameraValues":
+        """Sensor bit depth (the DN range is 0 .. 2**bit_depth - 1): an int when both cameras agree,
+        else ``{"left": ..., "right": ...}``; ``ds.bit_depth["left"]`` and ``ds.bit_depth("left")`` always work."""
+        return _per_camera({c: int(getattr(self.scene.rig, c).sensor.bit_depth) for c in CAMERAS})
+
+    @property
+    def png_msb_aligned(self) -> bool:
+        """True if the PNGs hold ``DN << (16 - bit_depth)`` (format bsl-dataset/2), False for the DN
+        unshifted (bsl-dataset/1); :meth:`image` returns DN either way."""
+        return png_msb_aligned(self.manifest)
+
+    @property
+    def target_names(self) -> tuple[str, ...]:
+        """The scene's targets in order (what the truth's ``target`` indexes): each ``name``, or
+        ``targets.<k>`` for an unnamed one."""
+        return tuple(t.name or f"targets.{k}" for k, t in enumerate(self.scene.targets))
 
     def _checked(self, rel: str) -> Path:
         return _checked_path(self.root, self.manifest, rel)
@@ -193,9 +257,10 @@ class Dataset:
         return rel in self.manifest["files"]
 
     def image(self, cam: str, frame: int) -> np.ndarray:
-        """uint16 (H, W) raw DN of ``cam`` at ``frame``."""
-        rel = f"{cam}/{frame:06d}.png"
-        img = decode_png16(self._checked(rel))
+        """uint16 (H, W) raw DN of ``cam`` at ``frame`` (0 .. 2**bit_depth - 1, black level included;
+        shifted back from the PNG's MSB-aligned samples)."""
+        rel = f"{_check_camera(cam)}/{frame:06d}.png"
+        img = decode_png16(self._checked(rel), msb_aligned=self.png_msb_aligned)
         c = self.rig.camera(cam)
         if img.shape != (c.height, c.width):
             raise DatasetError(f"{self.root / rel}: image is {img.shape[1]}x{img.shape[0]} but the rig's {cam} camera "
@@ -211,12 +276,32 @@ class Dataset:
         return read_exr(self._checked(rel))
 
     def truth(self, frame: int) -> dict:
-        """Ground truth arrays of ``frame`` (see renderer.render_dataset)."""
+        """Ground truth arrays of ``frame`` (docs/dataset.md lists every key), with ``target_name``
+        (N,) str beside the stripe's ``target`` index."""
         with np.load(self._checked(f"gt/{frame:06d}.npz")) as z:
-            return {k: z[k] for k in z.files}
+            out = {k: z[k] for k in z.files}
+        if "target" in out and "target_name" not in out:
+            names = np.array(self.target_names + ("",), dtype=str)  # "" for an index outside the scene's targets
+            idx = np.asarray(out["target"], np.int64)
+            out["target_name"] = names[np.where((idx >= 0) & (idx < len(self.target_names)), idx, -1)]
+        return out
 
     def pointmap(self, cam: str) -> np.ndarray:
-        return np.load(self._checked(f"gt/pointmap_{cam}.npy"))
+        """float32 (H, W, 3) true surface point seen by each pixel of ``cam``, in that camera's frame, m
+        (NaN: no surface). Only datasets of a static rig with static targets have point maps."""
+        rel = f"gt/pointmap_{_check_camera(cam)}.npy"
+        if not self.has_file(rel):
+            if self.scene.moving_board() is not None:
+                why = "its calibration board moves; "
+            elif self.scene.motion is not None or "trajectory_sha256" in self.manifest:
+                why = "its rig moves; "
+            else:
+                why = ""
+            raise DatasetError(f"{self.root / rel}: this dataset has no point maps ({why}they are written only "
+                               "when the rig and every target are static): use each frame's truth instead "
+                               "(ds[k].truth: points_L and uv_left / uv_right of the stripe, corners_L and "
+                               "corners_uv_left / corners_uv_right of a board)")
+        return np.load(self._checked(rel))
 
     def time_s(self, frame: int) -> float:
         return float(self.scene.sequence.times_s()[frame])
@@ -298,3 +383,4 @@ def open_dataset(root, rig: RigSpec | None = None) -> Dataset:
     if not frames:
         raise DatasetError(f"{root}: the dataset has no rendered frames")
     return Dataset(root=root, manifest=manifest, scene=scene, rig=stereo, frames=frames)
+

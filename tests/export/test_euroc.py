@@ -51,7 +51,7 @@ def test_cameras(euroc, moving_dataset):
             assert fname == f"{s}.png"
             img = cv2.imread(str(mav / f"cam{k}" / "data" / fname), cv2.IMREAD_GRAYSCALE)
             raw = cv2.imread(str(moving_dataset / name / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
-            np.testing.assert_array_equal(img, (raw >> 4).astype(np.uint8))  # 12-bit DN -> 8 bits
+            np.testing.assert_array_equal(img, (raw >> 8).astype(np.uint8))  # PNG: DN << 4 -> top 8 bits
         sensor = yaml.safe_load((mav / f"cam{k}" / "sensor.yaml").read_text())
         K = np.array(cams[name]["K"])
         np.testing.assert_allclose(sensor["intrinsics"], [K[0, 0], K[1, 1], K[0, 2], K[1, 2]], rtol=1e-15)

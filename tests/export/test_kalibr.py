@@ -71,7 +71,8 @@ def test_ros1_bag(kalibr):
             assert msgtype == "sensor_msgs/msg/Image" and m.encoding == "mono8"
             assert m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec == t
             raw = cv2.imread(str(ds / name / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
-            np.testing.assert_array_equal(m.data.reshape(m.height, m.width), (raw >> 4).astype(np.uint8))
+            # the PNG holds DN << 4 (12 bit, MSB-aligned): its top 8 bits
+            np.testing.assert_array_equal(m.data.reshape(m.height, m.width), (raw >> 8).astype(np.uint8))
     t_imu = [t for t, _, _ in msgs["/imu0"]]
     assert t_imu == list(EPOCH + np.round(imu.t_s * 1e9).astype(np.int64))
     g = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for _, _, m in msgs["/imu0"]])

@@ -106,7 +106,7 @@ def test_manifest_layout(tmp_path):
     w.write_static({"gt/points.npz": encode_npz(p=np.zeros((2, 3))), "scene.yaml": b"a: 1\n"})
     w.write_frame(0, frame_files(0))
     m = read_manifest(root)
-    assert m["format"] == "bsl-dataset/1" and m["seed"] == 7 and m["scene"] == HEADER["scene"]
+    assert m["format"] == "bsl-dataset/2" and m["seed"] == 7 and m["scene"] == HEADER["scene"]
     assert m["complete"] is False
     assert m["frames"] == {"000000": ["left/000000.png", "right/000000.png"]}
     assert set(m["files"]) == {"gt/points.npz", "scene.yaml", "left/000000.png", "right/000000.png"}

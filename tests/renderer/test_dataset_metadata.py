@@ -30,7 +30,7 @@ def png_chunks(data: bytes) -> list[tuple[bytes, bytes]]:
     return out
 
 
-def test_png_sbit_is_the_bit_depth_and_pixels_are_unchanged(tmp_path):
+def test_png_sbit_is_the_bit_depth_and_samples_are_msb_aligned(tmp_path):
     rng = np.random.default_rng(0)
     dn = rng.integers(0, 4096, size=(37, 53)).astype(np.uint16)
     data = encode_png16(dn, bit_depth=12)
@@ -41,8 +41,8 @@ def test_png_sbit_is_the_bit_depth_and_pixels_are_unchanged(tmp_path):
     assert dict(chunks)[b"sBIT"] == bytes([12])  # greyscale: one byte of significant bits
     ihdr = dict(chunks)[b"IHDR"]
     assert ihdr[8] == 16 and ihdr[9] == 0  # 16-bit greyscale
-    with Image.open(io.BytesIO(data)) as im:  # Pillow decodes it (and checks the CRCs it reads)
-        np.testing.assert_array_equal(np.asarray(im).astype(np.uint16), dn)
+    with Image.open(io.BytesIO(data)) as im:  # Pillow decodes it (and checks the CRCs it reads), raw samples:
+        np.testing.assert_array_equal(np.asarray(im).astype(np.uint16), dn << 4)  # MSB-aligned (PNG spec 12.5)
     (tmp_path / "a.png").write_bytes(data)
     np.testing.assert_array_equal(decode_png16(tmp_path / "a.png"), dn)
     assert b"sBIT" not in [k for k, _ in png_chunks(encode_png16(dn))]  # no bit depth given: no chunk
