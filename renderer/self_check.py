@@ -2,9 +2,9 @@
 relative to the true stripe pixels.
 
 The check is independent of both the renderer's camera model and the reconstruction's
-extractor: per image line it searches the whole line for the brightest pixel above the line's
-background, takes the intensity centroid of the +-``half_window_px`` pixels around it, and
-compares it with the true stripe (``gt/<frame>.npz`` ``uv_<camera>``: the measurement model's
+extractor: per image line it searches the whole line for the brightest pixel (after a running
+median along the stripe), takes the intensity centroid above the local background of the
++-``half_window_px`` pixels around it, and compares it with the true stripe (``gt/<frame>.npz`` ``uv_<camera>``: the measurement model's
 ray casting, :func:`renderer.groundtruth.true_stripe`) interpolated to that line. A camera
 that renders the stripe elsewhere (a wrong focal length, film size or frame convention) gives
 an offset of many pixels; a correct render gives a median well under 0.1 px in clear and
@@ -37,16 +37,26 @@ def _true_u_per_line(uv: np.ndarray, n_lines: int) -> tuple[np.ndarray, np.ndarr
 
 
 def stripe_offset(image: np.ndarray, uv_true: np.ndarray, half_window_px: int = 3,
-                  min_snr: float = 8.0) -> dict:
+                  min_snr: float = 8.0, flank_px: tuple[int, int] = (8, 20), median_lines: int = 5) -> dict:
     """Median offset of the image's stripe from its truth.
+
+    Estimator, per image line (independent of the truth's position: the whole line is searched):
+    a running median over ``median_lines`` lines along the stripe (removes Monte-Carlo fireflies;
+    a straight stripe keeps a symmetric profile), the brightest pixel of the line, the line's
+    background at that pixel (the mean of the medians of the two flanks ``flank_px`` pixels
+    away on either side: a linear glow cancels), and the intensity centroid above it over
+    +-``half_window_px`` pixels, compared with the true stripe interpolated to that line.
 
     Parameters
     ----------
     image : (H, W) radiance or DN with the black level subtracted.
     uv_true : (N, 2) true stripe pixels ``(u, v)``, NaN where hidden (any order).
     half_window_px : half width of the centroid window around each line's peak.
-    min_snr : a line counts when its peak exceeds the line's median by this many robust
-        standard deviations (1.4826 MAD) of the line, and by a thousandth of the image's peak.
+    min_snr : a line counts when its peak exceeds the background by this many robust noise
+        sigmas of the line (1.4826 MAD of neighbouring-pixel differences / sqrt 2), and by a
+        thousandth of the image's highest peak.
+    flank_px : (inner, outer) distance of the background flanks from the peak [px].
+    median_lines : lines of the running median along the stripe (1: none).
 
     Returns
     -------
@@ -64,24 +74,46 @@ def stripe_offset(image: np.ndarray, uv_true: np.ndarray, half_window_px: int = 
     lines, u_true = _true_u_per_line(uv, H)
     out = {"median_offset_px": float("nan"), "median_abs_offset_px": float("nan"), "lines": 0,
            "lines_true": int(len(lines)), "axis": "columns" if horizontal else "rows"}
-    if len(lines) == 0:
+    if len(lines) == 0 or W < 2 * flank_px[1] + 1:
         return out
-    rows = img[lines]
-    base = np.median(rows, axis=1, keepdims=True)
-    sigma = 1.4826 * np.median(np.abs(rows - base), axis=1)
-    sig = np.clip(rows - base, 0.0, None)
-    peak_at = np.argmax(sig, axis=1)
-    peak = sig[np.arange(len(lines)), peak_at]
-    floor = 1e-3 * float(np.max(sig)) if sig.size else 0.0
-    found = (peak > min_snr * sigma) & (peak > floor) & (peak > 0)
-    offs = np.arange(-half_window_px, half_window_px + 1)
-    cols = np.clip(peak_at[:, None] + offs[None, :], 0, W - 1)
-    w = np.take_along_axis(sig, cols, axis=1)
-    sw = w.sum(axis=1)
+    raw = img[lines]
+    if median_lines > 1:
+        from scipy.ndimage import median_filter
+
+        lo, hi = max(0, lines[0] - median_lines // 2), min(H, lines[-1] + median_lines // 2 + 1)
+        rows = median_filter(img[lo:hi], size=(median_lines, 1), mode="nearest")[lines - lo]
+    else:
+        rows = raw
+    n = len(lines)
+    peak_at = np.argmax(rows, axis=1)
+    # background: mean of the two flanks' medians (a flank cut by the image edge: the other alone)
+    d_in, d_out = flank_px
+    offs = np.arange(d_in, d_out + 1)
+    left, right = peak_at[:, None] - offs[None, :], peak_at[:, None] + offs[None, :]
+    lv = np.where(left >= 0, np.take_along_axis(rows, np.clip(left, 0, W - 1), axis=1), np.nan)
+    rv = np.where(right < W, np.take_along_axis(rows, np.clip(right, 0, W - 1), axis=1), np.nan)
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a flank wholly outside the image
+            base = np.nanmean(np.column_stack([np.nanmedian(lv, axis=1), np.nanmedian(rv, axis=1)]), axis=1)
+    diffs = np.diff(raw, axis=1)
+    sigma = 1.4826 * np.median(np.abs(diffs - np.median(diffs, axis=1, keepdims=True)), axis=1) / np.sqrt(2.0)
+    if median_lines > 1:
+        sigma = sigma / np.sqrt(median_lines)  # roughly: the median of 5 lines has ~1/sqrt(5 * 2/pi) the noise
+    sig = rows - base[:, None]
+    peak = sig[np.arange(n), peak_at]
+    floor = 1e-3 * float(np.nanmax(peak)) if np.any(np.isfinite(peak)) else 0.0
+    found = np.isfinite(peak) & (peak > min_snr * sigma) & (peak > floor) & (peak > 0)
+    w_offs = np.arange(-half_window_px, half_window_px + 1)
+    cols = np.clip(peak_at[:, None] + w_offs[None, :], 0, W - 1)
+    w = np.clip(np.take_along_axis(sig, cols, axis=1), 0.0, None)
+    sw = np.nansum(w, axis=1)
     found &= sw > 0
     if not np.any(found):
         return out
-    centroid = (w * cols).sum(axis=1)[found] / sw[found]
+    centroid = np.nansum(w * cols, axis=1)[found] / sw[found]
     d = centroid - u_true[found]
     out.update(median_offset_px=float(np.median(d)), median_abs_offset_px=float(np.median(np.abs(d))),
                lines=int(np.count_nonzero(found)))

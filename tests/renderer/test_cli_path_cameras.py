@@ -4,8 +4,11 @@ sensor, stripe-region sampling and ``--full-frame``, several resolutions, fx / f
 The rendered stripe of each camera is compared with its own ground truth (``gt/<frame>.npz``
 ``uv_left`` / ``uv_right``: refractive ray casting of the laser sheet, :mod:`renderer.groundtruth`),
 which Mitsuba does not produce. The per-row peak of the image (independent of the truth's
-position: the whole row is searched) must lie within 0.25 px of the true stripe in the median and
-cover most of the image lines (rows, or columns for a horizontal stripe). No water, no sensor noise, 4 spp, galvo +5 deg.
+position: the whole row is searched) must lie within 0.1 px of the true stripe in the median at
+320x256 and cover most of the image lines (rows, or columns for a horizontal stripe). At 160x128
+the sheet (0.7 mrad) is 0.1 px wide, so a line's centroid is quantised towards a pixel centre and
+a near-vertical stripe's median can keep up to ~0.2 px of it (measured 0.01-0.19 px at 4-64 spp):
+the bound there is 0.3 px. The fx != fy defect this guards against put the stripe 100-150 px away. No water, no sensor noise, 4 spp, galvo +5 deg.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ from tests.renderer.scenes_for_tests import plane_scene
 
 pytestmark = pytest.mark.render
 
+SPP = 4
 CASES = {  # id: (resolution scale, fy / fx, port normal, full frame, horizontal stripe[, distortion])
     "square 160x128 stripe": (0.125, 1.0, (0.0, 0.0, 1.0), False, False),
     "fx/fy 1.003 160x128 stripe": (0.125, 1 / 1.003, (0.0, 0.0, 1.0), False, False),
@@ -33,7 +37,7 @@ CASES = {  # id: (resolution scale, fy / fx, port normal, full frame, horizontal
 
 
 def _scene_file(tmp_path, scale, fy_over_fx, normal, horizontal, distortion=None):
-    d = plane_scene(0.85, water=None, scale=scale, spp=4, angles=(5.0,), noise=False).model_dump(mode="json")
+    d = plane_scene(0.85, water=None, scale=scale, spp=SPP, angles=(5.0,), noise=False).model_dump(mode="json")
     for cam in ("left", "right"):
         d["rig"][cam]["fy_px"] = d["rig"][cam]["fx_px"] * fy_over_fx
         d["rig"][cam]["port"]["normal"] = list(normal)
@@ -57,11 +61,9 @@ def test_both_cameras_render_on_their_true_stripe(tmp_path, capsys, case):
     truth = ds.truth(0)
     for cam in ("left", "right"):
         img = ds.image(cam, 0).astype(np.float64) - ds.black_level(cam)
-        chk = stripe_offset(img, truth[f"uv_{cam}"])
-        n_true = np.count_nonzero(np.isfinite(truth[f"uv_{cam}"][:, 0]))
+        chk = stripe_offset(img, truth[f"uv_{cam}"], median_lines=1)  # no water: no fireflies to remove
         msg = f"{case} {cam}: {chk}"
         print(msg)
         assert chk["axis"] == ("columns" if horizontal else "rows"), msg
         assert chk["lines"] >= 0.6 * (img.shape[1] if horizontal else img.shape[0]), msg
-        assert abs(chk["median_offset_px"]) < 0.25, msg
-        assert n_true > 0
+        assert abs(chk["median_offset_px"]) < (0.3 if scale < 0.25 else 0.1), msg
