@@ -322,6 +322,7 @@ class ImuStudyResult:
     seconds: float
     T_L_I: np.ndarray = None   # the estimate of the first seed
     time_offset_s: float = None  # its t_d (t_imu = t_cam + t_d; Kalibr's timeshift_cam_imu)
+    image_size: tuple = None  # (width, height) of the rendered images (the camchain's resolution)
 
 
 def imu_study(out, base_scene_path, K, dist, seeds=(0, 1, 2, 3, 4), duration_s: float = 20.0,
@@ -411,7 +412,8 @@ def imu_study(out, base_scene_path, K, dist, seeds=(0, 1, 2, 3, 4), duration_s: 
                for k in ("rotation_deg", "translation_mm", "time_offset_ms")}
     pnp = {"frames": len(dets), "poses": len(T_ok), "position_rms_mm": float(1e3 * np.sqrt(np.mean(pos_err ** 2))),
            "rotation_rms_deg": float(np.sqrt(np.mean(rot_err ** 2)))}
-    return ImuStudyResult(errors, summary, len(T_ok), pnp, time.perf_counter() - t0, np.array(first), first_td)
+    return ImuStudyResult(errors, summary, len(T_ok), pnp, time.perf_counter() - t0, np.array(first), first_td,
+                          image_size=(int(ds.rig.left.width), int(ds.rig.left.height)))
 
 
 def calibrate_imu_command(out, air_rig=None, progress: bool = True) -> tuple[ImuStudyResult, dict]:
@@ -434,7 +436,8 @@ def calibrate_imu_command(out, air_rig=None, progress: bool = True) -> tuple[Imu
 def write_imu_outputs(out, result: ImuStudyResult, rig_spec) -> dict:
     """The camera-IMU calibration's files in ``out``: ``rig_calibrated.yaml`` (``rig_spec`` with the
     estimated ``T_L_I``), ``camchain_kalibr.yaml`` (the rig's cameras, ``T_cam_imu`` and
-    ``timeshift_cam_imu``) and ``imu_kalibr.yaml`` (the synthesised IMU's noise model, 400 Hz).
+    ``timeshift_cam_imu``; at ``result.image_size``, the rendered images' size, when set: K rescaled
+    from the rig's) and ``imu_kalibr.yaml`` (the synthesised IMU's noise model, 400 Hz).
     Returns name -> path."""
     from calib.export import export_kalibr_camchain, export_kalibr_imu, rig_yaml_text
     from renderer.imu import ImuNoise
@@ -448,7 +451,8 @@ def write_imu_outputs(out, result: ImuStudyResult, rig_spec) -> dict:
     files = {"rig": out / "rig_calibrated.yaml", "camchain": out / "camchain_kalibr.yaml",
              "imu": out / "imu_kalibr.yaml"}
     atomic_write_bytes(files["rig"], rig_yaml_text(spec).encode())
-    export_kalibr_camchain(files["camchain"], spec, T_L_I=result.T_L_I, timeshift_cam_imu_s=result.time_offset_s)
+    export_kalibr_camchain(files["camchain"], spec, T_L_I=result.T_L_I, timeshift_cam_imu_s=result.time_offset_s,
+                           image_size=result.image_size)
     n = ImuNoise()
     export_kalibr_imu(files["imu"], accelerometer_noise_density=n.accel_noise_density,
                       accelerometer_random_walk=n.accel_random_walk, gyroscope_noise_density=n.gyro_noise_density,

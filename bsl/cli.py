@@ -279,6 +279,15 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_export_openvins(args) -> int:
+    from export.openvins import export_openvins
+
+    r = export_openvins(args.dataset, args.out, force=args.force)
+    print("topics: " + ", ".join(r["topics"].values()) + f"; images {r['resolution'][0]}x{r['resolution'][1]}")
+    print("written: " + ", ".join(str(f.resolve()) for f in r["files"]))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bsl", description="Underwater binocular structured-light workbench")
     p.add_argument("--debug", action="store_true", help="show the traceback of an error (also after the command)")
@@ -416,6 +425,14 @@ def build_parser() -> argparse.ArgumentParser:
         q.set_defaults(func=cmd_export)
     xr.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     xr.add_argument("--recon", help="reconstruction folder (scans/NNNNNN.ply) for /scan/points")
+    xo = xsub.add_parser("openvins", help="OpenVINS estimator_config.yaml, kalibr_imucam_chain.yaml (T_imu_cam) "
+                                          "and kalibr_imu_chain.yaml for the dataset's `bsl export rosbag` bag")
+    xo.add_argument("dataset", help="dataset folder (from bsl render; a moving rig with an IMU)")
+    xo.add_argument("--out", required=True, help="output folder")
+    xo.add_argument("--force", action="store_true", help="replace files of the same names in --out even if this "
+                                                        "command did not write them (default: refused)")
+    xo.add_argument("-q", "--quiet", action="store_true")
+    xo.set_defaults(func=cmd_export_openvins)
     from bsl.navigate import add_parser as add_navigate_parser  # light: heavy imports happen in its handler
 
     add_navigate_parser(sub)

@@ -289,27 +289,46 @@ def kalibr_camchain_dict(stereo: StereoCalibration, T_L_I=None, rostopics=("/cam
 
 
 def kalibr_camchain_from_rig(spec: RigSpec, T_L_I=None, timeshift_cam_imu_s: float | None = None,
-                             rostopics=("/cam0/image_raw", "/cam1/image_raw")) -> dict:
-    """Kalibr camchain dict of a rig YAML's cameras (sizes and K as the rig gives them); see
-    :func:`kalibr_camchain_dict`. The cameras must share one image size (Kalibr's resolution per camera
-    is written from each)."""
+                             rostopics=("/cam0/image_raw", "/cam1/image_raw"), image_size=None) -> dict:
+    """Kalibr camchain dict of a rig YAML's cameras; see :func:`kalibr_camchain_dict`. The cameras
+    must share one image size (Kalibr's resolution per camera is written from each).
+
+    ``image_size`` (optional, (width, height)): the size of the images Kalibr will read (e.g. a
+    render at ``resolution_scale`` 0.5 of a 1280x1024 rig): ``resolution`` and K are those of the
+    rig's cameras mapped onto them (:func:`recon.rig.rig_for_images`: K rescaled, same rays); without
+    it, sizes and K as the rig gives them."""
     if not isinstance(spec, RigSpec):
         raise CalibrationError(f"Kalibr export: expected a RigSpec, got {type(spec).__name__}")
     L, R = spec.left, spec.right
     if (L.width, L.height) != (R.width, R.height):
         raise CalibrationError(f"Kalibr export: left {L.width}x{L.height} and right {R.width}x{R.height} "
                                "cameras differ in size")
-    return _camchain(L.K(), L.distortion, R.K(), R.distortion, spec.T_L_R.as_matrix(), (L.width, L.height),
+    K_L, K_R, size = L.K(), R.K(), (L.width, L.height)
+    if image_size is not None:
+        from recon.rig import scale_for_images, scale_intrinsic_matrix
+
+        try:
+            w, h = (int(v) for v in image_size)
+        except (TypeError, ValueError):
+            raise CalibrationError(f"Kalibr export: image_size: expected (width, height), got {image_size!r}") \
+                from None
+        scale = scale_for_images(spec, {"left": (w, h), "right": (w, h)}, "Kalibr export")
+        K_L, K_R, size = scale_intrinsic_matrix(K_L, scale), scale_intrinsic_matrix(K_R, scale), (w, h)
+    return _camchain(K_L, L.distortion, K_R, R.distortion, spec.T_L_R.as_matrix(), size,
                      T_L_I, timeshift_cam_imu_s, rostopics)
 
 
 def export_kalibr_camchain(path, stereo, T_L_I=None, rostopics=("/cam0/image_raw", "/cam1/image_raw"),
-                           timeshift_cam_imu_s: float | None = None) -> None:
+                           timeshift_cam_imu_s: float | None = None, image_size=None) -> None:
     """Write a Kalibr camchain YAML of a :class:`StereoCalibration` or a :class:`RigSpec` (see
-    :func:`kalibr_camchain_dict`; conventions in the module docstring)."""
+    :func:`kalibr_camchain_dict`; conventions in the module docstring). ``image_size`` (a RigSpec
+    only): the images' (width, height), see :func:`kalibr_camchain_from_rig`."""
     if isinstance(stereo, RigSpec):
-        d = kalibr_camchain_from_rig(stereo, T_L_I, timeshift_cam_imu_s, rostopics)
+        d = kalibr_camchain_from_rig(stereo, T_L_I, timeshift_cam_imu_s, rostopics, image_size)
     elif isinstance(stereo, StereoCalibration):
+        if image_size is not None and tuple(int(v) for v in image_size) != tuple(int(v) for v in stereo.image_size):
+            raise CalibrationError(f"Kalibr export: the calibration is of {tuple(stereo.image_size)} images, "
+                                   f"image_size is {tuple(image_size)}")
         d = kalibr_camchain_dict(stereo, T_L_I, rostopics, timeshift_cam_imu_s)
     else:
         raise CalibrationError(f"Kalibr export: expected a StereoCalibration or a RigSpec, got {type(stereo).__name__}")

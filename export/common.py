@@ -24,7 +24,7 @@ from recon.se3 import invert_transform
 from recon.tum import DEFAULT_EPOCH_NS
 
 __all__ = ["DEFAULT_EPOCH_NS", "ExportError", "FRAME", "R_BASE_OPTICAL", "T_W_base", "T_base_L", "quat_xyzw",
-           "rig_yaml_text",
+           "rendered_stereo", "rig_yaml_text",
            "scene_trajectory", "stamps_ns", "static_frames"]
 
 FRAME = {"rig": "base_link", "left": "left_camera_optical", "right": "right_camera_optical", "imu": "imu",
@@ -78,6 +78,21 @@ def static_frames(ds) -> dict[str, np.ndarray]:
 def T_W_base(T_W_L: np.ndarray) -> np.ndarray:
     """(..., 4, 4) ``base_link`` in the world from the left camera's pose."""
     return np.asarray(T_W_L, float) @ invert_transform(T_base_L())
+
+
+def rendered_stereo(ds):
+    """The rendered cameras of an open dataset as the camera fields of a
+    :class:`calib.stereo.StereoCalibration` (``K_L``, ``dist_L``, ``K_R``, ``dist_R``, ``T_L_R``,
+    ``T_R_L``, ``image_size`` = (width, height) of the images), what
+    :func:`calib.export.kalibr_camchain_dict` reads."""
+    from types import SimpleNamespace
+
+    L, R = ds.rig.left, ds.rig.right
+    zero = np.zeros(5)
+    return SimpleNamespace(
+        K_L=np.asarray(L.K), dist_L=zero if L.dist is None else np.asarray(L.dist), K_R=np.asarray(R.K),
+        dist_R=zero if R.dist is None else np.asarray(R.dist), T_L_R=np.asarray(ds.rig.T_L_R),
+        T_R_L=invert_transform(np.asarray(ds.rig.T_L_R)), image_size=(int(L.width), int(L.height)))
 
 
 def rig_yaml_text(ds) -> str:
