@@ -35,6 +35,9 @@ DEFAULT_EPOCH_NS = 1_700_000_000 * 10 ** 9
 """Time 0 of a dataset's camera clock in the files we write for other tools (TUM trajectories and the
 exports): 2023-11-14T22:13:20Z, ns since the Unix epoch (non-zero: tools treat a zero stamp as "no time")."""
 
+_ABSOLUTE_CLOCK_S = 1e8
+"""Times at or beyond this many seconds are taken to be on an absolute clock already (not shifted by an epoch)."""
+
 _CLOCK_RE = re.compile(r"^#\s*clock:.*\bepoch_ns\s+(\d+)")
 
 
@@ -79,10 +82,14 @@ def tum_text(t_s, T_A_B, frames: str = "T_W_L", epoch_ns: int | None = DEFAULT_E
 
     The file's times are ``epoch_ns + round(t_s * 1e9)`` ns written as seconds since the Unix epoch
     (exact to the ns), with a ``# clock:`` header line naming ``epoch_ns``; ``epoch_ns=None`` writes
-    ``t_s`` as given (no clock line)."""
+    ``t_s`` as given (no clock line), and so do times already on an absolute clock (any
+    ``|t| >= 1e8`` s, about 3 years: e.g. read from someone else's epoch-stamped file), which an
+    epoch must not shift again."""
     rows = poses_to_tum_rows(t_s, T_A_B)
     lines = [f"# t tx ty tz qx qy qz qw  ({frames})"]
-    if epoch_ns is None:
+    if epoch_ns is not None:
+        _check_epoch(epoch_ns)
+    if epoch_ns is None or (rows.shape[0] and np.max(np.abs(rows[:, 0])) >= _ABSOLUTE_CLOCK_S):
         stamps = [f"{r[0]:.9f}" for r in rows]
     else:
         e = _check_epoch(epoch_ns)

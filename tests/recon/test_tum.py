@@ -63,3 +63,14 @@ def test_clock_line_round_trip_exact(tmp_path):
     t3, _ = read_tum(tmp_path / "b.tum")
     assert t3[0] == pytest.approx(1403636579.0)
     assert tum_text(t, T, epoch_ns=None).splitlines()[1].startswith("0.000000000 ")
+
+
+def test_epoch_stamped_times_are_not_shifted_again(tmp_path):
+    """Times read from someone else's epoch-stamped TUM file (no clock line) are written back as they
+    are (bsl eval trajectory rewrites its inputs as *_aligned.tum): not 1.7e9 s later."""
+    (tmp_path / "theirs.tum").write_text("1403636580.5 0 0 0 0 0 0 1\n1403636580.55 0 0 0 0 0 0 1\n")
+    t, T = read_tum(tmp_path / "theirs.tum")
+    write_tum(tmp_path / "ours.tum", t, T)
+    t2, _ = read_tum(tmp_path / "ours.tum")
+    np.testing.assert_array_equal(t2, t)
+    assert "clock" not in (tmp_path / "ours.tum").read_text()
