@@ -102,8 +102,11 @@ def cmd_reconstruct(args) -> int:
     from recon.reconstruct import ReconstructionParams
 
     with _named_after(args.rig or args.dataset):  # a rig that does not fit the images names the rig file
-        merged, scans = reconstruct_to_folder(args.dataset, args.out, ReconstructionParams(model=args.model,
-                                              method=args.method), rig=args.rig, progress=not args.quiet)
+        merged, scans, partial = reconstruct_to_folder(args.dataset, args.out, ReconstructionParams(
+            model=args.model, method=args.method), rig=args.rig, progress=not args.quiet, partial=args.partial,
+            force=args.force)
+    if partial:
+        print(partial)
     n = sum(len(s.points_L) for s in scans)
     empty = sum(1 for s in scans if len(s.points_L) == 0)
     print(f"{merged}: {n} points from {len(scans)} frames ({empty} frames without stripe points)")
@@ -127,8 +130,13 @@ def cmd_verify(args) -> int:
 
 def cmd_eval_planes(args) -> int:
     from bsl.demo import eval_planes
+    from bsl.pipeline import check_dataset_frames, check_outputs_replaceable
 
+    partial = check_dataset_frames(args.dataset, args.partial)
+    check_outputs_replaceable(args.out, "planes", args.force)
     report, evals, tables = eval_planes(args.dataset, args.out, method=args.method, progress=not args.quiet)
+    if partial:
+        print(partial)
     print(tables)
     for ev in evals.values():
         _print_eval(ev)
@@ -199,7 +207,8 @@ def cmd_eval_trajectory(args) -> int:
     from eval.trajectory_report import evaluate_trajectory_files
 
     r = evaluate_trajectory_files(args.files, align=args.align, match=args.match, max_dt_s=args.max_dt,
-                                  rpe_delta=args.rpe_delta, rpe_unit=args.rpe_unit, out_dir=args.out)
+                                  rpe_delta=args.rpe_delta, rpe_unit=args.rpe_unit, out_dir=args.out,
+                                  min_poses=args.min_poses)
     for name in r.names:
         print(f"{r.paths[name]} against {r.truth}:")
         print(r.results[name].table())
@@ -261,19 +270,28 @@ def cmd_export(args) -> int:
         from export.rosbag import export_rosbag
 
         r = export_rosbag(args.dataset, args.out, storage=args.storage, recon=args.recon, epoch_ns=args.epoch_ns,
-                          progress=progress)
+                          progress=progress, partial=args.partial, force=args.force)
+        if r.partial:
+            print(r.partial)
         print("\n".join(f"{topic:24s} {n:7d}" for topic, n in r.items() if n))
         print(f"written: {Path(args.out).resolve()} ({args.storage}, {r.duration_s:.3f} s)")
     elif args.format == "euroc":
         from export.euroc import export_euroc
 
-        r = export_euroc(args.dataset, args.out, epoch_ns=args.epoch_ns, progress=progress)
+        r = export_euroc(args.dataset, args.out, epoch_ns=args.epoch_ns, progress=progress, partial=args.partial,
+                         force=args.force)
+        if r.partial:
+            print(r.partial)
         print("\n".join(f"{name:30s} {n:7d}" for name, n in r.items()))
         print(f"written: {r.path.resolve()}")
     else:
+        from bsl.pipeline import check_dataset_frames
         from export.kalibr import export_kalibr
 
-        r = export_kalibr(args.dataset, args.out, epoch_ns=args.epoch_ns, progress=progress)
+        partial = check_dataset_frames(args.dataset, args.partial)
+        r = export_kalibr(args.dataset, args.out, epoch_ns=args.epoch_ns, progress=progress, force=args.force)
+        if partial:
+            print(partial)
         print("\n".join(f"{topic:24s} {n:7d}" for topic, n in r.items() if topic != "files"))
         print("written: " + ", ".join(str(f.resolve()) for f in r["files"]))
     return 0
@@ -286,6 +304,16 @@ def cmd_export_openvins(args) -> int:
     print("topics: " + ", ".join(r["topics"].values()) + f"; images {r['resolution'][0]}x{r['resolution'][1]}")
     print("written: " + ", ".join(str(f.resolve()) for f in r["files"]))
     return 0
+
+
+def _add_partial_force(p, outputs: str) -> None:
+    """--partial and --force of the commands that read a dataset and replace outputs in --out."""
+    p.add_argument("--partial", action="store_true",
+                   help="use a dataset whose bsl render did not finish (default: refused, naming the missing "
+                        "frames); says how many frames were used")
+    p.add_argument("--force", action="store_true",
+                   help=f"replace {outputs} even if this command did not write them "
+                        "(default: refused, nothing deleted)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -316,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--model", choices=["refractive", "pinhole_water", "pinhole_air"], default="refractive")
     rc.add_argument("--method", choices=["gray_centroid", "steger"], default="gray_centroid")
     rc.add_argument("--rig", help="rig YAML to use instead of the one the dataset was rendered with")
+    _add_partial_force(rc, "scans/ and merged.ply in --out")
     rc.add_argument("-q", "--quiet", action="store_true")
     rc.set_defaults(func=cmd_reconstruct)
     vf = sub.add_parser("verify", help="check every file of a dataset against the manifest's sha256 "
@@ -359,6 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("dataset")
     ep.add_argument("--out", required=True, help="folder for recon/ and report/")
     ep.add_argument("--method", choices=["gray_centroid", "steger"], default="gray_centroid")
+    _add_partial_force(ep, "recon/ and report/ in --out")
     ep.add_argument("-q", "--quiet", action="store_true")
     ep.set_defaults(func=cmd_eval_planes)
     et = evsub.add_parser("trajectory", help="per-axis RMSE / MAE of estimated trajectories against the truth "
@@ -369,6 +399,10 @@ def build_parser() -> argparse.ArgumentParser:
     et.add_argument("--match", choices=["interpolate", "nearest"], default="interpolate",
                     help="truth interpolated at the estimate's times (default) or the nearest truth time")
     et.add_argument("--max-dt", type=float, default=0.01, help="--match nearest: largest time difference [s]")
+    et.add_argument("--min-poses", type=int, default=10,
+                    help="fewest estimated poses matched to the truth that are scored (default 10: fewer, e.g. "
+                         "a one-line file or an estimate in ns against a truth in s, is refused; timestamps whose "
+                         "magnitudes differ by 3 or more orders are refused as different time bases)")
     et.add_argument("--rpe-delta", type=float, help="also the relative pose error over this delta")
     et.add_argument("--rpe-unit", choices=["m", "s", "frames"], default="m", help="unit of --rpe-delta")
     et.add_argument("--out", help="folder for trajectory_errors.json, plots and the matched TUM files")
@@ -416,11 +450,12 @@ def build_parser() -> argparse.ArgumentParser:
     xe = xsub.add_parser("euroc", help="the ASL/EuRoC folder layout (mav0/cam0, cam1, imu0, ground truth)")
     xk = xsub.add_parser("kalibr", help="Kalibr target.yaml, ROS 1 bag and true camchain/IMU YAML of a "
                                         "checkerboard camera-IMU dataset")
-    for q in (xr, xe, xk):
+    for q, outputs in ((xr, "the bag folder --out"), (xe, "--out/mav0"), (xk, "the four Kalibr files in --out")):
         q.add_argument("dataset", help="dataset folder (from bsl render)")
         q.add_argument("--out", required=True, help="bag folder (rosbag) or output folder (euroc, kalibr)")
         q.add_argument("--epoch-ns", type=int, default=1_700_000_000 * 10 ** 9,
                        help="ns since the Unix epoch of the dataset's time 0 (default 1.7e18: 2023-11-14)")
+        _add_partial_force(q, outputs)
         q.add_argument("-q", "--quiet", action="store_true")
         q.set_defaults(func=cmd_export)
     xr.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")

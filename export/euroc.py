@@ -32,6 +32,7 @@ The ``mav0`` folder appears whole or not at all.
 from __future__ import annotations
 
 import io
+import os
 import sys
 from pathlib import Path
 
@@ -43,6 +44,7 @@ from base.atomic import replace_outputs
 from export.common import DEFAULT_EPOCH_NS, ExportError, quat_xyzw, rig_yaml_text, scene_trajectory, stamps_ns
 from recon.se3 import invert_transform
 from renderer.dataset import open_dataset
+from renderer.dataset_reader import require_all_frames
 
 __all__ = ["CAM_HEADER", "GT_HEADER", "IMU_HEADER", "EurocSummary", "export_euroc", "to_8bit"]
 
@@ -58,6 +60,7 @@ class EurocSummary(dict):
     """``{"cam0": n, "cam1": n, "imu0": n, "state_groundtruth_estimate0": n}`` rows written, with ``path``."""
 
     path: Path
+    partial: str | None = None
 
 
 def to_8bit(dn: np.ndarray, bit_depth: int) -> np.ndarray:
@@ -88,7 +91,28 @@ def _rows(stamps, values, fmt="{:.17g}") -> str:
     return buf.getvalue()
 
 
-def export_euroc(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool = True) -> EurocSummary:
+def _refuse_foreign_mav0(out: Path) -> None:
+    """Refuse to replace an ``out/mav0`` this export did not write (one ExportError line): an
+    earlier export's ``mav0`` is a folder holding the ``bsl_rig.yaml`` it writes."""
+    mav = out / "mav0"
+    if os.path.lexists(out) and not out.is_dir():
+        raise ExportError(f"--out {out} exists and is not a folder: not replaced (nothing was written); choose "
+                          "another --out, or pass --force to replace it")
+    if not os.path.lexists(mav):
+        return
+    rig = mav / "bsl_rig.yaml"
+    try:
+        ours = mav.is_dir() and not mav.is_symlink() and rig.is_file() and \
+            rig.read_bytes()[:64].startswith(b"# bsl-workbench rig")
+    except OSError:
+        ours = False
+    if not ours:
+        raise ExportError(f"{mav} exists and is not an EuRoC export of bsl (no mav0/bsl_rig.yaml of bsl): not "
+                          "replaced (nothing was written); choose another --out, or pass --force to replace it")
+
+
+def export_euroc(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool = True, partial: bool = False,
+                 force: bool = False) -> EurocSummary:
     """Write ``dataset`` in the EuRoC layout under ``out/mav0`` (see the module docstring).
 
     Parameters
@@ -96,14 +120,22 @@ def export_euroc(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool 
     dataset : str or os.PathLike
         A rendered dataset folder (every file is checked against its manifest).
     out : str or os.PathLike
-        Output folder; an existing ``out/mav0`` is replaced once the new one is complete.
+        Output folder; the ``out/mav0`` of an earlier export (it holds ``bsl_rig.yaml``) is
+        replaced once the new one is complete; another ``out/mav0`` is refused (nothing
+        deleted) unless ``force``.
     epoch_ns : int
         ns since the Unix epoch of the camera clock's time 0 (> 0).
+    partial : bool
+        Export a dataset whose render did not finish (default: refused, naming the missing frames);
+        the summary's ``partial`` then says how many frames were used.
     """
     from tqdm import tqdm
 
     ds = open_dataset(dataset)
+    note = require_all_frames(ds, partial)
     stamps_ns([0.0], epoch_ns)
+    if not force:
+        _refuse_foreign_mav0(Path(out))
     frames = list(ds.frames)
     t_f = np.array([ds.time_s(i) for i in frames])
     st_f = stamps_ns(t_f, epoch_ns)
@@ -176,4 +208,5 @@ def export_euroc(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool 
         counts["state_groundtruth_estimate0"] = len(t_gt)
         (mav / "bsl_rig.yaml").write_text(rig_yaml_text(ds))
     counts.path = out / "mav0"
+    counts.partial = note
     return counts

@@ -25,6 +25,7 @@ together or not at all.
 """
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from types import SimpleNamespace
@@ -119,7 +120,7 @@ def _write_bag(path: Path, ds, imu, epoch_ns: int, progress: bool) -> dict:
     counts = {t: 0 for t in KALIBR_TOPICS.values()}
     with Writer(path) as w:
         conns = {n: w.add_connection(KALIBR_TOPICS[n], "sensor_msgs/msg/Image" if n != "imu" else "sensor_msgs/msg/Imu",
-                                     typestore=ts) for n in ("left", "right", "imu")}
+                                     typestore=ts, callerid=CALLERID) for n in ("left", "right", "imu")}
         for s, kind, k in tqdm(events, desc=f"kalibr {path.name}", unit="msg", disable=not progress, file=sys.stderr):
             if kind == 0:
                 msg = T["sensor_msgs/msg/Imu"](
@@ -142,7 +143,61 @@ def _write_bag(path: Path, ds, imu, epoch_ns: int, progress: bool) -> dict:
     return counts
 
 
-def export_kalibr(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool = True) -> dict:
+CALLERID = "/bsl_workbench_export"
+"""The caller id of every connection in ``kalibr.bag``: how a later export knows the bag is its own."""
+
+_HEADS = {"target.yaml": b"# Kalibr target of ", "camchain_truth.yaml": b"# the TRUE rendered cameras",
+          "imu_truth.yaml": b"# the TRUE IMU noise model"}
+
+
+def _bag_is_ours(path: Path) -> bool:
+    """True if ``path`` is a ROS 1 bag whose connections carry :data:`CALLERID` (read from the bag
+    header's index position: the connection records after the chunks)."""
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            if f.read(13) != b"#ROSBAG V2.0\n":
+                return False
+            (hlen,) = struct.unpack("<I", f.read(4))
+            head, fields = f.read(hlen), {}
+            i = 0
+            while i + 4 <= len(head):
+                (n,) = struct.unpack("<I", head[i:i + 4])
+                name, _, value = head[i + 4:i + 4 + n].partition(b"=")
+                fields[name] = value
+                i += 4 + n
+            if len(fields.get(b"index_pos", b"")) != 8:
+                return False
+            f.seek(struct.unpack("<Q", fields[b"index_pos"])[0])
+            return b"callerid=" + CALLERID.encode() in f.read(1 << 20)
+    except (OSError, struct.error):
+        return False
+
+
+def _refuse_foreign_outputs(out: Path) -> None:
+    """Refuse to replace any of :data:`KALIBR_OUTPUTS` in ``out`` that this export did not write (one
+    ExportError line): its YAML files start with its own comment line, its bag's connections carry
+    :data:`CALLERID`."""
+    if os.path.lexists(out) and not out.is_dir():
+        raise ExportError(f"--out {out} exists and is not a folder: not replaced (nothing was written); choose "
+                          "another --out, or pass --force to replace it")
+    for name in KALIBR_OUTPUTS:
+        p = out / name
+        if not os.path.lexists(p):
+            continue
+        try:
+            ours = p.is_file() and not p.is_symlink() and (
+                _bag_is_ours(p) if name == "kalibr.bag" else p.read_bytes()[:128].startswith(_HEADS[name]))
+        except OSError:
+            ours = False
+        if not ours:
+            raise ExportError(f"{p} exists and was not written by bsl export kalibr: not replaced (nothing was "
+                              "written); choose another --out, or pass --force to replace it")
+
+
+def export_kalibr(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool = True,
+                  force: bool = False) -> dict:
     """Write Kalibr's inputs for a camera-IMU dataset into ``out`` (see the module docstring).
 
     Parameters
@@ -150,7 +205,9 @@ def export_kalibr(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool
     dataset : str or os.PathLike
         A rendered dataset with one checkerboard target and ``imu.csv`` (a moving rig with an IMU).
     out : str or os.PathLike
-        Output folder; the files of :data:`KALIBR_OUTPUTS` there are replaced together.
+        Output folder; the files of :data:`KALIBR_OUTPUTS` there are replaced together, if an
+        earlier export wrote them; one it did not write (e.g. your own ``target.yaml``) is
+        refused, nothing deleted, unless ``force``.
     epoch_ns : int
         ns since the Unix epoch of the camera clock's time 0 (> 0).
 
@@ -168,6 +225,8 @@ def export_kalibr(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool
                           "(rig T_L_I and a motion section)")
     camchain, imu_yaml = _camchain(ds), _imu_yaml(ds)
     out = Path(out)
+    if not force:
+        _refuse_foreign_outputs(out)
     with replace_outputs(out, KALIBR_OUTPUTS) as stage:
         dump = lambda d: yaml.safe_dump(d, sort_keys=False, default_flow_style=None, width=120)  # noqa: E731
         (stage / "target.yaml").write_text(f"# Kalibr target of {ds.scene.name} (inner corners; square size, m)\n"

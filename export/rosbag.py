@@ -46,6 +46,7 @@ older ``ros2 bag`` that refuses it can rebuild it with ``ros2 bag reindex``.
 from __future__ import annotations
 
 import heapq
+import os
 import sys
 from pathlib import Path
 
@@ -55,6 +56,7 @@ from base.atomic import replace_outputs
 from export.common import (DEFAULT_EPOCH_NS, FRAME, R_BASE_OPTICAL, ExportError, T_W_base, quat_xyzw, rig_yaml_text,
                            scene_trajectory, stamps_ns, static_frames)
 from renderer.dataset import open_dataset
+from renderer.dataset_reader import require_all_frames
 
 __all__ = ["RosbagSummary", "STORAGES", "TOPICS", "export_rosbag"]
 
@@ -76,6 +78,7 @@ class RosbagSummary(dict):
 
     path: Path
     duration_s: float
+    partial: str | None = None
 
 
 class _Msgs:
@@ -276,8 +279,34 @@ def _latched_qos():
                 QosLiveliness.AUTOMATIC, zero, False)]
 
 
+def _refuse_foreign_out(out: Path) -> None:
+    """Refuse to replace an ``out`` that is not a bag this export wrote (one ExportError line): an
+    earlier bag of ``export_rosbag`` is a folder holding only ``metadata.yaml`` (with the
+    ``bsl.dataset`` custom data it writes) and ``.mcap`` / ``.db3`` files."""
+    if not os.path.lexists(out):
+        return
+    why = None
+    if out.is_symlink() or not out.is_dir():
+        why = "is not a folder"
+    else:
+        meta = out / "metadata.yaml"
+        try:
+            text = meta.read_text(errors="replace") if meta.is_file() else ""
+        except OSError:
+            text = ""
+        other = sorted(p.name for p in out.iterdir()
+                       if not (p.name == "metadata.yaml" or p.suffix in (".mcap", ".db3")) or not p.is_file())
+        if "bsl.dataset" not in text:
+            why = "is not a bag bsl export rosbag wrote (no metadata.yaml with bsl.dataset)"
+        elif other:
+            why = f"holds {len(other)} file(s) besides the bag (e.g. {other[0]})"
+    if why:
+        raise ExportError(f"--out {out} exists and {why}: not replaced (nothing was written); choose another "
+                          "--out, or pass --force to replace it")
+
+
 def export_rosbag(dataset, out, storage: str = "mcap", recon=None, epoch_ns: int = DEFAULT_EPOCH_NS,
-                  progress: bool = True) -> RosbagSummary:
+                  progress: bool = True, partial: bool = False, force: bool = False) -> RosbagSummary:
     """Write ``dataset`` as a ROS 2 bag folder ``out`` (topics in the module docstring).
 
     Parameters
@@ -286,17 +315,24 @@ def export_rosbag(dataset, out, storage: str = "mcap", recon=None, epoch_ns: int
         A rendered dataset folder (every file is checked against its manifest).
     out : str or os.PathLike
         The bag folder to write (``metadata.yaml`` + one ``.mcap`` or ``.db3``); an
-        existing one is replaced only once the new bag is complete.
+        earlier bag of this export there is replaced only once the new bag is complete;
+        anything else at ``out`` is refused (nothing deleted) unless ``force``.
     storage : {"mcap", "sqlite3"}
     recon : str or os.PathLike, optional
         A reconstruction folder (``scans/NNNNNN.ply``, points in L) for ``/scan/points``.
     epoch_ns : int
         ns since the Unix epoch of the camera clock's time 0 (> 0).
+    partial : bool
+        Export a dataset whose render did not finish (default: refused, naming the missing frames;
+        :func:`renderer.dataset_reader.require_all_frames`).
+    force : bool
+        Replace whatever is at ``out``.
 
     Returns
     -------
     RosbagSummary
-        Message count per topic, the bag path and its duration.
+        Message count per topic, the bag path, its duration and ``partial`` (the line saying how
+        many frames a partial dataset gave, or None).
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
@@ -305,10 +341,13 @@ def export_rosbag(dataset, out, storage: str = "mcap", recon=None, epoch_ns: int
     if storage not in STORAGES:
         raise ExportError(f"--storage: expected one of {', '.join(STORAGES)}, got {storage!r}")
     ds = open_dataset(dataset)
+    note = require_all_frames(ds, partial)
     stamps_ns([0.0], epoch_ns)  # check the epoch before anything is written
+    out = Path(out)
+    if not force:
+        _refuse_foreign_out(out)
     m = _Msgs(get_typestore(Stores.ROS2_HUMBLE))
     streams = _streams(ds, m, epoch_ns, recon)
-    out = Path(out)
     counts = {TOPICS[k]: 0 for k in streams}
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     t_lo, t_hi = None, None
@@ -336,5 +375,6 @@ def export_rosbag(dataset, out, storage: str = "mcap", recon=None, epoch_ns: int
             w.close()
     summary = RosbagSummary(counts)
     summary.path = out
+    summary.partial = note
     summary.duration_s = 0.0 if t_lo is None else (t_hi - t_lo) * 1e-9
     return summary

@@ -102,13 +102,37 @@ def _array(x, tail: tuple[int, ...], name: str) -> np.ndarray:
     return a
 
 
-def merge_scans(scans) -> np.ndarray:
-    """Points of all scans of a static rig stacked, (N, 3) in L; rows with NaN are left out."""
-    parts = [s.points_L for s in scans]
-    if not parts:
-        return np.zeros((0, 3))
+def merge_scans(scans, T_W_L=None) -> np.ndarray:
+    """Points of all scans stacked, (N, 3); rows with NaN are left out.
+
+    Without ``T_W_L``: in L, as they are (right for a static rig only: a moving
+    rig's scans are each in their own L). With ``T_W_L`` (one (4, 4) pose per
+    scan, or a mapping frame -> pose): each scan mapped into the world,
+    ``p_W = T_W_L @ p_L``."""
+    return merge_scans_with_frames(scans, T_W_L)[0]
+
+
+def merge_scans_with_frames(scans, T_W_L=None) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`merge_scans` points (N, 3), the frame number of each point (N,) float)."""
+    scans = list(scans)
+    if not scans:
+        return np.zeros((0, 3)), np.zeros(0)
+    if T_W_L is not None:
+        poses = [T_W_L[s.frame] for s in scans] if isinstance(T_W_L, dict) else list(T_W_L)
+        if len(poses) != len(scans):
+            raise ValueError(f"merge_scans: {len(poses)} poses for {len(scans)} scans")
+        parts = []
+        for s, T in zip(scans, poses):
+            T = np.asarray(T, float)
+            if T.shape != (4, 4) or not np.isfinite(T).all():
+                raise ValueError(f"merge_scans: the pose of frame {s.frame} is not a finite (4, 4) transform")
+            parts.append(s.points_L @ T[:3, :3].T + T[:3, 3])
+    else:
+        parts = [s.points_L for s in scans]
     P = np.concatenate(parts)
-    return P[np.isfinite(P).all(axis=1)]
+    F = np.concatenate([np.full(len(s.points_L), s.frame, float) for s in scans])
+    keep = np.isfinite(P).all(axis=1)
+    return P[keep], F[keep]
 
 
 # ------------------------------------------------------------------ PLY
@@ -305,4 +329,4 @@ def read_ply(path) -> PlyData:
     return PlyData(points, colors, scalars, comments, frame, time_s)
 
 
-__all__ = ["FRAMES", "Scan", "PlyData", "merge_scans", "write_ply", "read_ply"]
+__all__ = ["FRAMES", "Scan", "PlyData", "merge_scans", "merge_scans_with_frames", "write_ply", "read_ply"]

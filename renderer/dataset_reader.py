@@ -384,3 +384,33 @@ def open_dataset(root, rig: RigSpec | None = None) -> Dataset:
         raise DatasetError(f"{root}: the dataset has no rendered frames")
     return Dataset(root=root, manifest=manifest, scene=scene, rig=stereo, frames=frames)
 
+
+def missing_frames(ds: Dataset) -> tuple[int, tuple[int, ...]]:
+    """(frames the scene's sequence has, the indices of those not written) of an opened dataset:
+    ``(6, (4, 5))`` for a killed run that wrote 4 of 6 frames; ``(n, ())`` when all are there.
+    A dataset the manifest marks complete has nothing missing."""
+    expected = int(ds.scene.sequence.n_frames())
+    if ds.manifest.get("complete", False):
+        return max(expected, len(ds.frames)), ()
+    written = set(ds.frames)
+    return expected, tuple(i for i in range(expected) if i not in written)
+
+
+def _frame_list(frames, most: int = 6) -> str:
+    names = [f"{i:06d}" for i in frames]
+    return ", ".join(names if len(names) <= most else names[:most - 1] + [f"... {names[-1]}"])
+
+
+def require_all_frames(ds: Dataset, partial: bool = False) -> str | None:
+    """Refuse a dataset that lacks frames of its sequence (a killed or unfinished ``bsl render``):
+    a :class:`renderer.dataset.DatasetError` naming the missing frames, unless ``partial``; then
+    (and only when frames are missing) the line to print: how many frames are used. None when
+    nothing is missing."""
+    expected, missing = missing_frames(ds)
+    if not missing:
+        return None
+    n = len(ds.frames)
+    if not partial:
+        raise DatasetError(f"{ds.root}: incomplete: {n} of {expected} frames written (missing "
+                           f"{_frame_list(missing)}); run the same bsl render again to finish it, or pass --partial")
+    return f"{ds.root}: partial dataset: {n} of {expected} frames used (missing {_frame_list(missing)})"

@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from bsl.cli import main
-from eval.trajectory import MIN_MATCHED_POSES, TrajectoryEvalError, check_time_bases, evaluate_tum_files
+from eval.trajectory import TrajectoryEvalError, evaluate_tum_files
 
 
 def write_tum(path, t, T):
@@ -42,6 +42,8 @@ def _one_line(capsys):
 
 
 def test_minimum_is_ten():
+    from eval.trajectory import MIN_MATCHED_POSES
+
     assert MIN_MATCHED_POSES == 10
 
 
@@ -109,6 +111,8 @@ def test_poses_outside_the_truth_do_not_count(tmp_path):
 
 def test_a_short_estimate_inside_a_long_truth_is_one_time_base():
     """0-0.1 s inside 0-200 s: magnitudes 3 orders apart, but nested: not a units problem."""
+    from eval.trajectory import check_time_bases
+
     check_time_bases(np.linspace(0.0, 0.1, 11), np.linspace(0.0, 200.0, 2001))
     check_time_bases(1.7e9 + np.arange(20.0), 1.7e9 + np.arange(-5.0, 30.0))  # both since the epoch
     with pytest.raises(TrajectoryEvalError, match=r"~1e5, truth ~1e2: the time bases differ by 3 orders .*ms vs s"):
