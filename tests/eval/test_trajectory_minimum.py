@@ -87,7 +87,7 @@ def test_nine_matched_poses_refused_ten_scored(tmp_path, capsys):
         assert main(["eval", "trajectory", str(est), str(gt)]) == rc
         if rc:
             line = _one_line(capsys)
-            assert f"only 9 of 9 estimated poses match" in line and "(--min-poses)" in line
+            assert "only 9 of 9 estimated poses match" in line and "(--min-poses)" in line
         else:
             out = capsys.readouterr().out
             assert "0.0100" in out  # the 10 mm X offset, scored from 10 poses

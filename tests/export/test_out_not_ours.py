@@ -92,7 +92,8 @@ def test_kalibr_outputs_not_ours_are_refused(tmp_path):
     out.mkdir()
     _write_bag(out / "kalibr.bag", d, d.imu(), DEFAULT_EPOCH_NS, False)
     assert _bag_is_ours(out / "kalibr.bag")
-    (out / "target.yaml").write_text("# Kalibr target of x (inner corners; square size, m)\ntarget_type: checkerboard\n")
+    (out / "target.yaml").write_text("# Kalibr target of x (inner corners; square size, m)\n"
+                                     "target_type: checkerboard\n")
     _refuse_foreign_outputs(out)  # ours: no error
     other = tmp_path / "other.bag"
     with Writer(other) as w:
