@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import math
 
-from nav.closed_loop import (TICK_HZ, ClosedLoop, NavigateError, NavigateSettings, NavigationRun,  # noqa: F401
-                             clock_times, mission_path_for, run_navigation)
+from nav.closed_loop import (MAX_DURATION_S, MAX_SCAN_RATE_HZ, TICK_HZ, ClosedLoop,  # noqa: F401
+                             NavigateError, NavigateSettings, NavigationRun, clock_times, mission_path_for,
+                             run_navigation)
 from nav.run_report import (avoidance_study, navigate, render_stretch, study_table, summary,  # noqa: F401
                             topdown_figure, trajectory_comparison, true_miss_m, write_outputs)
 
@@ -19,8 +20,14 @@ __all__ = ["NavigateError", "NavigateSettings", "NavigationRun", "add_parser", "
 
 def cmd_navigate(args) -> int:
     """``bsl navigate``: run, write the outputs, print the arrival times and figures."""
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise NavigateError(f"--duration: expected > 0 s, got {args.duration}")
+    if args.duration is not None and not (math.isfinite(args.duration) and 0 < args.duration <= MAX_DURATION_S):
+        raise NavigateError(f"--duration: expected (0, {MAX_DURATION_S:g}] s, got {args.duration:.6g}")
+    if not (math.isfinite(args.scan_rate) and 0 < args.scan_rate <= MAX_SCAN_RATE_HZ):
+        raise NavigateError(f"--scan-rate: expected (0, {MAX_SCAN_RATE_HZ:g}] scans per second, "
+                            f"got {args.scan_rate:.6g}")
+    for flag, v in (("--render-from", args.render_from), ("--render-to", args.render_to)):
+        if v is not None and not (math.isfinite(v) and 0 <= v <= MAX_DURATION_S):
+            raise NavigateError(f"{flag}: expected a time in [0, {MAX_DURATION_S:g}] s, got {v:.6g}")
     settings = NavigateSettings(scan_rate_hz=args.scan_rate, duration_s=args.duration, seed=args.seed,
                                 layout_seed=args.layout_seed, safety=not args.no_safety)
     if (args.render_from is None) != (args.render_to is None):
@@ -41,12 +48,12 @@ def add_parser(subparsers):
                               "fused estimate (fast scans); trajectories, map, decisions, report")
     p.add_argument("scene", help="scene YAML with its .mission.yaml beside it (or the mission file)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--duration", type=float, default=None, help="stop after this vehicle time, s (default: mission)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this vehicle time, s (default: mission; at most 1e5)")
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
     p.add_argument("--layout-seed", type=int, default=None,
                    help="use the mission's seeded random obstacle layout with this seed")
     p.add_argument("--scan-rate", type=float, default=NavigateSettings.scan_rate_hz,
-                   help="fast scans per second")
+                   help=f"fast scans per second (at most {MAX_SCAN_RATE_HZ:g})")
     p.add_argument("--no-safety", action="store_true", help="Algorithm 1 only, without our safety layers")
     p.add_argument("--render-from", type=float, default=None,
                    help="also render the scans of the true motion from this time (s) ...")

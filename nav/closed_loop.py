@@ -60,11 +60,20 @@ import numpy as np
 
 from base.errors import BslError
 
-__all__ = ["ClosedLoop", "NavigateError", "NavigateSettings", "NavigationRun", "TICK_HZ", "clock_times",
-           "mission_path_for", "run_navigation"]
+__all__ = ["ClosedLoop", "MAX_RUN_BYTES", "MAX_SCAN_RATE_HZ", "NavigateError", "NavigateSettings", "NavigationRun",
+           "TICK_HZ", "check_run_memory", "clock_times", "estimate_run_bytes", "mission_path_for", "run_navigation"]
 
 TICK_HZ = 400.0
 """The loop's clock: every time is an integer number of ticks of 1 / 400 s (the IMU rate)."""
+
+MAX_SCAN_RATE_HZ = 1000.0
+"""Largest ``scan_rate_hz`` (``--scan-rate``), Hz: a 1 kHz camera (the paper scans at 40 Hz)."""
+
+MAX_DURATION_S = 1e5
+"""Longest ``duration_s`` (``--duration``), s (~28 h; the mission's ``timeout_s`` has the same bound)."""
+
+MAX_RUN_BYTES = 4 * 2**30
+"""Largest memory a run may be estimated to hold (:func:`estimate_run_bytes`): 4 GiB."""
 
 
 class NavigateError(BslError):
@@ -133,8 +142,10 @@ class NavigateSettings:
     def __post_init__(self):
         for name in ("scan_rate_hz", "control_rate_hz", "decision_rate_hz"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise NavigateError(f"{name}: expected a rate > 0 Hz, got {v!r}")
+            top = MAX_SCAN_RATE_HZ if name == "scan_rate_hz" else TICK_HZ
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= top):
+                raise NavigateError(f"{name}: expected a rate in (0, {top:g}] Hz, got {v:.6g}"
+                                    if isinstance(v, (int, float)) else f"{name}: expected a rate in Hz, got {v!r}")
             k = TICK_HZ / v
             if name != "scan_rate_hz" and abs(k - round(k)) > 1e-9:
                 raise NavigateError(f"{name}: {v!r} Hz does not divide the {TICK_HZ:g} Hz loop clock")
@@ -147,8 +158,9 @@ class NavigateSettings:
             raise NavigateError(f"line_step: expected an integer >= 1, got {self.line_step!r}")
         if not (math.isfinite(self.noise_px) and self.noise_px >= 0):
             raise NavigateError(f"noise_px: expected >= 0, got {self.noise_px!r}")
-        if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise NavigateError(f"duration_s: expected > 0 s, got {self.duration_s!r}")
+        if self.duration_s is not None and not (math.isfinite(self.duration_s)
+                                                and 0 < self.duration_s <= MAX_DURATION_S):
+            raise NavigateError(f"duration_s: expected (0, {MAX_DURATION_S:g}] s, got {self.duration_s:.6g}")
         e = np.asarray(self.initial_position_error_m, dtype=np.float64)
         if e.shape != (3,) or not np.all(np.isfinite(e)):
             raise NavigateError(f"initial_position_error_m: expected a finite (3,) vector, got {self.initial_position_error_m!r}")
@@ -237,6 +249,38 @@ def mission_path_for(path) -> Path:
         raise NavigateError(f"{path}: no mission file (expected {p.stem}.mission.yaml beside the scene, "
                             "with the start and the target areas)")
     return m
+
+
+def estimate_run_bytes(scene, settings: NavigateSettings, duration_s: float) -> tuple[float, dict]:
+    """Memory a closed-loop run of ``duration_s`` holds at its end, bytes (an upper estimate), and each
+    parameter's share ``{name: (bytes, rate_hz)}``: the IMU / DVL / pressure streams (kept for the
+    outputs, then concatenated once: twice their size), every scan's points (the map, concatenated
+    likewise) and a fixed ~4 kB/s for poses, decisions and logs."""
+    rates = scene.navigation.rates_hz
+    cam = scene.rig.left
+    points_per_scan = max(cam.width, cam.height) * settings.resolution_scale / settings.line_step + 1
+    per_s = {
+        "navigation.rates_hz.imu": (2 * 56 * rates.imu, rates.imu),
+        "navigation.rates_hz.dvl": (2 * 33 * rates.dvl, rates.dvl),
+        "navigation.rates_hz.pressure": (2 * 16 * rates.pressure, rates.pressure),
+        "scan_rate_hz (--scan-rate)": ((2 * 24 * points_per_scan + 512) * settings.scan_rate_hz,
+                                       settings.scan_rate_hz),
+    }
+    shares = {k: (b * duration_s, r) for k, (b, r) in per_s.items()}
+    total = sum(b for b, _ in shares.values()) + 4096 * duration_s
+    return total, shares
+
+
+def check_run_memory(scene, settings: NavigateSettings, duration_s: float, where) -> None:
+    """Refuse (one :class:`NavigateError` line naming the parameter) a run whose
+    :func:`estimate_run_bytes` exceeds :data:`MAX_RUN_BYTES`, before anything is allocated."""
+    total, shares = estimate_run_bytes(scene, settings, duration_s)
+    if total <= MAX_RUN_BYTES:
+        return
+    name, (b, rate) = max(shares.items(), key=lambda kv: kv[1][0])
+    raise NavigateError(f"{where}: a {duration_s:.6g} s run would hold ~{total / 2**30:.3g} GiB "
+                        f"({name} at {rate:.6g} Hz: {b / 2**30:.3g} GiB), above the {MAX_RUN_BYTES / 2**30:g} GiB "
+                        f"limit; expected a lower {name} or a shorter run (--duration, the mission's timeout_s)")
 
 
 def _ticks(rate_hz: float) -> int:
@@ -330,6 +374,8 @@ class ClosedLoop:
             if mission.random_layout is None:
                 raise NavigateError(f"{path}: layout_seed given but the mission has no random_layout")
             scene = mission_scene(mission, scene, seed=int(cfg.layout_seed))
+        timeout_s = mission.timeout_s if cfg.duration_s is None else min(cfg.duration_s, mission.timeout_s)
+        check_run_memory(scene, cfg, timeout_s, scene_path)
         rig = scene.rig
         if rig.T_L_I is None or rig.T_L_D is None:
             raise NavigateError(f"{scene_path}: the rig needs an IMU (T_L_I) and a DVL (T_L_D) for navigation")
@@ -367,7 +413,6 @@ class ClosedLoop:
         self.estimator = StreamingFusion(nav_extrinsics(scene), self.initial, _fusion_config(scene, "fusion", cfg))
         self.vel_ctl = VelocityController(vp)
         self.pos_ctl = PositionController(max_speed_m_s=mission.speed_m_s, max_yaw_rate=cfg.max_yaw_rate_rad_s)
-        timeout_s = mission.timeout_s if cfg.duration_s is None else min(cfg.duration_s, mission.timeout_s)
         self.cruise = mission_cruise(mission, 0.0)
         self.cruise.timeout_s = timeout_s
         self.origin_V = tuple(self.T_V_L[:3, 3])
