@@ -115,6 +115,12 @@ Rejection rules (both methods; a rejected line gives no point)
     * isolation: fewer than ``min_neighbours`` (2) other accepted points
       within 2 lines and ``|du| <= |dline| + max_jump_px`` (noise or a
       firefly pair that passed the threshold; a stripe is a run);
+    * run ends: of the last 8 points at each end of a run (lines <= 2 apart),
+      the first (going outward) whose quality is below ``end_fraction`` (0.5)
+      of the median quality of the 16 points inward of them, and all beyond
+      it: a stripe keeps its height to its end, while past the laser fan's
+      edge a line finds the water's glow, 3-8x weaker and off the sheet's
+      line (a wrong 3D point);
     * saturation: a point whose brightest raw pixel is at or above
       ``saturation_level`` is *flagged* (``Centreline.saturated``) and only
       dropped with ``reject_saturated=True``; a clipped symmetric profile
@@ -319,6 +325,11 @@ class CentrelineParams:
         A point needs this many other accepted points within 2 lines and
         ``|du| <= |dline| + max_jump_px`` (2 px if that is None); 0
         disables. Isolated detections are noise, a stripe is a run.
+    end_fraction : float or None
+        Run ends: of the last 8 points at each end of a run, the first (going
+        outward) whose quality is below this fraction of the median quality of
+        the 16 points inward of them, and all beyond it, are dropped (the glow
+        past the laser fan's edge); None disables.
     sigma_px : float
         Steger scale (px), >= 0.5.
     max_eigen_ratio : float
@@ -386,6 +397,7 @@ class CentrelineParams:
     reject_saturated: bool = False
     max_jump_px: float | None = 2.0
     min_neighbours: int = 2
+    end_fraction: float | None = 0.5
     sigma_px: float = 1.5
     max_eigen_ratio: float = 0.5
     max_along_gradient: float = 0.3
@@ -447,6 +459,7 @@ class CentrelineParams:
             raise ValueError(f"CentrelineParams.reject_saturated: expected a bool, got {self.reject_saturated!r}")
         real("max_jump_px", 0.0, lo_open=True, optional=True)
         integer("min_neighbours", 0)
+        real("end_fraction", 0.0, 1.0, lo_open=True, optional=True)
         real("sigma_px", 0.5, 20.0)
         real("max_eigen_ratio", 0.0, 1.0)
         real("max_along_gradient", 0.0, lo_open=True)
@@ -764,6 +777,35 @@ def _continuity(u: np.ndarray, max_jump: float | None) -> np.ndarray:
     g = np.minimum(np.maximum(a, b), np.maximum(c, d))
     med = np.maximum(np.minimum(e, f), np.minimum(np.maximum(e, f), g))
     return np.abs(u - med) <= max_jump
+
+
+def _run_ends(lines: np.ndarray, quality: np.ndarray, fraction: float | None, max_trim: int = 8,
+              reach: int = 16, max_gap: int = 2) -> np.ndarray:
+    """Keep-mask: at each end of a run of points (lines ``max_gap`` or fewer apart), the last
+    ``max_trim`` points are compared with the median quality of the ``reach`` points inward of
+    them; from the first of them (going outward) whose quality is below ``fraction`` times that,
+    the rest of the end is dropped. A stripe that ends (the laser fan's edge, an occlusion) keeps
+    its height to its last line; what a line detects past the fan's edge is the glow of the water
+    beyond it, several times weaker. ``lines`` sorted; None disables."""
+    n = len(lines)
+    keep = np.ones(n, bool)
+    if fraction is None:
+        return keep
+    breaks = np.flatnonzero(np.diff(lines) > max_gap) + 1
+    for a, b in zip(np.concatenate([[0], breaks]), np.concatenate([breaks, [n]])):
+        if b - a < max_trim + reach:
+            continue
+        q = quality[a:b]
+        # zones ordered from the inside outward; the reference is the median of the points inward
+        tail, tail_ref = q[-max_trim:], np.median(q[-(max_trim + reach):-max_trim])
+        head, head_ref = q[max_trim - 1::-1], np.median(q[max_trim:max_trim + reach])
+        low = np.flatnonzero(tail < fraction * tail_ref)
+        if len(low):
+            keep[b - (max_trim - low[0]): b] = False
+        low = np.flatnonzero(head < fraction * head_ref)
+        if len(low):
+            keep[a: a + (max_trim - low[0])] = False
+    return keep
 
 
 def _has_neighbours(lines: np.ndarray, u: np.ndarray, minimum: int, slack: float, reach: int = 2) -> np.ndarray:
@@ -1712,6 +1754,7 @@ def extract_centreline(image, method: str = "gray_centroid", params: CentrelineP
     sel = sel[_continuity(u[sel], params.max_jump_px)]
     slack = params.max_jump_px if params.max_jump_px is not None else 2.0
     sel = sel[_has_neighbours(sel, u[sel], params.min_neighbours, slack)]
+    sel = sel[_run_ends(sel, quality[sel], params.end_fraction)]
     line = sel.astype(np.int64)
     uu = u[sel].astype(np.float64)
     uv = np.stack([uu, line.astype(np.float64)], axis=1) if axis == "rows" else \
