@@ -5,7 +5,7 @@ Layout (DESIGN.md)::
     manifest.json            scene (resolved), seed, versions, sha256 of every file
     scene.yaml               the resolved scene (rig inlined)
     cameras.json             the rendered cameras: K, size, port, T_L_R (after resolution scale)
-    left/000000.png          16-bit PNG, raw DN (0 .. 2**bit_depth - 1)
+    left/000000.png          16-bit PNG of the raw DN, MSB-aligned (DN << (16 - bit_depth), sBIT = bit_depth)
     left/000000.exr          float32 radiance, W m^-2 sr^-1 (with ``render.exr``)
     right/...                the same for the right camera
     gt/pointmap_left.npy     float32 (H, W, 3): true surface point per pixel, left frame, m (NaN: none)
