@@ -571,7 +571,9 @@ def detect_axis(image, step: int = 4) -> str:
 
     Rule: ``E_u``, the sum of squared horizontal differences ``I[v, u+1] - I[v, u]``
     over every ``step``-th row, against ``E_v``, the sum of squared vertical
-    differences over every ``step``-th column; ``E_u >= E_v`` -> ``"rows"``.
+    differences over every ``step``-th column, each difference clipped at the
+    99.5th percentile of all of them (a few fireflies then cannot outweigh the
+    stripe); ``E_u >= E_v`` -> ``"rows"``.
     A stripe varies across itself and hardly along, so its energy lands in one
     of the two; noise, isolated fireflies and a smooth glow add about equally
     to both. The sampling is the same in both directions, so neither is favoured.
@@ -591,9 +593,18 @@ def detect_axis(image, step: int = 4) -> str:
     if H < 2 or W < 2:
         return "rows" if W >= H else "columns"
     a = img[::step].astype(np.float32)
-    du = (a[:, 1:] - a[:, :-1]).ravel()
+    du = np.abs(a[:, 1:] - a[:, :-1]).ravel()
     b = img[:, ::step].astype(np.float32)
-    dv = (b[1:] - b[:-1]).ravel()
+    dv = np.abs(b[1:] - b[:-1]).ravel()
+    # differences clipped at the 99.5th percentile of both: a few saturated fireflies (hit by the
+    # sampled rows but not the sampled columns, or the other way) must not outweigh a stripe's
+    # hundreds of lines
+    both = np.concatenate([du, dv])
+    k = int(0.995 * (len(both) - 1))
+    cap = float(np.partition(both, k)[k]) if len(both) else 0.0
+    if cap > 0:
+        np.minimum(du, cap, out=du)
+        np.minimum(dv, cap, out=dv)
     return "rows" if float(np.dot(du, du)) >= float(np.dot(dv, dv)) else "columns"
 
 

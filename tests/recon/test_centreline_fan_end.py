@@ -64,3 +64,19 @@ def test_a_stripe_that_ends_without_glow_keeps_its_last_lines():
 def test_end_fraction_is_validated():
     with pytest.raises(ValueError, match="end_fraction"):
         CentrelineParams(end_fraction=1.5)
+
+
+def test_detect_axis_is_not_fooled_by_fireflies():
+    """A vertical stripe (100 DN) with two saturated Monte-Carlo fireflies on the columns the axis
+    test samples but off its rows (as on a turbid 640x512 16-spp render, where it chose 'columns'
+    and the extractor then found no stripe at all)."""
+    from recon.centreline import detect_axis
+
+    v = np.arange(512, dtype=float)[:, None]
+    u = np.arange(640, dtype=float)[None, :]
+    img = 30.0 + np.random.default_rng(0).normal(0.0, 2.0, (512, 640)) + 100.0 * np.exp(-0.5 * (u - 300.0) ** 2)
+    img[[101, 333], [40, 500]] = 4095.0   # rows 1 mod 4, columns 0 mod 4
+    img = np.round(img).astype(np.uint16)
+    assert detect_axis(img) == "rows"
+    assert len(extract_centreline(img).uv) > 500
+    assert detect_axis(np.ascontiguousarray(img.T)) == "columns"
