@@ -252,22 +252,24 @@ def mission_path_for(path) -> Path:
 
 
 def estimate_run_bytes(scene, settings: NavigateSettings, duration_s: float) -> tuple[float, dict]:
-    """Memory a closed-loop run of ``duration_s`` holds at its end, bytes (an upper estimate), and each
-    parameter's share ``{name: (bytes, rate_hz)}``: the IMU / DVL / pressure streams (kept for the
-    outputs, then concatenated once: twice their size), every scan's points (the map, concatenated
-    likewise) and a fixed ~4 kB/s for poses, decisions and logs."""
+    """Memory a closed-loop run of ``duration_s`` holds at its peak, bytes (an upper estimate), and
+    each rate's share ``{name: (bytes, rate_hz)}``: the IMU / DVL / pressure streams (kept in chunks for
+    the outputs, then concatenated: ~3x their size at the end), every scan's points (the map, likewise)
+    and 64 KiB/s for the rest (poses, EKF epochs with their covariances, decisions, vehicle log).
+    Measured with tracemalloc on ``pool_cruise`` (default settings, 5 s and 20 s runs): peak +147 KB
+    per second of run, +1.15 KB per scan; this estimate: 159 KB/s, 4.4 KB per scan."""
     rates = scene.navigation.rates_hz
     cam = scene.rig.left
     points_per_scan = max(cam.width, cam.height) * settings.resolution_scale / settings.line_step + 1
     per_s = {
-        "navigation.rates_hz.imu": (2 * 56 * rates.imu, rates.imu),
-        "navigation.rates_hz.dvl": (2 * 33 * rates.dvl, rates.dvl),
-        "navigation.rates_hz.pressure": (2 * 16 * rates.pressure, rates.pressure),
+        "navigation.rates_hz.imu": (3 * 56 * rates.imu, rates.imu),
+        "navigation.rates_hz.dvl": (3 * 33 * rates.dvl, rates.dvl),
+        "navigation.rates_hz.pressure": (3 * 16 * rates.pressure, rates.pressure),
         "scan_rate_hz (--scan-rate)": ((2 * 24 * points_per_scan + 512) * settings.scan_rate_hz,
                                        settings.scan_rate_hz),
     }
     shares = {k: (b * duration_s, r) for k, (b, r) in per_s.items()}
-    total = sum(b for b, _ in shares.values()) + 4096 * duration_s
+    total = sum(b for b, _ in shares.values()) + 65536 * duration_s
     return total, shares
 
 

@@ -253,7 +253,7 @@ def test_scene_rates_are_bounded(tmp_path, capsys, rate, value, expected):
 
 
 def test_a_run_too_large_for_memory_is_refused_before_it_starts(tmp_path):
-    """Every rate and the timeout within their bounds, but a 10 kHz IMU for 1e5 s would hold ~104 GiB:
+    """Every rate and the timeout within their bounds, but a 10 kHz IMU for 1e5 s would hold ~165 GiB:
     refused in seconds naming the IMU rate (the estimate, nav.closed_loop.estimate_run_bytes)."""
     scene = _pool_copy(tmp_path, rates={"imu": 10000.0}, timeout_s=1e5)
     out = tmp_path / "out"
