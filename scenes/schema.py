@@ -43,6 +43,9 @@ MAX_DVL_RATE_HZ = 100.0
 """Largest DVL rate, Hz (bottom-tracking DVLs report at up to ~25-50 Hz; the paper's 12 Hz)."""
 MAX_DURATION_S = 1e5
 """Longest motion, hold, mission or timeout, s (~28 h)."""
+MAX_STREAM_SAMPLES = 20_000_000
+"""Most samples of one navigation stream along a scene's motion (rate x duration): the synthesis
+holds ~250 bytes per sample (pose, velocities, accelerations), so 2e7 samples are ~5 GB."""
 
 Coord = Range(-MAX_COORD_M, MAX_COORD_M)
 Length = Range(MIN_SIZE_M, MAX_SIZE_M)
@@ -875,6 +878,21 @@ class SceneSpec(Strict):
         if bp.random is not None and rig is not None:
             _random_poses(bp.random, targets[i], rig, info.data.get("water") is not None)  # raises if impossible
         return seq
+
+    @field_validator("navigation")
+    @classmethod
+    def _streams_fit_memory(cls, nav: NavigationSpec, info: ValidationInfo) -> NavigationSpec:
+        motion = info.data.get("motion")
+        T = None if motion is None else motion.duration_s()
+        if T is None:
+            return nav
+        name, rate = max(nav.rates_hz.model_dump().items(), key=lambda kv: kv[1])
+        n = rate * T
+        if n > MAX_STREAM_SAMPLES:
+            raise ValueError(f"rates_hz.{name} {rate:.6g} Hz over the motion's {T:.6g} s is {n:.3g} samples; "
+                             f"expected at most {MAX_STREAM_SAMPLES:.3g} per stream (~{MAX_STREAM_SAMPLES * 250 / 1e9:g} GB): "
+                             f"lower the rate or shorten the motion")
+        return nav
 
     @field_validator("render")
     @classmethod

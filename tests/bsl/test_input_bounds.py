@@ -312,3 +312,15 @@ def test_small_aliases_still_work(tmp_path):
     with pytest.raises(SceneError) as e:
         load_board(p)
     assert str(e.value).startswith(f"{p}: x-list: unknown key"), str(e.value)  # past the YAML stage
+
+
+def test_a_motion_too_long_for_its_sensor_rates_is_refused(tmp_path, capsys, no_render):
+    """A 1e5 s motion at a 10 kHz IMU would synthesise 1e9 samples (~250 GB): refused at loading."""
+    raw = raw_scene()
+    raw["motion"] = {"straight": {"displacement_m": [0.0, 0.0, 0.1], "duration_s": 1e5}}
+    raw["navigation"] = {"rates_hz": {"imu": 1e4}}
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(yaml.safe_dump(raw, sort_keys=False))
+    one_error_line(capsys, ["render", str(scene), "--out", str(tmp_path / "out"), "-q"],
+                   f"{scene}: navigation: rates_hz.imu 10000 Hz over the motion's 100000 s is 1e+09 samples",
+                   "expected at most 2e+07 per stream")
