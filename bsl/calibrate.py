@@ -37,7 +37,7 @@ def board_of(ds: Dataset):
 
 def detect_all(ds: Dataset, cams=("left", "right"), progress: bool = True) -> dict:
     """Board detections per camera and frame: {cam: [Detection, ...]}."""
-    from tqdm import tqdm
+    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     board = board_of(ds)
     out = {c: [] for c in cams}

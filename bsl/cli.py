@@ -490,37 +490,92 @@ def _input_error_types() -> tuple:
     return _INPUT_ERRORS + (yaml.YAMLError, json.JSONDecodeError)
 
 
+MAX_MESSAGE_CHARS = 200
+
+
+def _shorten_numbers(text: str) -> str:
+    """Numbers of more than 20 digits (``int(1e308)``: 309 of them) as their first 12 and a count."""
+    import re
+
+    return re.sub(r"\d{21,}", lambda m: f"{m.group()[:12]}...({len(m.group())} digits)", text)
+
+
 def _one_line(e: BaseException) -> str:
     text = " ".join(str(e).split()) or type(e).__name__
     if isinstance(e, KeyError):
         text = f"missing key {e}"
+    text = _shorten_numbers(text)
+    if len(text) > MAX_MESSAGE_CHARS:
+        text = text[:MAX_MESSAGE_CHARS - 3] + "..."
     return text if isinstance(e, BslError) else f"{type(e).__name__}: {text}"
+
+
+def _decode_error_line(e: UnicodeDecodeError) -> str | None:
+    """``<file>: not a text file (UTF-8 decode error at byte N); ...`` for a decode error raised while a file
+    was read: the file is the innermost path-like local (``self`` of a pathlib call, ``path``, ...) of the
+    traceback that names an existing file holding the bytes that failed; None when none does."""
+    import os
+
+    names = ("self", "path", "file", "filename", "fname", "p", "f")
+    tb, frames = e.__traceback__, []
+    while tb is not None:
+        frames.append(tb.tb_frame)
+        tb = tb.tb_next
+    for frame in reversed(frames):
+        for name in names:
+            v = frame.f_locals.get(name)
+            if isinstance(v, (str, os.PathLike)) and not isinstance(v, bytes):
+                try:
+                    if not os.path.isfile(v) or os.path.getsize(v) > 1 << 28:
+                        continue
+                    with open(v, "rb") as fh:
+                        data = fh.read()
+                except (OSError, TypeError, ValueError):
+                    continue
+                at = data.find(e.object) if isinstance(e.object, bytes) and e.object else -1
+                if at >= 0:
+                    enc = "UTF-8" if e.encoding.replace("-", "").lower() == "utf8" else e.encoding
+                    return (f"{os.fspath(v)}: not a text file ({enc} decode error at byte {at + e.start}); "
+                            "rerun with --debug for the traceback")
+    return None
 
 
 def main(argv=None) -> int:
     """Run one command. Exit 0; 1 with one line ``bsl: error: ...`` on stderr for bad input
     (a :class:`BslError`, or a ValueError / KeyError / OSError / YAML or JSON decode error
     it raised); 130 when interrupted. ``--debug`` (anywhere) re-raises with the traceback."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv_given, argv = argv, list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except KeyboardInterrupt:
-        print("bsl: interrupted; run the same command again to resume", file=sys.stderr)
-        return 130
-    except Exception as e:
-        if debug:
-            raise
-        if isinstance(e, BslError):
-            print(f"bsl: error: {e}", file=sys.stderr)
-        elif isinstance(e, _input_error_types()):
-            print(f"bsl: error: {_one_line(e)} (rerun with --debug for the traceback)", file=sys.stderr)
-        else:  # a bug rather than bad input: still one line, and how to get the traceback for a report
-            print(f"bsl: internal error: {_one_line(e)} (rerun with --debug for the traceback and report it)",
-                  file=sys.stderr)
-        return 1
+    from bsl.interrupt import interrupted, report, sigint_guard
+
+    with sigint_guard(exit_at_once=argv_given is None):  # Ctrl-C: one line, exit 130 within ~2 s
+        try:
+            return args.func(args)
+        except KeyboardInterrupt:
+            return report()
+        except Exception as e:
+            if interrupted():  # a KeyboardInterrupt turned into another error on its way up
+                return report()
+            if debug:
+                raise
+            print(_error_line(e), file=sys.stderr)
+            return 1
+
+
+def _error_line(e: Exception) -> str:
+    """The guard's one line for ``e``: a BslError as it is, a UTF-8 decode error naming the file and
+    the byte, another input error with its type, anything else as an internal error; numbers of
+    more than 20 digits are cut, the text of a generic message to ~200 characters."""
+    if isinstance(e, BslError):
+        return f"bsl: error: {_shorten_numbers(str(e))}"
+    if isinstance(e, UnicodeDecodeError) and (line := _decode_error_line(e)):
+        return f"bsl: error: {line}"
+    if isinstance(e, _input_error_types()):
+        return f"bsl: error: {_one_line(e)} (rerun with --debug for the traceback)"
+    # a bug rather than bad input: still one line, and how to get the traceback for a report
+    return f"bsl: internal error: {_one_line(e)} (rerun with --debug for the traceback and report it)"
 
 
 if __name__ == "__main__":

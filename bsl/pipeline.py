@@ -28,7 +28,7 @@ class OutputExistsError(BslError):
 def reconstruct_dataset(ds: Dataset, params: ReconstructionParams = ReconstructionParams(),
                         progress: bool = True) -> list[Scan]:
     """One Scan per frame (points in L)."""
-    from tqdm import tqdm
+    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     scans = []
     for i in tqdm(ds.frames, desc=f"reconstruct ({params.model})", unit="frame", disable=not progress, file=sys.stderr):

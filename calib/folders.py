@@ -80,7 +80,7 @@ def read_grey(path) -> np.ndarray:
 
 def detect_image_pairs(pairs, board, black_level: float = 0.0, progress: bool = True):
     """Board detections ``{'left': [...], 'right': [...]}`` and the image size ``(width, height)``."""
-    from tqdm import tqdm
+    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     dets = {"left": [], "right": []}
     size = None

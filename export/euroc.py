@@ -129,7 +129,7 @@ def export_euroc(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool 
         Export a dataset whose render did not finish (default: refused, naming the missing frames);
         the summary's ``partial`` then says how many frames were used.
     """
-    from tqdm import tqdm
+    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     ds = open_dataset(dataset)
     note = require_all_frames(ds, partial)

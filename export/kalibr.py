@@ -99,7 +99,7 @@ def _imu_yaml(ds) -> dict:
 def _write_bag(path: Path, ds, imu, epoch_ns: int, progress: bool) -> dict:
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
-    from tqdm import tqdm
+    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     ts = get_typestore(Stores.ROS1_NOETIC)
     T = ts.types

@@ -336,7 +336,7 @@ def export_rosbag(dataset, out, storage: str = "mcap", recon=None, epoch_ns: int
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
-    from tqdm import tqdm
+    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     if storage not in STORAGES:
         raise ExportError(f"--storage: expected one of {', '.join(STORAGES)}, got {storage!r}")

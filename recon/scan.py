@@ -303,7 +303,11 @@ def read_ply(path) -> PlyData:
     if any("$LIST" in str(dt) for dt in props.values()):
         raise ValueError(f"{path}: vertex element with list properties is not supported")
     count = int(vertex["length"])
-    data = vertex["data"]
+    data = vertex.get("data")
+    if data is None and count == 0:  # trimesh's ASCII parser gives no data for 0 vertices: an empty cloud
+        data = {name: np.zeros(0, np.dtype(dt)) for name, dt in props.items()}
+    elif data is None:
+        raise ValueError(f"{path}: not a PLY point cloud (no vertex data)")
 
     def column(name):
         a = np.asarray(data[name]).reshape(-1)

@@ -400,7 +400,7 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None
             stats.variant = stereo.variant
             results = ((i, render_frame(stereo, prep, i)) for i in todo)
         stats.t_setup = time.perf_counter() - t0
-        from tqdm import tqdm
+        from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
         for i, (files, t_r, t_o) in tqdm(results if todo else [], total=len(todo), desc=f"render {Path(out).name}",
                                          unit="frame", disable=not progress, file=sys.stderr):

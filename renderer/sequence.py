@@ -199,7 +199,7 @@ def scan_sequence(scene_spec: SceneSpec, base_dir=None, mode: str = "fast", t_st
         T = np.repeat(scene_spec.rig_pose.as_matrix()[None], len(times), axis=0)
     rig = render_rig(scene_spec)
     caster = SceneRaycaster(scene_meshes(scene_spec))
-    from tqdm import tqdm
+    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     bar = tqdm(total=len(times), desc=f"scan {mode}", unit="scan", disable=not progress, file=sys.stderr)
     if mode == "fast":

@@ -14,6 +14,8 @@ import re
 import shutil
 import warnings
 
+from base.errors import BslError
+
 MIN_LLVM = 16
 _LLVM_GLOBS = (
     "/usr/lib/x86_64-linux-gnu/libLLVM.so.*", "/usr/lib/x86_64-linux-gnu/libLLVM-*.so",
@@ -26,6 +28,13 @@ _state: dict = {}
 
 class VariantWarning(UserWarning):
     """Mitsuba runs a slower variant than asked for."""
+
+
+class VariantError(BslError):
+    """The variant asked for cannot run on this machine (one line, before anything is written)."""
+
+
+CUDA_HINT = "use --variant auto or llvm_ad_mono (scene: render.variant)"
 
 
 def llvm_version_of(path: str) -> int | None:
@@ -64,7 +73,11 @@ def thread_count(requested: int = 0) -> int:
 
 
 def choose_variant(requested: str = "auto") -> str:
-    """The variant to use for ``requested`` on this machine (no import)."""
+    """The variant to use for ``requested`` on this machine (no import). ``cuda_ad_mono`` asked
+    for on a machine without an NVIDIA GPU and driver is a :class:`VariantError`."""
+    if requested == "cuda_ad_mono" and not _has_cuda():
+        raise VariantError("the cuda_ad_mono variant needs an NVIDIA GPU and driver: none found on this machine "
+                           f"(no nvidia-smi or no /dev/nvidia0); {CUDA_HINT}")
     if requested == "cuda_ad_mono" or (requested == "auto" and _has_cuda()):
         return "cuda_ad_mono"
     if requested in ("auto", "llvm_ad_mono"):
@@ -88,13 +101,18 @@ def set_variant(requested: str = "auto", threads: int = 0):
 
         try:
             mi.set_variant(name)
-        except (ImportError, AttributeError):
+        except (ImportError, AttributeError) as e:
             if name == "cuda_ad_mono" and requested == "auto":
                 name = choose_variant("llvm_ad_mono")
                 mi.set_variant(name)
+            elif name == "cuda_ad_mono":  # a GPU is there but CUDA does not start (driver, libcuda)
+                raise VariantError(f"the cuda_ad_mono variant needs an NVIDIA GPU and driver: Mitsuba could "
+                                   f"not start CUDA ({type(e).__name__}: {' '.join(str(e).split())[:200]}); "
+                                   f"{CUDA_HINT}") from None
             else:
                 raise
         _state["variant"] = name
+        quiet_mitsuba_log(mi)
         from renderer.pinhole_sensor import register
 
         register(mi)  # the non-square-pixel camera (fx != fy)
@@ -106,6 +124,17 @@ def set_variant(requested: str = "auto", threads: int = 0):
         dr.set_thread_count(n)
         _state["threads"] = n
     return mi
+
+
+def quiet_mitsuba_log(mi) -> None:
+    """Mitsuba's log shows errors only: its warnings (``WARN [HDRFilm] Monochrome mode enabled``
+    at every start, in colour, on stdout, even with ``-q``) are nothing a user can act on; its
+    errors raise exceptions anyway. ``BSL_MITSUBA_LOG=warn`` (or ``info``, ``debug``) shows more."""
+    level = {"trace": mi.LogLevel.Trace, "debug": mi.LogLevel.Debug, "info": mi.LogLevel.Info,
+             "warn": mi.LogLevel.Warn, "error": mi.LogLevel.Error}.get(
+        os.environ.get("BSL_MITSUBA_LOG", "error").strip().lower(), mi.LogLevel.Error)
+    logger = mi.logger() if hasattr(mi, "logger") else mi.Thread.thread().logger()
+    logger.set_log_level(level)
 
 
 def active_variant() -> str | None:
