@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import atomic_write_bytes
-from base.fmt import fmt_num
-from base.jsonio import dumps_strict
+from bsl_base.atomic import atomic_write_bytes
+from bsl_base.fmt import fmt_num
+from bsl_base.jsonio import dumps_strict
 from renderer.dataset import Dataset, open_dataset
 from calib.detect import detect_board
 from calib.errors import CalibrationError
@@ -37,7 +37,7 @@ def board_of(ds: Dataset):
 
 def detect_all(ds: Dataset, cams=("left", "right"), progress: bool = True) -> dict:
     """Board detections per camera and frame: {cam: [Detection, ...]}."""
-    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
+    from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     board = board_of(ds)
     out = {c: [] for c in cams}

@@ -1,6 +1,6 @@
 """``bsl``: the command line. Each command unpacks its arguments and calls one
 library function; heavy imports happen inside the command so ``--help`` is
-instant. Known errors (:class:`base.errors.BslError`) and the exceptions bad
+instant. Known errors (:class:`bsl_base.errors.BslError`) and the exceptions bad
 input raises (ValueError, KeyError, OSError, YAML / JSON decode errors) become
 one line on stderr and exit code 1; ``--debug`` shows the traceback.
 """
@@ -11,7 +11,7 @@ import contextlib
 import sys
 from pathlib import Path
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 
 DEFAULT_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "tank_planes.yaml"
 
@@ -69,7 +69,7 @@ def cmd_render(args) -> int:
 
 def _print_eval(ev) -> None:
     """One line per camera model, each figure named as in the report (bsl.report.FIGURE_DEFINITIONS)."""
-    from base.fmt import fmt_num
+    from bsl_base.fmt import fmt_num
 
     e = ev.errors
 
@@ -267,7 +267,7 @@ def cmd_experiment(args) -> int:
 def cmd_export(args) -> int:
     progress = not args.quiet
     if args.format == "rosbag":
-        from export.rosbag import export_rosbag
+        from bsl_export.rosbag import export_rosbag
 
         r = export_rosbag(args.dataset, args.out, storage=args.storage, recon=args.recon, epoch_ns=args.epoch_ns,
                           progress=progress, partial=args.partial, force=args.force)
@@ -276,7 +276,7 @@ def cmd_export(args) -> int:
         print("\n".join(f"{topic:24s} {n:7d}" for topic, n in r.items() if n))
         print(f"written: {Path(args.out).resolve()} ({args.storage}, {r.duration_s:.3f} s)")
     elif args.format == "euroc":
-        from export.euroc import export_euroc
+        from bsl_export.euroc import export_euroc
 
         r = export_euroc(args.dataset, args.out, epoch_ns=args.epoch_ns, progress=progress, partial=args.partial,
                          force=args.force)
@@ -286,7 +286,7 @@ def cmd_export(args) -> int:
         print(f"written: {r.path.resolve()}")
     else:
         from bsl.pipeline import check_dataset_frames
-        from export.kalibr import export_kalibr
+        from bsl_export.kalibr import export_kalibr
 
         partial = check_dataset_frames(args.dataset, args.partial)
         r = export_kalibr(args.dataset, args.out, epoch_ns=args.epoch_ns, progress=progress, force=args.force)
@@ -298,7 +298,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_export_openvins(args) -> int:
-    from export.openvins import export_openvins
+    from bsl_export.openvins import export_openvins
 
     r = export_openvins(args.dataset, args.out, force=args.force)
     print("topics: " + ", ".join(r["topics"].values()) + f"; images {r['resolution'][0]}x{r['resolution'][1]}")

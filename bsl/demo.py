@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from base.atomic import replace_outputs
+from bsl_base.atomic import replace_outputs
 from renderer.dataset import open_dataset
 from bsl.pipeline import MODELS, reconstruct_dataset, save_reconstruction
 from eval.plane_eval import evaluate_planes
@@ -22,8 +22,8 @@ def reconstruct_and_report(ds, out, settings: dict, method: str = "gray_centroid
     Returns (report path, {model: PlaneEvaluation}).
 
     ``out/recon`` and ``out/report`` replace those of an earlier run only when
-    both are complete (:func:`base.atomic.replace_outputs`); a failure (a full
-    disk: one :class:`base.atomic.DiskFullError` naming ``out``) leaves them as
+    both are complete (:func:`bsl_base.atomic.replace_outputs`); a failure (a full
+    disk: one :class:`bsl_base.atomic.DiskFullError` naming ``out``) leaves them as
     they were."""
     out = Path(out)
     clouds, evals, scans_by = {}, {}, {}

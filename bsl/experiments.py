@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import atomic_write_bytes
-from base.errors import BslError
-from base.jsonio import dumps_strict
+from bsl_base.atomic import atomic_write_bytes
+from bsl_base.errors import BslError
+from bsl_base.jsonio import dumps_strict
 from bsl.mapping import MobileMap, map_sequence
 from bsl.sequence import scan_sequence
 from eval.paper_results import (PAPER_FIG8_MEAN_POSITION_ERROR_M, PAPER_TABLE_V, PAPER_TABLE_VI,

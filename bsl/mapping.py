@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from base.jsonio import dumps_strict
+from bsl_base.jsonio import dumps_strict
 from recon.mapping import (ESTIMATORS, MappingError, MobileMap, fusion_config, map_sequence,  # noqa: F401
                            nav_extrinsics)
 
@@ -30,7 +30,7 @@ def run_mobile_mapping(scene_path, out_dir, mode: str = "fast", estimators=("fus
     """
     from pathlib import Path
 
-    from base.atomic import atomic_write_bytes
+    from bsl_base.atomic import atomic_write_bytes
     from renderer.sequence import scan_sequence
     from eval.map_metrics import surface_distances
     from eval.trajectory import trajectory_errors

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import replace_outputs
-from base.errors import BslError
+from bsl_base.atomic import replace_outputs
+from bsl_base.errors import BslError
 from eval.plane_eval import (LABELLED_MAX_DIST_M, RANSAC_THRESHOLD_M, MovingRigError,  # noqa: F401 (moved; re-exported)
                              PlaneEvaluation, evaluate_planes, gt_labelled_plane_fits, surface_errors, true_planes_L)
 from recon.reconstruct import ReconstructionParams, reconstruct_frame
@@ -28,7 +28,7 @@ class OutputExistsError(BslError):
 def reconstruct_dataset(ds: Dataset, params: ReconstructionParams = ReconstructionParams(),
                         progress: bool = True) -> list[Scan]:
     """One Scan per frame (points in L)."""
-    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
+    from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     scans = []
     for i in tqdm(ds.frames, desc=f"reconstruct ({params.model})", unit="frame", disable=not progress, file=sys.stderr):
@@ -54,9 +54,9 @@ def save_reconstruction(scans: list[Scan], out, T_W_L: dict | None = None, notes
     and the header says no poses were applied. ``notes``: further header comments.
 
     They replace the ``scans/`` and ``merged.ply`` of an earlier run as a whole
-    (:func:`base.atomic.replace_outputs`: written into a staging folder, swapped
+    (:func:`bsl_base.atomic.replace_outputs`: written into a staging folder, swapped
     in when complete), so no stale scan stays beside the new ones and a failure
-    (a full disk: one :class:`base.atomic.DiskFullError`) leaves the earlier
+    (a full disk: one :class:`bsl_base.atomic.DiskFullError`) leaves the earlier
     outputs as they were. Other files in ``out`` are left alone."""
     out = Path(out)
     n = len(scans)

@@ -10,9 +10,9 @@ from eval.plane_eval import LABELLED_MAX_DIST_M
 from eval.planes import pairwise_angles_deg
 from eval.report_plots import plot_error_histograms, plot_stripe_pair, render_cloud
 from eval.tables import plane_angle_table, plane_fit_table
-from base.atomic import atomic_write_bytes
-from base.fmt import fmt_num
-from base.jsonio import dumps_strict
+from bsl_base.atomic import atomic_write_bytes
+from bsl_base.fmt import fmt_num
+from bsl_base.jsonio import dumps_strict
 
 
 def model_comparison(ds: Dataset, clouds: dict, evals: dict) -> tuple[str, dict]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 def cmd_study(args) -> int:
     """``bsl study turbidity``: run the study, print the headline table."""
     if args.workers < 0:
-        from base.errors import BslError
+        from bsl_base.errors import BslError
 
         raise BslError(f"--workers: expected 0 (this process) or more, got {args.workers}")
     from eval.turbidity import run_study

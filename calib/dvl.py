@@ -65,8 +65,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from base.fmt import fmt_num
-from base.rng import as_generator
+from bsl_base.fmt import fmt_num
+from bsl_base.rng import as_generator
 from calib.dvl_motions import (LocalMap, RelativeMotions, _DrInterpolator, _transforms,  # noqa: F401 (re-exported)
                                bsl_motions_from_maps, dvl_relative_motions, local_maps)
 from calib.errors import CalibrationError

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import atomic_write_bytes
+from bsl_base.atomic import atomic_write_bytes
 from calib.dvl import DvlCalibration, RelativeMotions, bsl_motions_from_maps, calibrate_camera_dvl, \
     dvl_relative_motions, local_maps
 from calib.errors import CalibrationError

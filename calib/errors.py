@@ -1,7 +1,7 @@
 """Errors of the calibration stage."""
 from __future__ import annotations
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 
 
 class CalibrationError(BslError):

@@ -1,7 +1,7 @@
 """Calibration exports: the project's rig YAML, OpenCV FileStorage stereo YAML, Kalibr YAML.
 
 Every writer builds the whole text first and writes it with
-:func:`base.atomic.atomic_write_bytes`: a reader sees the old file or the new
+:func:`bsl_base.atomic.atomic_write_bytes`: a reader sees the old file or the new
 one, never a partial one, and bad input raises
 :class:`calib.errors.CalibrationError` before anything is written.
 
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from base.atomic import atomic_write_bytes
+from bsl_base.atomic import atomic_write_bytes
 from calib.errors import CalibrationError
 from calib.stereo import StereoCalibration
 from recon.refraction import FlatPort

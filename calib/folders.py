@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import atomic_write_bytes
+from bsl_base.atomic import atomic_write_bytes
 from calib.detect import detect_board
 from calib.errors import CalibrationError
 
@@ -80,7 +80,7 @@ def read_grey(path) -> np.ndarray:
 
 def detect_image_pairs(pairs, board, black_level: float = 0.0, progress: bool = True):
     """Board detections ``{'left': [...], 'right': [...]}`` and the image size ``(width, height)``."""
-    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
+    from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     dets = {"left": [], "right": []}
     size = None

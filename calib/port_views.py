@@ -60,7 +60,7 @@ def port_board_poses(board: Board, K, width: int, height: int, port: FlatPort | 
     """
     from scipy.spatial.transform import Rotation
 
-    from base.rng import as_generator
+    from bsl_base.rng import as_generator
     from recon.se3 import invert_transform
 
     K = check_intrinsic_matrix(K)

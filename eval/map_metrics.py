@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from eval.planes import Plane, check_points, fit_plane, plane_angle_deg
 from eval.surface import ErrorStats, distance_to_mesh
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from eval.planes import Plane, fit_plane, match_planes, pairwise_angles_deg, segment_planes
 from eval.surface import ErrorStats, distance_to_mesh
 from recon.se3 import invert_transform, transform_points

@@ -33,7 +33,7 @@ from typing import Sequence
 
 import numpy as np
 
-from base.fmt import fmt_num
+from bsl_base.fmt import fmt_num
 
 __all__ = [
     "Plane",

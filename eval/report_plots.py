@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from base.fmt import fmt_num
+from bsl_base.fmt import fmt_num
 from eval.plotting import pyplot as _plt
 
 

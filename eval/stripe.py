@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.fmt import fmt_num
+from bsl_base.fmt import fmt_num
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 import trimesh
 
-from base.fmt import fmt_num
+from bsl_base.fmt import fmt_num
 from eval.planes import Plane, check_points
 
 __all__ = ["distance_to_mesh", "signed_distance_to_planes", "ErrorStats"]

@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-from base.fmt import fmt_num
+from bsl_base.fmt import fmt_num
 from eval.planes import Plane, pairwise_angles_deg, plane_label
 
 __all__ = ["PaperPlaneFit", "PaperPlaneAngle", "PAPER_TABLE_III", "PAPER_TABLE_IV", "render_table",

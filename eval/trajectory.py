@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.se3 import ORTHONORMAL_TOL
 
 __all__ = [

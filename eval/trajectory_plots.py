@@ -16,7 +16,7 @@ from typing import Mapping
 
 import numpy as np
 
-from base.atomic import atomic_write_bytes
+from bsl_base.atomic import atomic_write_bytes
 from eval.plotting import pyplot as _plt
 
 __all__ = ["figure_paths_xy", "figure_axis_errors", "save_figure", "write_trajectory_plots"]

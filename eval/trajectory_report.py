@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from base.atomic import atomic_write_bytes
-from base.jsonio import dumps_strict
+from bsl_base.atomic import atomic_write_bytes
+from bsl_base.jsonio import dumps_strict
 from eval.trajectory import MIN_MATCHED_POSES, TrajectoryEvalError, evaluate_tum_files, relative_pose_error
 
 __all__ = ["MapFileEvaluation", "TrajectoryFilesEvaluation", "evaluate_map_file", "evaluate_trajectory_files",

@@ -70,9 +70,9 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import atomic_write_bytes
-from base.fmt import fmt_num
-from base.jsonio import dumps_strict
+from bsl_base.atomic import atomic_write_bytes
+from bsl_base.fmt import fmt_num
+from bsl_base.jsonio import dumps_strict
 
 __all__ = ["Water", "SheetSetup", "hg_phase", "single_scatter_model", "stripe_contrast", "centreline_errors",
            "plane_errors", "analyse_cell", "analyse_rendered", "model_comparison", "write_outputs", "GLOW_OFFSETS_PX",
@@ -635,7 +635,7 @@ def run_study(out, run_cells, quick: bool = False, workers: int = 0, seed: int =
     import its peer ``renderer``). Returns the path of ``report.md``."""
     import time
 
-    from base.atomic import replace_outputs
+    from bsl_base.atomic import replace_outputs
 
     cells, cfg = study_cells(quick, seed)
     t0 = time.perf_counter()

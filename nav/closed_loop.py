@@ -58,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 
 __all__ = ["ClosedLoop", "MAX_RUN_BYTES", "MAX_SCAN_RATE_HZ", "NavigateError", "NavigateSettings", "NavigationRun",
            "TICK_HZ", "check_run_memory", "clock_times", "estimate_run_bytes", "mission_path_for", "run_navigation"]

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from nav.obstacle import Decision
 from scenes.loader import load_mission  # noqa: F401  (re-exported: the mission file's reader)
 from scenes.mission import MissionSpec

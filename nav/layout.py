@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.errors import BslError
-from base.rng import as_generator
+from bsl_base.errors import BslError
+from bsl_base.rng import as_generator
 from scenes.schema import BoxTarget, SceneSpec, TankTarget
 
 __all__ = [

@@ -49,7 +49,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.se3 import check_transform, invert_transform, transform_points
 
 __all__ = [

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from base.jsonio import dumps_strict
+from bsl_base.jsonio import dumps_strict
 from nav.closed_loop import NavigateError, NavigateSettings, NavigationRun, run_navigation
 
 __all__ = ["avoidance_study", "navigate", "render_stretch", "study_table", "summary", "topdown_figure",
@@ -118,10 +118,10 @@ def write_outputs(run: NavigationRun, out_dir) -> dict[str, Path]:
     Algorithm 1 debug record per line), ``summary.json``, ``topdown.png`` and
     ``report.md``; every file atomically. Returns name -> path.
 
-    The JSON files are strict JSON (:func:`base.jsonio.dumps_strict`): a value
+    The JSON files are strict JSON (:func:`bsl_base.jsonio.dumps_strict`): a value
     that is not finite (an infinite distance when nothing is in view, an
     undefined figure) is written as ``null``."""
-    from base.atomic import atomic_write_bytes
+    from bsl_base.atomic import atomic_write_bytes
     from eval.trajectory import comparison_table
     from eval.paper_results import PAPER_TABLE_VII_RMSE_M, PAPER_TABLE_VIII_MAE_M
     from recon.scan import write_ply

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 
 __all__ = ["Plan", "SafetyError", "SafetyMap", "SafetyParams"]
 

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.navdata import WATER_DENSITY_KG_M3
 from recon.se3 import check_transform, transform_from
 from recon.trajectory import (MAX_ROTATION_FROM_REFERENCE_DEG, Trajectory, TrajectoryState)

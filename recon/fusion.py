@@ -102,7 +102,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.navdata import (STANDARD_ATMOSPHERE_PA, WATER_DENSITY_KG_M3, DvlStream, ImuStream, NavStreams,
                            PressureStream, depth_from_pressure)
 from recon.se3 import check_transform, exp_so3, invert_transform, skew  # exp_so3: public here too

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.fusion import FusionConfig, InitialState, NavExtrinsics, fuse
 from recon.navdata import WATER_DENSITY_KG_M3
 from recon.se3 import check_transform, transform_points

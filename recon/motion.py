@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from base.errors import BslError
-from base.rng import as_generator
+from bsl_base.errors import BslError
+from bsl_base.rng import as_generator
 from recon.se3 import check_transform, log_so3, skew
 from recon.trajectory import SplineTrajectory, Trajectory, TrajectoryState, cayley_rates, cayley_to_rotation
 from recon.tum import read_tum

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import atomic_write_bytes
-from base.errors import BslError
+from bsl_base.atomic import atomic_write_bytes
+from bsl_base.errors import BslError
 
 __all__ = [
     "DVL_COLUMNS",

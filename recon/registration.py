@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import small_gicp
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.se3 import check_transform
 
 __all__ = [

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.laser import GalvoLaser
 from recon.refraction import FlatPort, RefractiveCamera
 from recon.se3 import check_transform, invert_transform

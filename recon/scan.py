@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import atomic_write_bytes
+from bsl_base.atomic import atomic_write_bytes
 
 from recon.camera import as_array_last
 

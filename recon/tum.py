@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from base.atomic import atomic_write_bytes
-from base.errors import BslError
+from bsl_base.atomic import atomic_write_bytes
+from bsl_base.errors import BslError
 
 __all__ = ["DEFAULT_EPOCH_NS", "TumError", "poses_to_tum_rows", "read_tum", "tum_rows_to_poses", "tum_text",
            "write_tum"]

@@ -58,8 +58,8 @@ import cv2
 import numpy as np
 import OpenEXR
 
-from base.atomic import DiskFullError, atomic_write_bytes, current_umask, disk_full, disk_full_error, fsync_dir
-from base.errors import BslError
+from bsl_base.atomic import DiskFullError, atomic_write_bytes, current_umask, disk_full, disk_full_error, fsync_dir
+from bsl_base.errors import BslError
 
 __all__ = [
     "FORMAT",
@@ -686,7 +686,7 @@ class DatasetWriter:
 
     Use it as a context manager (or call :meth:`close`): a folder it created
     and never wrote to is removed again. A write that finds the disk full
-    raises :class:`base.atomic.DiskFullError` naming the folder and frame;
+    raises :class:`bsl_base.atomic.DiskFullError` naming the folder and frame;
     the frames already recorded stay intact, and a rerun resumes.
 
     Parameters

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.rng import as_generator
+from bsl_base.rng import as_generator
 from recon.navdata import DvlDeadReckoning, DvlStream
 from recon.se3 import check_transform, invert_transform
 from recon.trajectory import Trajectory

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.errors import BslError
-from base.rng import as_generator
+from bsl_base.errors import BslError
+from bsl_base.rng import as_generator
 from recon.rig import StereoRig
 from recon.se3 import check_transform, invert_transform, transform_points
 from renderer.groundtruth import SceneRaycaster, _visible_pixels
@@ -301,7 +301,7 @@ class FastScanner:
         T_W_L : (4, 4) rig pose (left camera in W).
         mirror_angle_rad : mechanical galvo angle, rad.
         sigma_px : 1-sigma Gaussian centreline noise along the scan line, px (0: exact).
-        seed : seed or numpy Generator of the noise (:func:`base.rng.as_generator`).
+        seed : seed or numpy Generator of the noise (:func:`bsl_base.rng.as_generator`).
 
         Returns
         -------

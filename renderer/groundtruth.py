@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.rig import StereoRig
 from recon.se3 import invert_transform, transform_directions, transform_points
 

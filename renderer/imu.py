@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from base.rng import as_generator as _rng
+from bsl_base.rng import as_generator as _rng
 
 from recon.navdata import ImuStream
 from recon.se3 import check_transform

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import atomic_write_bytes
+from bsl_base.atomic import atomic_write_bytes
 from recon.navdata import WATER_DENSITY_KG_M3, NavStreams, dvl_csv_text, imu_csv_text, pressure_csv_text
 from recon.trajectory import Trajectory
 from recon.tum import tum_text, write_tum

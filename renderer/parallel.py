@@ -26,7 +26,7 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 
 
 class ParallelSetupError(BslError):

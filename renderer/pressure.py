@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.rng import as_generator
+from bsl_base.rng import as_generator
 from recon.navdata import STANDARD_ATMOSPHERE_PA, PressureStream, pressure_from_depth
 from recon.se3 import check_transform
 from recon.trajectory import Trajectory

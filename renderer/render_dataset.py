@@ -47,8 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
-from base.errors import BslError
-from base.jsonio import dumps_strict
+from bsl_base.errors import BslError
+from bsl_base.jsonio import dumps_strict
 from renderer.dataset_reader import cameras_json  # noqa: F401 (the writer lives beside its reader)
 from recon.tum import tum_text
 from recon.rig import StereoRig
@@ -335,11 +335,11 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None
     on Ray actors (:mod:`renderer.parallel`); only this process writes, and
     the files are the bytes of a serial run.
 
-    Raises a :class:`base.errors.BslError` subclass (and writes nothing) for
+    Raises a :class:`bsl_base.errors.BslError` subclass (and writes nothing) for
     bad geometry, an ``out`` folder that holds another dataset, or one that
     another live run is writing (:class:`renderer.dataset.DatasetLockedError`,
     naming the lock and its pid); a full disk is
-    :class:`base.atomic.DiskFullError` (the frames written so far are kept, a
+    :class:`bsl_base.atomic.DiskFullError` (the frames written so far are kept, a
     rerun resumes).
     """
     from renderer.mitsuba_scene import MitsubaStereo
@@ -400,7 +400,7 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None
             stats.variant = stereo.variant
             results = ((i, render_frame(stereo, prep, i)) for i in todo)
         stats.t_setup = time.perf_counter() - t0
-        from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
+        from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
         for i, (files, t_r, t_o) in tqdm(results if todo else [], total=len(todo), desc=f"render {Path(out).name}",
                                          unit="frame", disable=not progress, file=sys.stderr):

@@ -15,7 +15,7 @@ from numbers import Integral
 
 import numpy as np
 
-from base.rng import as_generator as _as_rng
+from bsl_base.rng import as_generator as _as_rng
 from scipy.constants import c as SPEED_OF_LIGHT_M_PER_S  # exact SI value
 from scipy.constants import h as PLANCK_J_S  # exact SI value
 

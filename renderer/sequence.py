@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.reconstruct import ReconstructionParams, reconstruct_frame, scan_from_centrelines, stripe_axis
 from recon.scan import Scan
 from recon.se3 import transform_points
@@ -199,7 +199,7 @@ def scan_sequence(scene_spec: SceneSpec, base_dir=None, mode: str = "fast", t_st
         T = np.repeat(scene_spec.rig_pose.as_matrix()[None], len(times), axis=0)
     rig = render_rig(scene_spec)
     caster = SceneRaycaster(scene_meshes(scene_spec))
-    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
+    from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     bar = tqdm(total=len(times), desc=f"scan {mode}", unit="scan", disable=not progress, file=sys.stderr)
     if mode == "fast":

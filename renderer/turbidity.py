@@ -163,7 +163,7 @@ def run_cells(cells: list, analyse, workers: int = 0, progress: bool = True, des
     ``spp``, ``angles_deg``, ``seed``), in the cells' order. ``analyse`` is a module-level function (it is
     sent to the worker processes) returning something picklable; ``workers``: local processes (0: this
     process); ``progress``: a progress bar on stderr."""
-    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
+    from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     from renderer.parallel import run_tasks
 

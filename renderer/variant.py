@@ -14,7 +14,7 @@ import re
 import shutil
 import warnings
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 
 MIN_LLVM = 16
 _LLVM_GLOBS = (

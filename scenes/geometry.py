@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from scenes.schema import (BoardTarget, BoxTarget, CylinderTarget, MeshTarget, PlaneTarget, SceneSpec,
                            SphereTarget, TankTarget)
 

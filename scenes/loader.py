@@ -20,7 +20,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from scenes.schema import RigSpec, SceneSpec
 
 PACKAGE_DIR = Path(__file__).resolve().parent

@@ -62,7 +62,7 @@ def test_layer_table_names_every_package():
     packages = re.search(r"^packages\s*=\s*\[(.*?)\]", pyproject, re.M | re.S).group(1)
     listed = {p.strip().strip('"\'') for p in packages.split(",") if p.strip()}
     assert listed == set(layers), f"pyproject packages {sorted(listed)} vs docs/architecture.md {sorted(layers)}"
-    assert layers["base"] == 0 and layers["bsl"] == max(layers.values())
+    assert layers["bsl_base"] == 0 and layers["bsl"] == max(layers.values())
 
 
 def test_imports_point_down():
@@ -85,7 +85,7 @@ def test_checker_catches_an_upward_import(tmp_path):
 def test_base_utilities_have_one_door():
     """``atomic_write_bytes``, ``as_generator`` and ``BslError`` are imported from ``base`` only (no re-export
     elsewhere serves as a second door)."""
-    homes = {"atomic_write_bytes": "base.atomic", "as_generator": "base.rng", "BslError": "base.errors"}
+    homes = {"atomic_write_bytes": "bsl_base.atomic", "as_generator": "bsl_base.rng", "BslError": "bsl_base.errors"}
     bad = []
     for pkg in read_layers():
         for f in sorted((ROOT / pkg).rglob("*.py")):

@@ -1,5 +1,5 @@
 """Kalibr round trip without Kalibr: render a short checkerboard camera-IMU sequence
-(scenes/calib_imu_checkerboard.yaml), export it (export.kalibr), then calibrate from the
+(scenes/calib_imu_checkerboard.yaml), export it (bsl_export.kalibr), then calibrate from the
 exported files only, as Kalibr would: images and IMU from the ROS 1 bag (rosbags), the
 board from target.yaml, the intrinsics from camchain_truth.yaml; OpenCV checkerboard
 corners + PnP give T_W_L, calib.imu gives T_L_I and the time offset, compared with the
@@ -51,7 +51,7 @@ def _read(out: Path):
 def run(duration_s: float = 6.0, rate_hz: float = 20.0, scale: float = 0.25, spp: int = 4,
         knot_spacing_s: float = 0.25) -> dict:
     from calib.imu import calibrate_camera_imu
-    from export.kalibr import export_kalibr
+    from bsl_export.kalibr import export_kalibr
     from renderer.render_dataset import render_dataset
 
     scene = _scene(duration_s, rate_hz, scale, spp)

@@ -35,7 +35,7 @@ FILES = ("left/{k}.png", "right/{k}.png", "gt/{k}.npz")
 
 def populate(root: Path, n: int) -> None:
     """A dataset folder whose manifest lists ``n`` frames (fake sha256s; no frame files)."""
-    from base.atomic import atomic_write_bytes
+    from bsl_base.atomic import atomic_write_bytes
     from renderer.dataset import FORMAT, MANIFEST, _manifest_bytes
 
     files, frames = {}, {}

@@ -104,7 +104,7 @@ def test_cuda_variant_without_a_gpu_is_one_line_and_no_folder(tmp_path, capsys, 
 def test_plain_progress_lines_when_not_a_terminal():
     """1000 updates into a stream that is not a terminal: 11 whole lines (start, every 10 %, no repeat at the
     end), no carriage return."""
-    from base.progress import tqdm
+    from bsl_base.progress import tqdm
 
     buf = io.StringIO()
     for _ in tqdm(range(1000), desc="render ds", unit="frame", file=buf):

@@ -7,8 +7,8 @@ import stat
 
 import pytest
 
-from base.atomic import DiskFullError, atomic_write_bytes, current_umask, replace_outputs
-from base.errors import BslError
+from bsl_base.atomic import DiskFullError, atomic_write_bytes, current_umask, replace_outputs
+from bsl_base.errors import BslError
 
 
 @pytest.fixture
@@ -254,16 +254,16 @@ def tiny(tmp_path_factory):
 
 
 def _enospc_on(monkeypatch, match):
-    """``os.replace`` in base.atomic raises ENOSPC for targets whose path contains ``match`` (a full disk)."""
-    import base.atomic
+    """``os.replace`` in bsl_base.atomic raises ENOSPC for targets whose path contains ``match`` (a full disk)."""
+    import bsl_base.atomic
 
-    real = base.atomic.os.replace
+    real = bsl_base.atomic.os.replace
 
     def replace(src, dst):
         if match in str(dst):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(src, dst)
-    monkeypatch.setattr(base.atomic.os, "replace", replace)
+    monkeypatch.setattr(bsl_base.atomic.os, "replace", replace)
 
 
 @pytest.mark.render

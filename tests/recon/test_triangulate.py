@@ -269,7 +269,7 @@ class TestPly:
 
     def test_overwrite_is_atomic(self, tmp_path, monkeypatch):
         path = write_ply(tmp_path / "c.ply", np.ones((3, 3)))
-        import base.atomic as scan_module
+        import bsl_base.atomic as scan_module
 
         def fail(*args, **kwargs):
             raise OSError("disk full")

@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from base.errors import BslError
-from base.atomic import atomic_write_bytes
+from bsl_base.errors import BslError
+from bsl_base.atomic import atomic_write_bytes
 from renderer.dataset import (DatasetError, DatasetWriter, decode_png16, encode_exr,
                               encode_npz, encode_png16, read_exr, read_manifest, sha256_file,
                               verify_dataset)
@@ -206,7 +206,7 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from base.atomic import DiskFullError  # noqa: E402
+from bsl_base.atomic import DiskFullError  # noqa: E402
 from renderer.dataset import LOCK, DatasetLockedError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -288,10 +288,10 @@ def test_temporary_files_of_an_interrupted_write_are_removed(tmp_path):
 
 
 def test_full_disk_mid_run_keeps_the_frames_and_resumes(tmp_path, monkeypatch):
-    import base.atomic
+    import bsl_base.atomic
 
     root = tmp_path / "ds"
-    real = base.atomic.os.replace
+    real = bsl_base.atomic.os.replace
     state = {"full": False}
 
     def replace(src, dst):
@@ -299,7 +299,7 @@ def test_full_disk_mid_run_keeps_the_frames_and_resumes(tmp_path, monkeypatch):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(src, dst)
 
-    monkeypatch.setattr(base.atomic.os, "replace", replace)
+    monkeypatch.setattr(bsl_base.atomic.os, "replace", replace)
     with DatasetWriter(root, HEADER) as w:
         w.write_frame(0, frame_files(0))
         w.write_frame(1, frame_files(1))

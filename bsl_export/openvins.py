@@ -1,7 +1,7 @@
 """OpenVINS configuration for a dataset's ROS 2 bag (``bsl export rosbag``).
 
 ``export_openvins(DATASET, DIR)`` writes what ``ov_msckf`` needs to run on the
-bag that :func:`export.rosbag.export_rosbag` writes of the same dataset::
+bag that :func:`bsl_export.rosbag.export_rosbag` writes of the same dataset::
 
     DIR/estimator_config.yaml      the estimator's settings (stereo, 2 cameras, gravity, tracking rate
                                    = the camera rate); names the two files below
@@ -40,9 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import replace_outputs
-from export.common import ExportError, quat_xyzw, rendered_stereo
-from export.rosbag import TOPICS
+from bsl_base.atomic import replace_outputs
+from bsl_export.common import ExportError, quat_xyzw, rendered_stereo
+from bsl_export.rosbag import TOPICS
 from recon.se3 import invert_transform
 from renderer.dataset import open_dataset
 

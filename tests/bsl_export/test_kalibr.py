@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from export.common import ExportError
-from export.kalibr import export_kalibr, kalibr_target_dict
+from bsl_export.common import ExportError
+from bsl_export.kalibr import export_kalibr, kalibr_target_dict
 from recon.navdata import read_imu_csv
 from recon.tum import read_tum
 from scenes.loader import load_scene, scene_from_dict

@@ -1,4 +1,4 @@
-"""base.fmt.fmt_num: the printed value parses back to the rounded number, and a zero has no minus sign."""
+"""bsl_base.fmt.fmt_num: the printed value parses back to the rounded number, and a zero has no minus sign."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from base.fmt import fmt_num
+from bsl_base.fmt import fmt_num
 
 
 @pytest.mark.parametrize("spec", [".3f", "+.3f", ".4f", "+.5f", "9.4f", ".2e", "+.2e", ".0f"])

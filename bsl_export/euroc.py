@@ -12,7 +12,7 @@
     DIR/mav0/state_groundtruth_estimate0/data.csv
                                      #timestamp, p_RS_R_x [m], ..., q_RS_w [], q_RS_x [], ..., v_RS_R_x [m s^-1],
                                      ..., b_w_RS_S_x [rad s^-1], ..., b_a_RS_S_z [m s^-2]
-    DIR/mav0/bsl_rig.yaml            what the layout cannot hold: the flat ports (:func:`export.common.rig_yaml_text`)
+    DIR/mav0/bsl_rig.yaml            what the layout cannot hold: the flat ports (:func:`bsl_export.common.rig_yaml_text`)
 
 The body frame B of the sensors' ``T_BS`` is the IMU I when the rig has one
 (as in EuRoC), else the left camera L; R is our world W. The ground truth's
@@ -40,8 +40,8 @@ import cv2
 import numpy as np
 import yaml
 
-from base.atomic import replace_outputs
-from export.common import DEFAULT_EPOCH_NS, ExportError, quat_xyzw, rig_yaml_text, scene_trajectory, stamps_ns
+from bsl_base.atomic import replace_outputs
+from bsl_export.common import DEFAULT_EPOCH_NS, ExportError, quat_xyzw, rig_yaml_text, scene_trajectory, stamps_ns
 from recon.se3 import invert_transform
 from renderer.dataset import open_dataset
 from renderer.dataset_reader import require_all_frames
@@ -129,7 +129,7 @@ def export_euroc(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool 
         Export a dataset whose render did not finish (default: refused, naming the missing frames);
         the summary's ``partial`` then says how many frames were used.
     """
-    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
+    from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     ds = open_dataset(dataset)
     note = require_all_frames(ds, partial)

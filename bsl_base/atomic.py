@@ -1,4 +1,4 @@
-"""Atomic file writes and output-folder replacement (a base utility every stage may use, like base.errors).
+"""Atomic file writes and output-folder replacement (a base utility every stage may use, like bsl_base.errors).
 
 Files get the mode a plain ``open(path, "w")`` would give them (``0666``
 less the umask: ``0644`` under the usual ``022``), not ``mkstemp``'s ``0600``.
@@ -14,7 +14,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 
 __all__ = ["DiskFullError", "atomic_write_bytes", "current_umask", "disk_full", "fsync_dir", "replace_outputs"]
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from export.rosbag import export_rosbag
-from tests.export.bag_reading import EPOCH, read_rosbags
+from bsl_export.rosbag import export_rosbag
+from tests.bsl_export.bag_reading import EPOCH, read_rosbags
 from tests.renderer.fake_dataset import write_fake_dataset
 
 

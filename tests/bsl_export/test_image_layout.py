@@ -10,10 +10,10 @@ import numpy as np
 import png  # pypng
 import yaml
 
-from export.euroc import export_euroc
-from export.rosbag import export_rosbag
+from bsl_export.euroc import export_euroc
+from bsl_export.rosbag import export_rosbag
 from renderer.dataset import encode_png16
-from tests.export.bag_reading import read_rosbags
+from tests.bsl_export.bag_reading import read_rosbags
 from tests.renderer import fake_dataset
 from tests.renderer.fake_dataset import N, write_fake_dataset
 

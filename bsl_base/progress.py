@@ -13,7 +13,7 @@ terminal, else :class:`PlainProgress`: a plain line at the start, one per
     render ds: 40/40 frames (100%), 90.3 s
 
 Every progress bar of the project comes from here
-(``from base.progress import tqdm``); ``tqdm.write`` prints a line between
+(``from bsl_base.progress import tqdm``); ``tqdm.write`` prints a line between
 updates as tqdm's does.
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A dataset as a ROS 2 bag (MCAP by default, sqlite3 on request), written with
 the pure-Python ``rosbags`` package (message definitions of ROS 2 Humble).
 
-Topics (frames: :mod:`export.common`; stamps ``epoch_ns + t * 1e9`` of the
+Topics (frames: :mod:`bsl_export.common`; stamps ``epoch_ns + t * 1e9`` of the
 camera-clock time ``t``; each message's bag time equals its header stamp):
 
 ================================  ======================================  =====================================
@@ -31,7 +31,7 @@ topic                             type                                    conten
 ``/ground_truth/odom``            ``nav_msgs/msg/Odometry``               the same pose; twist in ``base_link``
                                                                           (from the scene's motion; zero for a
                                                                           static rig or poses given directly)
-``/rig``                          ``std_msgs/msg/String``                 :func:`export.common.rig_yaml_text`
+``/rig``                          ``std_msgs/msg/String``                 :func:`bsl_export.common.rig_yaml_text`
                                                                           (flat ports, extrinsics), once
 ================================  ======================================  =====================================
 
@@ -52,8 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
-from base.atomic import replace_outputs
-from export.common import (DEFAULT_EPOCH_NS, FRAME, R_BASE_OPTICAL, ExportError, T_W_base, quat_xyzw, rig_yaml_text,
+from bsl_base.atomic import replace_outputs
+from bsl_export.common import (DEFAULT_EPOCH_NS, FRAME, R_BASE_OPTICAL, ExportError, T_W_base, quat_xyzw, rig_yaml_text,
                            scene_trajectory, stamps_ns, static_frames)
 from renderer.dataset import open_dataset
 from renderer.dataset_reader import require_all_frames
@@ -336,7 +336,7 @@ def export_rosbag(dataset, out, storage: str = "mcap", recon=None, epoch_ns: int
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
-    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
+    from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     if storage not in STORAGES:
         raise ExportError(f"--storage: expected one of {', '.join(STORAGES)}, got {storage!r}")

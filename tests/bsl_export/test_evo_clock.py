@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from export.euroc import export_euroc
+from bsl_export.euroc import export_euroc
 from recon.tum import read_tum, write_tum
 
 

@@ -10,12 +10,12 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from export.common import DEFAULT_EPOCH_NS, ExportError
-from export.rosbag import export_rosbag
+from bsl_export.common import DEFAULT_EPOCH_NS, ExportError
+from bsl_export.rosbag import export_rosbag
 from recon.navdata import read_imu_csv, read_pressure_csv, read_dvl_csv
 from recon.scan import write_ply
 from recon.tum import read_tum
-from tests.export.bag_reading import EPOCH, read_rosbags
+from tests.bsl_export.bag_reading import EPOCH, read_rosbags
 
 pytestmark = pytest.mark.render
 

@@ -13,8 +13,8 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from export.common import ExportError
-from export.euroc import export_euroc
+from bsl_export.common import ExportError
+from bsl_export.euroc import export_euroc
 from recon.navdata import read_imu_csv
 from recon.tum import read_tum
 

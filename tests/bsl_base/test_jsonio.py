@@ -1,4 +1,4 @@
-"""base.jsonio: every JSON the project writes parses with a strict reader (no NaN / Infinity)."""
+"""bsl_base.jsonio: every JSON the project writes parses with a strict reader (no NaN / Infinity)."""
 from __future__ import annotations
 
 import json
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from base.jsonio import dumps_strict
+from bsl_base.jsonio import dumps_strict
 
 
 def _strict_loads(text):
@@ -35,12 +35,12 @@ def test_unknown_objects_still_fail_loudly():
 
 def test_every_json_writer_in_the_project_is_strict():
     """Static check: each json.dump / json.dumps call in the packages passes allow_nan=False (or goes
-    through base.jsonio.dumps_strict); a dumps whose text is parsed straight back (json.loads) is exempt."""
+    through bsl_base.jsonio.dumps_strict); a dumps whose text is parsed straight back (json.loads) is exempt."""
     import ast
 
     root = Path(__file__).resolve().parents[2]
     loose = []
-    for pkg in ("base", "scenes", "recon", "renderer", "calib", "eval", "nav", "bsl", "export"):
+    for pkg in ("bsl_base", "scenes", "recon", "renderer", "calib", "eval", "nav", "bsl", "bsl_export"):
         for path in sorted((root / pkg).rglob("*.py")):
             tree = ast.parse(path.read_text(), str(path))
             exempt = {id(a) for node in ast.walk(tree) if isinstance(node, ast.Call)

@@ -12,8 +12,8 @@ import pytest
 import yaml
 
 from bsl.cli import main
-from export.common import ExportError
-from export.openvins import OPENVINS_OUTPUTS, export_openvins
+from bsl_export.common import ExportError
+from bsl_export.openvins import OPENVINS_OUTPUTS, export_openvins
 from renderer.dataset import open_dataset
 
 
@@ -67,8 +67,8 @@ def test_imucam_chain_inverts_the_true_extrinsics(ov, moving_dataset):
 def test_topics_and_resolution_match_our_bag(ov, moving_dataset, tmp_path):
     """The rostopics are topics of `bsl export rosbag`'s bag of the same dataset (Image, Image, Imu), and
     each camera's resolution is the width x height of that topic's messages (= the PNGs)."""
-    from export.rosbag import export_rosbag
-    from tests.export.bag_reading import read_rosbags
+    from bsl_export.rosbag import export_rosbag
+    from tests.bsl_export.bag_reading import read_rosbags
 
     out, summary = ov
     export_rosbag(moving_dataset, tmp_path / "bag", storage="sqlite3", progress=False)

@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from base.errors import BslError
+from bsl_base.errors import BslError
 from recon.se3 import invert_transform
 from recon.tum import DEFAULT_EPOCH_NS
 

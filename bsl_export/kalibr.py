@@ -33,9 +33,9 @@ from types import SimpleNamespace
 import numpy as np
 import yaml
 
-from base.atomic import replace_outputs
-from export.common import DEFAULT_EPOCH_NS, ExportError, stamps_ns
-from export.euroc import to_8bit
+from bsl_base.atomic import replace_outputs
+from bsl_export.common import DEFAULT_EPOCH_NS, ExportError, stamps_ns
+from bsl_export.euroc import to_8bit
 from renderer.dataset import open_dataset
 from scenes.schema import BoardTarget
 
@@ -99,7 +99,7 @@ def _imu_yaml(ds) -> dict:
 def _write_bag(path: Path, ds, imu, epoch_ns: int, progress: bool) -> dict:
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
-    from base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
+    from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
 
     ts = get_typestore(Stores.ROS1_NOETIC)
     T = ts.types
