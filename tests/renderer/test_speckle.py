@@ -133,3 +133,26 @@ def test_bad_optics():
         SpeckleOptics(LAM, 0.0, PITCH)
     with pytest.raises(ValueError, match="n_wavelengths"):
         SpeckleOptics(LAM, 8.0, PITCH, n_wavelengths=0)
+
+
+@pytest.mark.parametrize("N", [4.0, 8.0, 16.0])
+def test_stripe_centre_scatter_follows_dorsch(N):
+    """Speckle alone (no photon noise): the per-row centroid of a vertical stripe scatters by
+    ``lambda N / pi`` on the image side (Dorsch, Haeusler & Herrmann, Appl. Opt. 33, 1306 (1994), with
+    C = 1 and sin u' = 1 / 2N; Baribeau & Rioux 1991) within 25 %. The stripe is the reference rig's:
+    the laser sheet's 0.7 mrad rms thickness times the 6.0 mm focal length, 4.2 um rms on the sensor at
+    any range. (A stripe several resolution cells wide scatters more, about as sqrt(width):
+    docs/notes.md.)"""
+    optics = SpeckleOptics(LAM, N, PITCH)
+    k = optics.k
+    H, W = (400, 48) if N < 16 else (800, 48)
+    x = (np.arange(W * k) + 0.5) * optics.dx_m
+    irr = np.tile(np.exp(-0.5 * ((x - W / 2 * PITCH) / 4.2e-6) ** 2), (H * k, 1))
+    img = speckle_image(irr, _keys(irr.shape, seed=int(N) + 100), optics)[8:-8]
+    u = (np.arange(W) + 0.5) * PITCH
+    centre = (img * u).sum(axis=1) / img.sum(axis=1)
+    dorsch = LAM * N / np.pi
+    print(f"f/{N:g}: per-row centre std {centre.std() * 1e6:.3f} um = {centre.std() / PITCH:.3f} px, "
+          f"Dorsch {dorsch * 1e6:.3f} um")
+    assert centre.std() == pytest.approx(dorsch, rel=0.25)
+    assert abs(centre.mean() - W / 2 * PITCH) < 3 * centre.std() / np.sqrt(H / 4)  # unbiased
