@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["SpeckleOptics", "oversample_for", "surface_keys", "key_uniform", "key_normal",
-           "coherent_intensity", "speckle_image", "pupil_transfer", "bin_pixels"]
+           "coherent_intensity", "incoherent_intensity", "speckle_image", "pupil_transfer", "bin_pixels"]
 
 _MASK64 = np.uint64(0xFFFFFFFFFFFFFFFF)
 
@@ -177,8 +177,8 @@ def coherent_intensity(irradiance_fine: np.ndarray, keys_fine: np.ndarray, optic
     roughness_m : rms surface height, m (enters the line spectrum's phases as ``2 h``).
     frame_key : mixed into every key: a surface that is not static (0: static).
 
-    The field is circular Gaussian per sample; FFTs are zero-padded by one PSF radius on each side
-    (no wrap-around).
+    The field is circular Gaussian per sample; FFTs (single precision) are zero-padded by four
+    ``lambda N`` on each side (no wrap-around).
     """
     irr = np.asarray(irradiance_fine, np.float64)
     keys = np.asarray(keys_fine, np.uint64)
@@ -187,9 +187,7 @@ def coherent_intensity(irradiance_fine: np.ndarray, keys_fine: np.ndarray, optic
     if path_m is not None and np.shape(path_m) != irr.shape:
         raise ValueError(f"path_m {np.shape(path_m)} must match irradiance_fine {irr.shape}")
     lam0, N, dx = optics.wavelength_m, optics.f_number, optics.dx_m
-    pad = int(math.ceil(4.0 * lam0 * N / dx)) + 1
-    shape = (irr.shape[0] + 2 * pad, irr.shape[1] + 2 * pad)
-    shape = tuple(int(2 ** math.ceil(math.log2(s))) if s < 64 else s + (-s) % 8 for s in shape)
+    pad, shape = _padded_shape(irr.shape, optics)
     atf = pupil_transfer(shape, dx, lam0, N)
     eta = float(np.count_nonzero(atf)) / atf.size
     k = keys ^ _splitmix64(np.full(keys.shape, np.uint64((int(camera) + 1) * 0x51ED270B + int(frame_key)), np.uint64))
@@ -202,14 +200,38 @@ def coherent_intensity(irradiance_fine: np.ndarray, keys_fine: np.ndarray, optic
         L = (np.zeros(irr.shape) if path_m is None else np.asarray(path_m, np.float64))
         if roughness_m > 0:
             L = L + 2.0 * roughness_m * key_normal(keys, 2)  # the surface's height: the same for every camera
+    from scipy import fft
+
     out = np.zeros(irr.shape)
+    E = np.zeros(shape, np.complex64)
     for lam in lams:
         f = a if L is None else a * np.exp(1j * (2.0 * np.pi * (1.0 / lam - 1.0 / lam0)) * L)
-        E = np.zeros(shape, np.complex128)
         E[pad:pad + irr.shape[0], pad:pad + irr.shape[1]] = f
-        E = np.fft.ifft2(np.fft.fft2(E) * atf)
-        out += np.abs(E[pad:pad + irr.shape[0], pad:pad + irr.shape[1]]) ** 2
+        G = fft.ifft2(fft.fft2(E, workers=-1) * atf, workers=-1)
+        out += np.abs(G[pad:pad + irr.shape[0], pad:pad + irr.shape[1]]) ** 2
     return out / (len(lams) * eta)
+
+
+def _padded_shape(shape: tuple[int, int], optics: SpeckleOptics) -> tuple[int, tuple[int, int]]:
+    pad = int(math.ceil(4.0 * optics.wavelength_m * optics.f_number / optics.dx_m)) + 1
+    full = (shape[0] + 2 * pad, shape[1] + 2 * pad)
+    return pad, tuple(int(2 ** math.ceil(math.log2(s))) if s < 64 else s + (-s) % 8 for s in full)
+
+
+def incoherent_intensity(irradiance_fine: np.ndarray, optics: SpeckleOptics) -> np.ndarray:
+    """The mean of :func:`coherent_intensity` over surface draws: ``irradiance_fine`` convolved with
+    the intensity PSF ``|h|^2`` (normalised to unit sum) of the same pupil, ``(h, w)`` float64."""
+    irr = np.asarray(irradiance_fine, np.float64)
+    pad, shape = _padded_shape(irr.shape, optics)
+    atf = pupil_transfer(shape, optics.dx_m, optics.wavelength_m, optics.f_number)
+    from scipy import fft
+
+    psf = np.abs(fft.ifft2(atf, workers=-1)) ** 2
+    otf = fft.rfft2(psf / psf.sum(), workers=-1)
+    E = np.zeros(shape, np.float32)
+    E[pad:pad + irr.shape[0], pad:pad + irr.shape[1]] = irr
+    G = fft.irfft2(fft.rfft2(E, workers=-1) * otf, s=shape, workers=-1)
+    return G[pad:pad + irr.shape[0], pad:pad + irr.shape[1]].astype(np.float64)
 
 
 def bin_pixels(fine: np.ndarray, k: int) -> np.ndarray:
