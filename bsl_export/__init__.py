@@ -2,4 +2,4 @@
 ROS 2 bags (:mod:`bsl_export.rosbag`), the ASL/EuRoC folder layout
 (:mod:`bsl_export.euroc`) and Kalibr's target YAML and ROS 1 bag
 (:mod:`bsl_export.kalibr`). Layer: beside calib/eval (imports recon and
-renderer.dataset; never bsl)."""
+bsl_dataset.writer; never bsl)."""

@@ -55,8 +55,8 @@ import numpy as np
 from bsl_base.atomic import replace_outputs
 from bsl_export.common import (DEFAULT_EPOCH_NS, FRAME, R_BASE_OPTICAL, ExportError, T_W_base, quat_xyzw, rig_yaml_text,
                            scene_trajectory, stamps_ns, static_frames)
-from renderer.dataset import open_dataset
-from renderer.dataset_reader import require_all_frames
+from bsl_dataset.writer import open_dataset
+from bsl_dataset.reader import require_all_frames
 
 __all__ = ["RosbagSummary", "STORAGES", "TOPICS", "export_rosbag"]
 
@@ -324,7 +324,7 @@ def export_rosbag(dataset, out, storage: str = "mcap", recon=None, epoch_ns: int
         ns since the Unix epoch of the camera clock's time 0 (> 0).
     partial : bool
         Export a dataset whose render did not finish (default: refused, naming the missing frames;
-        :func:`renderer.dataset_reader.require_all_frames`).
+        :func:`bsl_dataset.reader.require_all_frames`).
     force : bool
         Replace whatever is at ``out``.
 

@@ -20,7 +20,7 @@ Layout (DESIGN.md)::
                                looks away from that camera);
                              with a moving rig: T_W_L (4,4), the rig pose of that frame (every other
                                array of the frame is computed at that pose)
-    log/000000.json          per frame: the render's self-check (:mod:`renderer.self_check`): per camera,
+    log/000000.json          per frame: the render's self-check (:mod:`bsl_dataset.self_check`): per camera,
                              the median offset of the image stripe from its truth and the lines found
     poses_gt.tum             T_W_L per frame: t tx ty tz qx qy qz qw (one distinct pose per frame
                              when the rig moves)
@@ -49,16 +49,16 @@ import numpy as np
 
 from bsl_base.errors import BslError
 from bsl_base.jsonio import dumps_strict
-from renderer.dataset_reader import cameras_json  # noqa: F401 (the writer lives beside its reader)
+from bsl_dataset.reader import cameras_json  # noqa: F401 (the writer lives beside its reader)
 from recon.tum import tum_text
 from recon.rig import StereoRig
 from recon.se3 import check_transform, invert_transform, transform_points
-from renderer.dataset import DatasetWriter, encode_exr, encode_npz, encode_png16, exr_attributes
+from bsl_dataset.writer import DatasetWriter, encode_exr, encode_npz, encode_png16, exr_attributes
 from renderer.groundtruth import (HousingError, SceneRaycaster, check_housings, check_lights, point_map,
                                   true_board_corners, true_stripe)
 from renderer.mitsuba_frames import MM_PER_M
 from renderer.scene_builder import build_scene_dict, laser_to_world, render_rig, target_id
-from renderer.self_check import frame_log, log_problems
+from bsl_dataset.self_check import frame_log, log_problems
 from renderer.sensor import SensorModel
 from scenes.geometry import moving_board_T_W_B, scene_meshes, target_mesh_world
 from scenes.loader import dump_scene
@@ -316,7 +316,7 @@ class RenderStats:
     t_setup: float = 0.0
     per_frame: list = field(default_factory=list)
     check_warnings: list = field(default_factory=list)
-    """One line per frame and camera whose image stripe disagrees with its truth (:mod:`renderer.self_check`)."""
+    """One line per frame and camera whose image stripe disagrees with its truth (:mod:`bsl_dataset.self_check`)."""
 
 
 def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None, base_dir=None,
@@ -337,7 +337,7 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None
 
     Raises a :class:`bsl_base.errors.BslError` subclass (and writes nothing) for
     bad geometry, an ``out`` folder that holds another dataset, or one that
-    another live run is writing (:class:`renderer.dataset.DatasetLockedError`,
+    another live run is writing (:class:`bsl_dataset.writer.DatasetLockedError`,
     naming the lock and its pid); a full disk is
     :class:`bsl_base.atomic.DiskFullError` (the frames written so far are kept, a
     rerun resumes).

@@ -2,7 +2,7 @@
 
 A dataset of N fake frames (3 files each, fake sha256s, as ``bsl render``
 writes: left PNG, right PNG, truth ``.npz``) is put on disk as a manifest,
-a :class:`renderer.dataset.DatasetWriter` resumes it, and ``write_frame``
+a :class:`bsl_dataset.writer.DatasetWriter` resumes it, and ``write_frame``
 records frames N, N+1, ... with three 16-byte files. Per frame it prints:
 
 * ``write_frame``: the whole call (the three atomic file writes included);
@@ -36,7 +36,7 @@ FILES = ("left/{k}.png", "right/{k}.png", "gt/{k}.npz")
 def populate(root: Path, n: int) -> None:
     """A dataset folder whose manifest lists ``n`` frames (fake sha256s; no frame files)."""
     from bsl_base.atomic import atomic_write_bytes
-    from renderer.dataset import FORMAT, MANIFEST, _manifest_bytes
+    from bsl_dataset.writer import FORMAT, MANIFEST, _manifest_bytes
 
     files, frames = {}, {}
     for i in range(n):
@@ -53,7 +53,7 @@ def populate(root: Path, n: int) -> None:
 def frame_cost(n: int, repeats: int) -> dict:
     """Median seconds per frame of ``write_frame``, of its bookkeeping alone (frame files not written),
     and seconds of ``finish()``, with ``n`` frames already in the dataset."""
-    import renderer.dataset as dsm
+    import bsl_dataset.writer as dsm
 
     real = dsm.atomic_write_bytes
 
@@ -87,7 +87,7 @@ def frame_cost(n: int, repeats: int) -> dict:
 def resume_cost(n: int) -> float | None:
     """Seconds to open (resume) a dataset whose journal holds ``n`` frames and compact it; None when the
     writer has no journal (the code before it)."""
-    import renderer.dataset as dsm
+    import bsl_dataset.writer as dsm
 
     if not hasattr(dsm, "JOURNAL"):
         return None

@@ -32,7 +32,7 @@ def _stereo(scene):
 
 def overhead(scale: float, water: str, spp: int = 16, frames: int = 3) -> dict:
     """Median seconds per pair: bare two launches, bare batch launch, bsl full frame, bsl stripe frame."""
-    from renderer.dataset import DatasetWriter
+    from bsl_dataset.writer import DatasetWriter
     from renderer.render_dataset import render_frame
     from renderer.stripe_sampling import StripeSampling
     from tests.renderer.scenes_for_tests import plane_scene

@@ -120,7 +120,7 @@ def ray_overhead(tasks: int = 200, payload: int = 1 << 20) -> dict:
 def driver_write_cost(frames_in_manifest: int = 10000, repeats: int = 5) -> dict:
     """Seconds of one ``write_frame`` (5 files, ~400 kB) with a manifest already holding
     ``frames_in_manifest`` frames, and with an empty one."""
-    from renderer.dataset import DatasetWriter
+    from bsl_dataset.writer import DatasetWriter
 
     out = {}
     rng = np.random.default_rng(0)

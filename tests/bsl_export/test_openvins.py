@@ -14,7 +14,7 @@ import yaml
 from bsl.cli import main
 from bsl_export.common import ExportError
 from bsl_export.openvins import OPENVINS_OUTPUTS, export_openvins
-from renderer.dataset import open_dataset
+from bsl_dataset.writer import open_dataset
 
 
 def _yaml(path) -> dict:

@@ -17,8 +17,8 @@ import pytest
 import yaml
 
 from bsl.cli import main
-from renderer.dataset_reader import open_dataset
-from renderer.self_check import stripe_offset
+from bsl_dataset.reader import open_dataset
+from bsl_dataset.self_check import stripe_offset
 from tests.renderer.scenes_for_tests import plane_scene
 
 pytestmark = pytest.mark.render

@@ -1,4 +1,4 @@
-"""Tests for renderer.dataset: atomic writes, codecs, manifest, resume."""
+"""Tests for bsl_dataset.writer: atomic writes, codecs, manifest, resume."""
 
 import io
 import json
@@ -8,7 +8,7 @@ import pytest
 
 from bsl_base.errors import BslError
 from bsl_base.atomic import atomic_write_bytes
-from renderer.dataset import (DatasetError, DatasetWriter, decode_png16, encode_exr,
+from bsl_dataset.writer import (DatasetError, DatasetWriter, decode_png16, encode_exr,
                               encode_npz, encode_png16, read_exr, read_manifest, sha256_file,
                               verify_dataset)
 
@@ -207,10 +207,10 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from bsl_base.atomic import DiskFullError  # noqa: E402
-from renderer.dataset import LOCK, DatasetLockedError  # noqa: E402
+from bsl_dataset.writer import LOCK, DatasetLockedError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-_HOLDER = ("import sys; from renderer.dataset import DatasetWriter; "
+_HOLDER = ("import sys; from bsl_dataset.writer import DatasetWriter; "
            "w = DatasetWriter(sys.argv[1], {'seed': 7}); print('locked', flush=True); sys.stdin.readline()")
 
 
@@ -321,10 +321,10 @@ def test_full_disk_mid_run_keeps_the_frames_and_resumes(tmp_path, monkeypatch):
 
 
 # ---------------------------------------------------------------------- the journal: O(1) per frame, kill -9
-from renderer.dataset import JOURNAL  # noqa: E402
+from bsl_dataset.writer import JOURNAL  # noqa: E402
 
 _WRITER = ("import sys; from tests.renderer.test_dataset import HEADER, frame_files; "
-           "from renderer.dataset import DatasetWriter; w = DatasetWriter(sys.argv[1], HEADER); "
+           "from bsl_dataset.writer import DatasetWriter; w = DatasetWriter(sys.argv[1], HEADER); "
            "[w.write_frame(i, frame_files(i)) for i in range(int(sys.argv[2]))]; "
            "print('written', flush=True); sys.stdin.readline()")
 
@@ -442,7 +442,7 @@ def test_a_journal_already_folded_into_the_manifest_is_ignored(tmp_path):
 def test_a_failed_journal_append_records_nothing(tmp_path, monkeypatch):
     """A full disk while appending a frame's line: cut back off the journal, the frame is not recorded,
     the frames before it are kept, a rerun resumes."""
-    import renderer.dataset as dsm
+    import bsl_dataset.writer as dsm
 
     root = tmp_path / "ds"
     real = dsm.os.write

@@ -13,8 +13,8 @@ import pytest
 
 from recon.rig import rig_from_spec
 from recon.tum import tum_text
-from renderer.dataset import DatasetError, DatasetWriter, encode_npz, encode_png16, open_dataset, read_manifest
-from renderer.dataset_reader import CameraValues, SameForBothCameras, cameras_json
+from bsl_dataset.writer import DatasetError, DatasetWriter, encode_npz, encode_png16, open_dataset, read_manifest
+from bsl_dataset.reader import CameraValues, SameForBothCameras, cameras_json
 from scenes.loader import scene_from_dict
 from tests.renderer.fake_dataset import write_fake_dataset
 from tests.renderer.scenes_for_tests import plane_scene

@@ -12,7 +12,7 @@ import OpenEXR
 import pytest
 from PIL import Image
 
-from renderer.dataset import (EXR_RADIANCE_UNITS, decode_png16, encode_exr, encode_png16, exr_attributes,
+from bsl_dataset.writer import (EXR_RADIANCE_UNITS, decode_png16, encode_exr, encode_png16, exr_attributes,
                               read_exr, read_exr_attributes)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import png  # pypng: an independent PNG decoder that honours sBIT
 import pytest
 
-from renderer.dataset import (FORMAT, DatasetError, DatasetWriter, decode_png16, encode_png16, open_dataset,
+from bsl_dataset.writer import (FORMAT, DatasetError, DatasetWriter, decode_png16, encode_png16, open_dataset,
                               png_significant_bits, read_manifest, sha256_file)
 from tests.renderer import fake_dataset
 from tests.renderer.fake_dataset import N, write_fake_dataset

@@ -1,4 +1,4 @@
-"""The dataset reader (renderer.dataset_reader): frames, radiance, streams, and
+"""The dataset reader (bsl_dataset.reader): frames, radiance, streams, and
 every file checked against the manifest (cameras.json included).
 
 The datasets here are written with the dataset writer from known arrays (no
@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from renderer.dataset import DatasetError, open_dataset
+from bsl_dataset.writer import DatasetError, open_dataset
 from tests.renderer.fake_dataset import N, write_fake_dataset as _write
 
 

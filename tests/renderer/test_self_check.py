@@ -1,4 +1,4 @@
-"""The render's self-check (:mod:`renderer.self_check`): the image stripe against its own truth.
+"""The render's self-check (:mod:`bsl_dataset.self_check`): the image stripe against its own truth.
 
 Synthetic stripes with a known sub-pixel centre (a Gaussian profile, analytic), then the render
 path: a frame whose truth is moved by a known amount is reported by ``bsl render`` (one warning
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from renderer.self_check import OFFSET_WARN_PX, frame_log, log_problems, stripe_offset
+from bsl_dataset.self_check import OFFSET_WARN_PX, frame_log, log_problems, stripe_offset
 
 
 def _stripe(H=128, W=160, u0=70.3, slope=0.05, sigma=1.2, bg=0.0, noise=0.0, seed=0):

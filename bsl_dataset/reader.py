@@ -1,14 +1,14 @@
-"""Reading rendered datasets (the reader half of :mod:`renderer.dataset`).
+"""Reading rendered datasets (the reader half of :mod:`bsl_dataset.writer`).
 
 :func:`open_dataset` checks the manifest, and every file it reads (images,
 radiance, ground truth, ``cameras.json``, ``poses_gt.tum``, the navigation
 streams) is checked against its sha256 in the manifest first, so a corrupt,
 edited or mismatched dataset is one clear error naming the file
-(:class:`renderer.dataset.DatasetError`), never a silent wrong result.
+(:class:`bsl_dataset.writer.DatasetError`), never a silent wrong result.
 
 Example::
 
-    from renderer.dataset import open_dataset
+    from bsl_dataset.writer import open_dataset
 
     ds = open_dataset("out/pool")
     print(len(ds), ds.rig.left.K)          # frames; the rendered cameras (recon.rig.StereoRig)
@@ -32,7 +32,7 @@ from recon.navdata import (DvlDeadReckoning, DvlStream, ImuStream, PressureStrea
 from recon.refraction import FlatPort, RefractiveCamera
 from recon.rig import StereoRig, rig_for_images, rig_from_spec, scaled_intrinsics
 from recon.tum import read_tum
-from renderer.dataset import DatasetError, decode_png16, png_msb_aligned, read_exr, read_manifest, sha256_file
+from bsl_dataset.writer import DatasetError, decode_png16, png_msb_aligned, read_exr, read_manifest, sha256_file
 from scenes.loader import scene_from_dict
 from scenes.schema import RigSpec, SceneSpec
 
@@ -403,7 +403,7 @@ def _frame_list(frames, most: int = 6) -> str:
 
 def require_all_frames(ds: Dataset, partial: bool = False) -> str | None:
     """Refuse a dataset that lacks frames of its sequence (a killed or unfinished ``bsl render``):
-    a :class:`renderer.dataset.DatasetError` naming the missing frames, unless ``partial``; then
+    a :class:`bsl_dataset.writer.DatasetError` naming the missing frames, unless ``partial``; then
     (and only when frames are missing) the line to print: how many frames are used. None when
     nothing is missing."""
     expected, missing = missing_frames(ds)

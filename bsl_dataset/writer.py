@@ -581,9 +581,9 @@ def _live_writer(root: Path) -> str | None:
 
 
 def _self_check_problems(root: Path, manifest: dict) -> list[str]:
-    """The lines of :func:`renderer.self_check.log_problems` for every frame log (``log/<frame>.json``)
+    """The lines of :func:`bsl_dataset.self_check.log_problems` for every frame log (``log/<frame>.json``)
     that is intact: frames whose image stripe disagrees with their ground truth."""
-    from renderer.self_check import log_problems
+    from bsl_dataset.self_check import log_problems
 
     lines = []
     for key in sorted(manifest["frames"]):
@@ -606,7 +606,7 @@ def verify_report(root) -> VerifyReport:
         ``problems``: one line per missing file, per file whose sha256 differs
         (corrupt, truncated or edited), per frame file without a sha256, per frame
         and camera whose image stripe lies more than the threshold from its ground
-        truth (the frame's ``log/<frame>.json``, :mod:`renderer.self_check`), and one
+        truth (the frame's ``log/<frame>.json``, :mod:`bsl_dataset.self_check`), and one
         if the dataset is not marked complete; sorted by file.
 
     Raises
@@ -1027,14 +1027,14 @@ class DatasetWriter:
         self._save()
 
 
-# ---------------------------------------------------------------------- reader (renderer/dataset_reader.py)
+# ---------------------------------------------------------------------- reader (bsl_dataset/reader.py)
 _READER = ("Dataset", "Frame", "open_dataset")
 __all__ += list(_READER)
 
 
 def __getattr__(name):  # lazily, as the reader imports the helpers above
     if name in _READER:
-        from renderer import dataset_reader
+        from bsl_dataset import reader as dataset_reader
 
         return getattr(dataset_reader, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
