@@ -16,7 +16,7 @@ import numpy as np
 from bsl_base.atomic import atomic_write_bytes
 from bsl_base.fmt import fmt_num
 from bsl_base.jsonio import dumps_strict
-from bsl_dataset.writer import Dataset, open_dataset
+from bsl_dataset.reader import Dataset, open_dataset
 from calib.detect import detect_board
 from calib.errors import CalibrationError
 from calib.port import reject_outlier_corners  # noqa: F401  (moved to calib.port; re-exported)

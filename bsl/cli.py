@@ -114,7 +114,7 @@ def cmd_reconstruct(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from bsl_dataset.writer import verify_report
+    from bsl_dataset.verify import verify_report
 
     r = verify_report(args.dataset)
     for line in r.problems:

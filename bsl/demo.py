@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 from bsl_base.atomic import replace_outputs
-from bsl_dataset.writer import open_dataset
+from bsl_dataset.reader import open_dataset
 from bsl.pipeline import MODELS, reconstruct_dataset, save_reconstruction
 from eval.plane_eval import evaluate_planes
 from bsl.report import write_report

@@ -31,13 +31,14 @@ def run_mobile_mapping(scene_path, out_dir, mode: str = "fast", estimators=("fus
     from pathlib import Path
 
     from bsl_base.atomic import atomic_write_bytes
+    from bsl_dataset.moving_rig import (MAPS_DIR, NAV_DIR, SCENE_FILE, SUMMARY_FILE, TRAJECTORIES_DIR, map_path,
+                                        trajectory_path, write_nav_streams, write_scans)
     from renderer.sequence import scan_sequence
     from eval.map_metrics import surface_distances
     from eval.trajectory import trajectory_errors
     from recon.motion import trajectory_from_spec
     from recon.scan import write_ply
     from recon.tum import write_tum
-    from renderer.nav_sensors import write_nav_streams
     from scenes.geometry import scene_meshes
     from scenes.loader import load_scene
 
@@ -52,23 +53,21 @@ def run_mobile_mapping(scene_path, out_dir, mode: str = "fast", estimators=("fus
     seq = scan_sequence(scene, scene_path.parent, mode=mode, t_end_s=t_end_s, noise_px=noise_px if mode == "fast" else 0.0,
                         seed=seed, progress=progress, line_step=line_step, workers=workers, trajectory=traj)
     out = Path(out_dir)
-    for sub in ("nav", "maps", "trajectories"):
+    for sub in (NAV_DIR, MAPS_DIR, TRAJECTORIES_DIR):
         (out / sub).mkdir(parents=True, exist_ok=True)
-    write_nav_streams(out / "nav", seq.nav, seq.times_s, seq.T_W_L)
+    write_nav_streams(out / NAV_DIR, seq.nav, seq.times_s, seq.T_W_L)
     if save_scans:
         from scenes.loader import dump_scene
 
-        (out / "scans").mkdir(exist_ok=True)
-        for k, s in enumerate(seq.scans):
-            write_ply(out / "scans" / f"{k:06d}.ply", s.points_L, frame="L", time_s=s.timestamp_s)
-        atomic_write_bytes(out / "scene.yaml", dump_scene(scene).encode())
+        write_scans(out, seq.scans)
+        atomic_write_bytes(out / SCENE_FILE, dump_scene(scene).encode())
     meshes = scene_meshes(scene)
     summary = {"scene": str(scene_path), "mode": mode, "scans": len(seq), "seed": seed,
                "span_s": [float(seq.times_s[0]), float(seq.times_s[-1])], "estimators": {}}
     for est in ("truth",) + tuple(e for e in estimators if e != "truth"):
         m = map_sequence(seq, scene, traj, est)
-        write_ply(out / "maps" / f"{est}.ply", m.points_W, frame="W")
-        write_tum(out / "trajectories" / f"{est}.tum", m.times_s, m.T_W_L)
+        write_ply(map_path(out, est), m.points_W, frame="W")
+        write_tum(trajectory_path(out, est), m.times_s, m.T_W_L)
         e = trajectory_errors(m.times_s, m.T_W_L, seq.times_s, seq.T_W_L)
         d = surface_distances(m.points_W, meshes)[0] if len(m.points_W) else np.zeros(0)
         summary["estimators"][est] = {"scans": m.n_scans, "points": int(len(m.points_W)),
@@ -76,5 +75,5 @@ def run_mobile_mapping(scene_path, out_dir, mode: str = "fast", estimators=("fus
                                       "rotation_rmse_deg": e.rotation_rmse_deg,
                                       "map_mean_distance_m": float(d.mean()) if d.size else None,
                                       "map_max_distance_m": float(d.max()) if d.size else None}
-    atomic_write_bytes(out / "summary.json", (dumps_strict(summary, indent=2) + "\n").encode())
+    atomic_write_bytes(out / SUMMARY_FILE, (dumps_strict(summary, indent=2) + "\n").encode())
     return summary

@@ -16,7 +16,7 @@ from eval.plane_eval import (LABELLED_MAX_DIST_M, RANSAC_THRESHOLD_M, MovingRigE
                              PlaneEvaluation, evaluate_planes, gt_labelled_plane_fits, surface_errors, true_planes_L)
 from recon.reconstruct import ReconstructionParams, reconstruct_frame
 from recon.scan import Scan, merge_scans, merge_scans_with_frames, write_ply  # noqa: F401 (merge_scans re-exported)
-from bsl_dataset.writer import Dataset
+from bsl_dataset.reader import Dataset
 
 MODELS = ("refractive", "pinhole_water", "pinhole_air")
 
@@ -162,8 +162,7 @@ def reconstruct_to_folder(dataset, out, params: ReconstructionParams = Reconstru
     that bsl reconstruct did not write are refused unless ``force``
     (:func:`check_outputs_replaceable`). Returns (the merged PLY's path, the scans, the partial
     dataset's line to print or None)."""
-    from bsl_dataset.writer import open_dataset
-    from bsl_dataset.reader import require_all_frames
+    from bsl_dataset.reader import open_dataset, require_all_frames
     from scenes.loader import load_rig
 
     ds = open_dataset(dataset, rig=load_rig(rig) if rig else None)
@@ -177,7 +176,6 @@ def reconstruct_to_folder(dataset, out, params: ReconstructionParams = Reconstru
 def check_dataset_frames(dataset, partial: bool = False) -> str | None:
     """``bsl eval planes``: refuse a dataset missing frames of its sequence unless ``partial``
     (then the line to print; :func:`bsl_dataset.reader.require_all_frames`)."""
-    from bsl_dataset.writer import open_dataset
-    from bsl_dataset.reader import require_all_frames
+    from bsl_dataset.reader import open_dataset, require_all_frames
 
     return require_all_frames(open_dataset(dataset), partial)

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bsl_dataset.writer import Dataset
+from bsl_dataset.reader import Dataset
 from eval.plane_eval import LABELLED_MAX_DIST_M
 from eval.planes import pairwise_angles_deg
 from eval.report_plots import plot_error_histograms, plot_stripe_pair, render_cloud

@@ -1,14 +1,16 @@
-"""Reading rendered datasets (the reader half of :mod:`bsl_dataset.writer`).
+"""Reading a dataset folder: :func:`open_dataset`, the :class:`Dataset` and its :class:`Frame` views,
+``cameras.json`` (:func:`cameras_json` writes it), and the check for frames a killed run left out
+(:func:`missing_frames`, :func:`require_all_frames`). docs/dataset.md describes every file.
 
 :func:`open_dataset` checks the manifest, and every file it reads (images,
 radiance, ground truth, ``cameras.json``, ``poses_gt.tum``, the navigation
 streams) is checked against its sha256 in the manifest first, so a corrupt,
 edited or mismatched dataset is one clear error naming the file
-(:class:`bsl_dataset.writer.DatasetError`), never a silent wrong result.
+(:class:`bsl_dataset.errors.DatasetError`), never a silent wrong result.
 
 Example::
 
-    from bsl_dataset.writer import open_dataset
+    from bsl_dataset.reader import open_dataset
 
     ds = open_dataset("out/pool")
     print(len(ds), ds.rig.left.K)          # frames; the rendered cameras (recon.rig.StereoRig)
@@ -27,16 +29,19 @@ from pathlib import Path
 
 import numpy as np
 
+from bsl_dataset.codecs import decode_png16, read_exr
+from bsl_dataset.errors import DatasetError
+from bsl_dataset.manifest import png_msb_aligned, read_manifest, sha256_file
 from recon.navdata import (DvlDeadReckoning, DvlStream, ImuStream, PressureStream, read_dvl_csv, read_imu_csv,
                            read_pressure_csv)
 from recon.refraction import FlatPort, RefractiveCamera
 from recon.rig import StereoRig, rig_for_images, rig_from_spec, scaled_intrinsics
 from recon.tum import read_tum
-from bsl_dataset.writer import DatasetError, decode_png16, png_msb_aligned, read_exr, read_manifest, sha256_file
 from scenes.loader import scene_from_dict
 from scenes.schema import RigSpec, SceneSpec
 
-__all__ = ["CAMERAS", "CameraValues", "Dataset", "Frame", "SameForBothCameras", "open_dataset"]
+__all__ = ["CAMERAS", "CameraValues", "Dataset", "Frame", "SameForBothCameras", "cameras_json", "missing_frames",
+           "open_dataset", "require_all_frames"]
 
 CAMERAS = ("left", "right")
 
@@ -403,7 +408,7 @@ def _frame_list(frames, most: int = 6) -> str:
 
 def require_all_frames(ds: Dataset, partial: bool = False) -> str | None:
     """Refuse a dataset that lacks frames of its sequence (a killed or unfinished ``bsl render``):
-    a :class:`bsl_dataset.writer.DatasetError` naming the missing frames, unless ``partial``; then
+    a :class:`bsl_dataset.errors.DatasetError` naming the missing frames, unless ``partial``; then
     (and only when frames are missing) the line to print: how many frames are used. None when
     nothing is missing."""
     expected, missing = missing_frames(ds)

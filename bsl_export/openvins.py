@@ -44,7 +44,7 @@ from bsl_base.atomic import replace_outputs
 from bsl_export.common import ExportError, quat_xyzw, rendered_stereo
 from bsl_export.rosbag import TOPICS
 from recon.se3 import invert_transform
-from bsl_dataset.writer import open_dataset
+from bsl_dataset.reader import open_dataset
 
 __all__ = ["OPENVINS_OUTPUTS", "OPENVINS_TOPICS", "export_openvins", "openvins_files"]
 

@@ -7,7 +7,8 @@ gives the BSL motions ``A_i``, the DVL dead reckoning the matched motions
 DVL scale error, and on request the DVL clock offset) with its covariance
 (paper Sec. III-B, Eq. 1-4).
 
-What the folder holds (any of our layouts, or a user's own files in them):
+What the folder holds (any of our layouts, or a user's own files in them; the layout is
+:mod:`bsl_dataset.moving_rig`, docs/dataset.md "Moving-rig folders"):
 
 - ``dvl_dr.tum`` (``T_D0_D``, the DVL's own dead reckoning; in the folder or
   its ``nav/``: a rendered dataset or ``bsl map`` output);
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from bsl_base.atomic import atomic_write_bytes
+from bsl_dataset.moving_rig import DVL_DR_FILE, DVL_FILE, SCANS_DIR, SCENE_FILE, find_stream
 from calib.dvl import DvlCalibration, RelativeMotions, bsl_motions_from_maps, calibrate_camera_dvl, \
     dvl_relative_motions, local_maps
 from calib.errors import CalibrationError
@@ -251,17 +253,10 @@ class DvlDatasetCalibration:
 # ----------------------------------------------------------------------------- the command
 
 
-def _find(root: Path, name: str) -> Path | None:
-    for p in (root / name, root / "nav" / name):
-        if p.is_file():
-            return p
-    return None
-
-
 def _scene(root: Path):
     from scenes.loader import load_scene
 
-    p = root / "scene.yaml"
+    p = root / SCENE_FILE
     return load_scene(p) if p.is_file() else None
 
 
@@ -324,7 +319,7 @@ def run_dvl_calibration(dataset, out_dir, *, scans_dir=None, init_rig=None, hold
         raise CalibrationError(f"{root}: no such dataset folder")
     if holds not in ("auto", "dvl", "scene"):
         raise CalibrationError(f"holds: expected 'auto', 'dvl' or 'scene', got {holds!r}")
-    dr_path = _find(root, "dvl_dr.tum")
+    dr_path = find_stream(root, DVL_DR_FILE)
     if dr_path is None:
         raise CalibrationError(f"{root}: no dvl_dr.tum (the DVL dead reckoning T_D0_D) in the folder or its nav/")
     t_dr, T_dr = read_tum(dr_path)
@@ -333,13 +328,13 @@ def run_dvl_calibration(dataset, out_dir, *, scans_dir=None, init_rig=None, hold
     except ValueError as e:
         raise CalibrationError(f"{dr_path}: {e}") from None
     scene = _scene(root)
-    scans_folder = Path(scans_dir) if scans_dir is not None else root / "scans"
+    scans_folder = Path(scans_dir) if scans_dir is not None else root / SCANS_DIR
     if scans_dir is None and not scans_folder.is_dir():
         raise CalibrationError(f"{root}: no scans/ folder (bsl map --save-scans writes one; for a rendered dataset "
                                f"run 'bsl reconstruct' and pass --scans RECON/scans)")
     scans = read_scan_folder(scans_folder)
 
-    dvl_path = _find(root, "dvl.csv")
+    dvl_path = find_stream(root, DVL_FILE)
     use = holds if holds != "auto" else ("dvl" if dvl_path is not None else "scene")
     if use == "dvl":
         if dvl_path is None:
@@ -355,7 +350,7 @@ def run_dvl_calibration(dataset, out_dir, *, scans_dir=None, init_rig=None, hold
             raise CalibrationError(f"{init_rig}: the rig has no T_L_D (the initial guess)")
         X0, source = rig.T_L_D.as_matrix(), str(init_rig)
     elif truth is not None:
-        X0, source = truth, f"{root / 'scene.yaml'} (the dataset's rig)"
+        X0, source = truth, f"{root / SCENE_FILE} (the dataset's rig)"
     else:
         raise CalibrationError(f"{root}: no scene.yaml with a rig T_L_D; give an initial guess with --init RIG.yaml")
 

@@ -1,7 +1,7 @@
 """Plane evaluation of a static scene's reconstruction against its true planes (the paper's
 Tables III and IV): true planes in L, per-point surface errors, RANSAC and truth-labelled plane fits.
 
-``ds`` is a dataset (:class:`bsl_dataset.writer.Dataset` or anything with its ``scene`` and ``root``);
+``ds`` is a dataset (:class:`bsl_dataset.reader.Dataset` or anything with its ``scene`` and ``root``);
 points are (N, 3) in the left camera frame L, m; angles deg.
 """
 from __future__ import annotations

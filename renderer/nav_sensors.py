@@ -8,8 +8,9 @@
   (:mod:`renderer.pressure`) as :class:`recon.navdata.NavStreams`. A sensor
   the rig does not have (no ``T_L_I`` / ``T_L_D``) gives None; the pressure
   sensor is always there (at ``rig.pressure_sensor_pose()``).
-- :func:`write_nav_streams`: ``imu.csv``, ``dvl.csv``, ``dvl_dr.tum``,
-  ``pressure.csv`` and ``poses_gt.tum``.
+
+The stream files (``imu.csv``, ``dvl.csv``, ``dvl_dr.tum``, ``pressure.csv``, ``poses_gt.tum``) are
+written by :mod:`bsl_dataset.moving_rig`.
 
 Seeds: each sensor draws from its own generator,
 ``SeedSequence(seed, spawn_key=(k,))`` with a fixed ``k`` per sensor
@@ -20,14 +21,11 @@ changes another sensor's noise; same scene, trajectory and seed, same bytes.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 
 import numpy as np
 
-from bsl_base.atomic import atomic_write_bytes
-from recon.navdata import WATER_DENSITY_KG_M3, NavStreams, dvl_csv_text, imu_csv_text, pressure_csv_text
+from recon.navdata import WATER_DENSITY_KG_M3, NavStreams
 from recon.trajectory import Trajectory
-from recon.tum import tum_text, write_tum
 from renderer.dvl import DvlBeams, DvlNoise, synthesize_dvl, synthesize_dvl_dead_reckoning
 from renderer.groundtruth import SceneRaycaster
 from renderer.imu import ImuNoise, imu_timestamps, synthesize_imu
@@ -44,8 +42,6 @@ __all__ = [
     "sensor_generators",
     "sensor_times",
     "synthesize_nav",
-    "nav_stream_bytes",
-    "write_nav_streams",
 ]
 
 SENSORS = ("camera", "scan", "imu", "dvl", "pressure")
@@ -170,46 +166,3 @@ def synthesize_nav(scene_spec, trajectory: Trajectory, caster=None, seed: int | 
                                    WATER_DENSITY_KG_M3[nav.water], pressure_noise_from_spec(nav), rngs["pressure"])
     return NavStreams(imu=imu, dvl=dvl, pressure=pressure, dvl_dr=dvl_dr)
 
-
-def write_nav_streams(folder, streams: NavStreams, t_s, T_W_L_true) -> dict[str, Path]:
-    """Write the streams and the true poses into ``folder`` (created if missing; each file atomically).
-
-    Parameters
-    ----------
-    folder : path
-    streams : recon.navdata.NavStreams
-        None streams are skipped.
-    t_s : array_like (N,)
-        Times of the true poses (e.g. the camera times), s.
-    T_W_L_true : array_like (N, 4, 4)
-        True poses, written to ``poses_gt.tum`` (``T_W_L``).
-
-    Returns
-    -------
-    dict
-        file name -> path of each file written.
-    """
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    out = {"poses_gt.tum": write_tum(folder / "poses_gt.tum", t_s, T_W_L_true,
-                                     frames="T_W_L: left camera L in world W")}
-    for name, data in nav_stream_bytes(streams).items():
-        atomic_write_bytes(folder / name, data)
-        out[name] = folder / name
-    return out
-
-
-def nav_stream_bytes(streams: NavStreams) -> dict[str, bytes]:
-    """``{file name: bytes}`` of the stream files (``imu.csv``, ``dvl.csv``, ``dvl_dr.tum``,
-    ``pressure.csv``; None streams are skipped), as :func:`write_nav_streams` and a dataset write them."""
-    out = {}
-    if streams.imu is not None:
-        out["imu.csv"] = imu_csv_text(streams.imu).encode()
-    if streams.dvl is not None:
-        out["dvl.csv"] = dvl_csv_text(streams.dvl).encode()
-    if streams.dvl_dr is not None:
-        out["dvl_dr.tum"] = tum_text(streams.dvl_dr.t_s, streams.dvl_dr.T_D0_D,
-                                     frames="T_D0_D: DVL frame D in D0, D at the first report").encode()
-    if streams.pressure is not None:
-        out["pressure.csv"] = pressure_csv_text(streams.pressure).encode()
-    return out

@@ -49,16 +49,17 @@ import numpy as np
 
 from bsl_base.errors import BslError
 from bsl_base.jsonio import dumps_strict
-from bsl_dataset.reader import cameras_json  # noqa: F401 (the writer lives beside its reader)
-from recon.tum import tum_text
+from bsl_dataset.codecs import encode_exr, encode_npz, encode_png16, exr_attributes
+from bsl_dataset.reader import cameras_json
+from bsl_dataset.self_check import frame_log, log_problems
+from bsl_dataset.writer import DatasetWriter
 from recon.rig import StereoRig
 from recon.se3 import check_transform, invert_transform, transform_points
-from bsl_dataset.writer import DatasetWriter, encode_exr, encode_npz, encode_png16, exr_attributes
+from recon.tum import tum_text
 from renderer.groundtruth import (HousingError, SceneRaycaster, check_housings, check_lights, point_map,
                                   true_board_corners, true_stripe)
 from renderer.mitsuba_frames import MM_PER_M
 from renderer.scene_builder import build_scene_dict, laser_to_world, render_rig, target_id
-from bsl_dataset.self_check import frame_log, log_problems
 from renderer.sensor import SensorModel
 from scenes.geometry import moving_board_T_W_B, scene_meshes, target_mesh_world
 from scenes.loader import dump_scene
@@ -288,7 +289,7 @@ def nav_streams(prep: Prepared, seed: int | None = None):
 def _nav_bytes(prep: Prepared) -> dict:
     """``{relpath: bytes}`` of the navigation files of a moving rig (empty without them); the
     dataset writes its own ``poses_gt.tum`` (the same poses, at the frame times)."""
-    from renderer.nav_sensors import nav_stream_bytes
+    from bsl_dataset.moving_rig import nav_stream_bytes
 
     streams = nav_streams(prep)
     return {} if streams is None else dict(sorted(nav_stream_bytes(streams).items()))
@@ -337,7 +338,7 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None
 
     Raises a :class:`bsl_base.errors.BslError` subclass (and writes nothing) for
     bad geometry, an ``out`` folder that holds another dataset, or one that
-    another live run is writing (:class:`bsl_dataset.writer.DatasetLockedError`,
+    another live run is writing (:class:`bsl_dataset.errors.DatasetLockedError`,
     naming the lock and its pid); a full disk is
     :class:`bsl_base.atomic.DiskFullError` (the frames written so far are kept, a
     rerun resumes).

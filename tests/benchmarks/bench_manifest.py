@@ -36,7 +36,7 @@ FILES = ("left/{k}.png", "right/{k}.png", "gt/{k}.npz")
 def populate(root: Path, n: int) -> None:
     """A dataset folder whose manifest lists ``n`` frames (fake sha256s; no frame files)."""
     from bsl_base.atomic import atomic_write_bytes
-    from bsl_dataset.writer import FORMAT, MANIFEST, _manifest_bytes
+    from bsl_dataset.manifest import FORMAT, MANIFEST, _manifest_bytes
 
     files, frames = {}, {}
     for i in range(n):
@@ -54,11 +54,12 @@ def frame_cost(n: int, repeats: int) -> dict:
     """Median seconds per frame of ``write_frame``, of its bookkeeping alone (frame files not written),
     and seconds of ``finish()``, with ``n`` frames already in the dataset."""
     import bsl_dataset.writer as dsm
+    from bsl_dataset.manifest import MANIFEST
 
     real = dsm.atomic_write_bytes
 
     def manifest_only(path, data):
-        if Path(path).name == dsm.MANIFEST:
+        if Path(path).name == MANIFEST:
             real(path, data)
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -87,7 +88,8 @@ def frame_cost(n: int, repeats: int) -> dict:
 def resume_cost(n: int) -> float | None:
     """Seconds to open (resume) a dataset whose journal holds ``n`` frames and compact it; None when the
     writer has no journal (the code before it)."""
-    import bsl_dataset.writer as dsm
+    import bsl_dataset.manifest as dsm
+    from bsl_dataset.writer import DatasetWriter
 
     if not hasattr(dsm, "JOURNAL"):
         return None
@@ -100,7 +102,7 @@ def resume_cost(n: int) -> float | None:
             lines.append(dsm._journal_line({"frame": key, "files": [[r.format(k=key), "0" * 64] for r in FILES]}))
         (root / dsm.JOURNAL).write_bytes(b"".join(lines))
         t0 = time.perf_counter()
-        with dsm.DatasetWriter(root, HEADER) as w:
+        with DatasetWriter(root, HEADER) as w:
             assert len(w.frames) == n
         return time.perf_counter() - t0
 

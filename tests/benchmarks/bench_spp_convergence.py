@@ -15,7 +15,7 @@ import numpy as np
 
 
 def _render(spp: int, scale: float, water: str, out: Path, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    from bsl_dataset.writer import read_exr
+    from bsl_dataset.codecs import read_exr
     from renderer.render_dataset import render_dataset
     from tests.renderer.scenes_for_tests import plane_scene
 

@@ -336,7 +336,7 @@ def run_recon(waters=("turbid", "very_turbid"), spp: int = 16, z_m: float = 0.85
     from bsl.pipeline import reconstruct_dataset, surface_errors
     from recon.reconstruct import ReconstructionParams
     from recon.scan import merge_scans
-    from bsl_dataset.writer import open_dataset
+    from bsl_dataset.reader import open_dataset
     from renderer.render_dataset import render_dataset
     from tests.renderer.scenes_for_tests import plane_scene
 

@@ -10,7 +10,7 @@ import bsl.pipeline as pipeline
 from bsl.cli import main
 from recon.scan import Scan, read_ply
 from recon.se3 import invert_transform
-from bsl_dataset.writer import open_dataset
+from bsl_dataset.reader import open_dataset
 from tests.bsl.fake_datasets import write_dataset
 
 Z_WALL_W = 1.2

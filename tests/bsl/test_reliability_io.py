@@ -114,7 +114,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _small_dataset(root):
-    from bsl_dataset.writer import DatasetWriter, encode_npz, encode_png16
+    from bsl_dataset.codecs import encode_npz, encode_png16
+    from bsl_dataset.writer import DatasetWriter
 
     with DatasetWriter(root, {"seed": 3}) as w:
         w.write_static({"cameras.json": b'{"T_L_R": []}\n'})
@@ -154,7 +155,8 @@ def test_verify_names_every_missing_truncated_and_corrupted_file(tmp_path, capsy
 
 
 def test_verify_incomplete_and_no_dataset(tmp_path, capsys):
-    from bsl_dataset.writer import DatasetWriter, encode_png16
+    from bsl_dataset.codecs import encode_png16
+    from bsl_dataset.writer import DatasetWriter
 
     root = tmp_path / "ds"
     with DatasetWriter(root, {"seed": 3}) as w:
@@ -226,7 +228,7 @@ render:
 def _recorded(out):
     """The dataset's manifest as readers see it: manifest.json with the writer's journal applied (a live or
     killed run records its frames in ``.manifest.journal`` and rewrites manifest.json when it ends)."""
-    from bsl_dataset.writer import read_manifest
+    from bsl_dataset.manifest import read_manifest
 
     return read_manifest(out)
 

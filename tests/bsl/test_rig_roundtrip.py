@@ -58,7 +58,7 @@ def small_dataset(tmp_path_factory):
 def test_reconstruct_takes_a_rig_calibrated_on_the_same_images(small_dataset, tmp_path, capsys):
     """A rig written at the dataset's 320x256 (as a calibration on it writes it) and the full-resolution
     rig both reconstruct the dataset like its own cameras do."""
-    from bsl_dataset.writer import open_dataset
+    from bsl_dataset.reader import open_dataset
 
     ds = open_dataset(small_dataset)
     counts = {}

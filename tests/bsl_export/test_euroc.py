@@ -121,7 +121,7 @@ def test_replaces_whole_and_bad_epoch(moving_dataset, tmp_path):
 
 def test_rig_without_imu(tmp_path):
     """No imu.csv: the body frame is the left camera, no imu0 folder, ground truth at the camera times."""
-    from tests.renderer.fake_dataset import write_fake_dataset
+    from tests.bsl_dataset.fake_dataset import write_fake_dataset
 
     truth = write_fake_dataset(tmp_path / "ds", exr=False, imu=False)
     summary = export_euroc(tmp_path / "ds", tmp_path / "out", epoch_ns=EPOCH, progress=False)

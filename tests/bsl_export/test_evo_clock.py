@@ -45,7 +45,7 @@ def _check(ds_root, out, epoch_ns=None):
 
 def test_euroc_gt_and_tum_share_clock_and_body_static(tmp_path):
     """A static rig with an IMU (the fake dataset: 3 frames, poses at the camera times)."""
-    from tests.renderer.fake_dataset import write_fake_dataset
+    from tests.bsl_dataset.fake_dataset import write_fake_dataset
 
     write_fake_dataset(tmp_path / "ds", exr=False, imu=True)
     _check(tmp_path / "ds", tmp_path / "out")
@@ -62,7 +62,7 @@ def test_mismatched_epoch_is_what_breaks_it(tmp_path):
     for both). With another epoch for the TUM file evo matches nothing."""
     from evo.core.sync import SyncException
 
-    from tests.renderer.fake_dataset import write_fake_dataset
+    from tests.bsl_dataset.fake_dataset import write_fake_dataset
 
     write_fake_dataset(tmp_path / "ds", exr=False, imu=True)
     export_euroc(tmp_path / "ds", tmp_path / "out", progress=False)

@@ -12,10 +12,10 @@ import yaml
 
 from bsl_export.euroc import export_euroc
 from bsl_export.rosbag import export_rosbag
-from bsl_dataset.writer import encode_png16
+from bsl_dataset.codecs import encode_png16
 from tests.bsl_export.bag_reading import read_rosbags
-from tests.renderer import fake_dataset
-from tests.renderer.fake_dataset import N, write_fake_dataset
+from tests.bsl_dataset import fake_dataset
+from tests.bsl_dataset.fake_dataset import N, write_fake_dataset
 
 
 def _dataset(tmp_path, monkeypatch):

@@ -14,7 +14,7 @@ import yaml
 from bsl.cli import main
 from bsl_export.common import ExportError
 from bsl_export.openvins import OPENVINS_OUTPUTS, export_openvins
-from bsl_dataset.writer import open_dataset
+from bsl_dataset.reader import open_dataset
 
 
 def _yaml(path) -> dict:
@@ -138,7 +138,7 @@ def test_cli_and_foreign_files(moving_dataset, tmp_path, capsys):
 
 
 def test_no_imu_is_one_line(tmp_path):
-    from tests.renderer.fake_dataset import write_fake_dataset
+    from tests.bsl_dataset.fake_dataset import write_fake_dataset
 
     write_fake_dataset(tmp_path / "ds", exr=False, imu=False)
     with pytest.raises(ExportError, match="no imu.csv"):

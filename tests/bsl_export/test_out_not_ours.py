@@ -83,8 +83,8 @@ def test_kalibr_outputs_not_ours_are_refused(tmp_path):
 
     from bsl_export.common import DEFAULT_EPOCH_NS, ExportError
     from bsl_export.kalibr import _bag_is_ours, _refuse_foreign_outputs, _write_bag
-    from bsl_dataset.writer import open_dataset
-    from tests.renderer.fake_dataset import write_fake_dataset
+    from bsl_dataset.reader import open_dataset
+    from tests.bsl_dataset.fake_dataset import write_fake_dataset
 
     write_fake_dataset(tmp_path / "ds", exr=False, imu=True)
     d = open_dataset(tmp_path / "ds")

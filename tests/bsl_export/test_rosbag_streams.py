@@ -7,7 +7,7 @@ import pytest
 
 from bsl_export.rosbag import export_rosbag
 from tests.bsl_export.bag_reading import EPOCH, read_rosbags
-from tests.renderer.fake_dataset import write_fake_dataset
+from tests.bsl_dataset.fake_dataset import write_fake_dataset
 
 
 def test_dvl_pressure_messages(tmp_path):

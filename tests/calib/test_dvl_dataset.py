@@ -86,7 +86,7 @@ def short_dataset(tmp_path_factory):
     """10 holds of the calibration scene, fast scans at 20 Hz during the holds (every 2nd line)."""
     from renderer.sequence import scan_sequence
     from recon.motion import trajectory_from_spec
-    from renderer.nav_sensors import write_nav_streams
+    from bsl_dataset.moving_rig import write_nav_streams
     from scenes.loader import dump_scene, scene_from_dict
 
     raw = yaml.safe_load(EXPERIMENT_SCENE.read_text())

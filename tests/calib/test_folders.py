@@ -122,7 +122,7 @@ def rendered(tmp_path_factory):
 def test_stereo_from_plain_folders(rendered, tmp_path, capsys):
     from bsl.calibrate import calibrate_stereo_dataset
     from recon.rig import rig_from_spec
-    from bsl_dataset.writer import open_dataset
+    from bsl_dataset.reader import open_dataset
     from scenes.loader import load_rig
 
     left, right = _plain_copy(rendered / "air", tmp_path / "plain")
@@ -155,7 +155,7 @@ def test_stereo_from_plain_folders(rendered, tmp_path, capsys):
 def test_port_from_plain_folders_with_the_air_rig(tmp_path, capsys):
     from bsl.calibrate import calibrate_port_dataset
     from calib.export import rig_yaml_text
-    from bsl_dataset.writer import open_dataset
+    from bsl_dataset.reader import open_dataset
     from renderer.render_dataset import render_dataset
     from scenes.loader import load_rig
 

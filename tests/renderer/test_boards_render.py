@@ -202,7 +202,8 @@ def test_charuco_in_water_detected_on_refracted_corners():
 
 
 def test_board_dataset_writes_corner_truth_resumes_and_is_deterministic(tmp_path):
-    from bsl_dataset.writer import read_manifest, verify_dataset
+    from bsl_dataset.manifest import read_manifest
+    from bsl_dataset.verify import verify_dataset
     from renderer.render_dataset import render_dataset
 
     s = calib_scene(scale=0.125, spp=4, count=2)

@@ -24,7 +24,7 @@ def _scene(dist):
 
 
 def test_distorted_render_matches_distorted_ground_truth():
-    from bsl_dataset.writer import decode_png16  # noqa: F401  (PNG bytes decoded below)
+    from bsl_dataset.codecs import decode_png16  # noqa: F401  (PNG bytes decoded below)
     import cv2
 
     scene = _scene((-0.35, 0.12, 0.001, -0.0005, 0.0))

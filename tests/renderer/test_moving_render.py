@@ -9,7 +9,9 @@ from scipy.spatial.transform import Rotation
 from recon.centreline import extract_centreline
 from recon.se3 import invert_transform, transform_points
 from recon.tum import read_tum
-from bsl_dataset.writer import decode_png16, read_manifest, verify_dataset
+from bsl_dataset.codecs import decode_png16
+from bsl_dataset.manifest import read_manifest
+from bsl_dataset.verify import verify_dataset
 from renderer.groundtruth import HousingError
 from renderer.render_dataset import MotionSetupError, frame_truth, prepare, render_dataset, render_frame
 from scenes.loader import scene_from_dict

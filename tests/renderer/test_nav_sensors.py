@@ -12,8 +12,9 @@ from recon.navdata import read_dvl_csv, read_imu_csv, read_pressure_csv
 from recon.se3 import invert_transform
 from recon.tum import read_tum
 from renderer.imu import GRAVITY_W
+from bsl_dataset.moving_rig import write_nav_streams
 from renderer.nav_sensors import (SENSORS, dvl_noise_from_spec, imu_noise_from_spec, pressure_noise_from_spec,
-                                  sensor_times, synthesize_nav, write_nav_streams)
+                                  sensor_times, synthesize_nav)
 from scenes.loader import PACKAGE_DIR, load_scene
 
 

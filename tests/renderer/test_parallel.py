@@ -55,7 +55,7 @@ def _scene():
 @pytest.mark.render
 @pytest.mark.slow
 def test_workers_and_ray_are_byte_identical_to_serial(tmp_path):
-    from bsl_dataset.writer import MANIFEST
+    from bsl_dataset.manifest import MANIFEST
     from renderer.render_dataset import render_dataset
 
     scene = _scene()
@@ -87,7 +87,7 @@ def test_workers_and_ray_are_byte_identical_to_serial(tmp_path):
 @pytest.mark.slow
 def test_full_frame_switch_differs_from_stripe(tmp_path):
     """sampling='full' is recorded as such (no 'sampling' key) and renders other bytes than 'stripe'."""
-    from bsl_dataset.writer import MANIFEST
+    from bsl_dataset.manifest import MANIFEST
     from renderer.render_dataset import render_dataset
 
     scene = plane_scene(1.0, water=None, scale=0.125, spp=4, angles=(0.0,), seed=5)

@@ -6,7 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from bsl_dataset.writer import decode_png16, read_manifest, verify_dataset
+from bsl_dataset.codecs import decode_png16
+from bsl_dataset.manifest import read_manifest
+from bsl_dataset.verify import verify_dataset
 from renderer.render_dataset import render_dataset
 from tests.renderer.scenes_for_tests import plane_scene
 
@@ -62,7 +64,7 @@ def test_interrupted_run_resumes(tmp_path):
 
 
 def test_other_scene_in_out_folder_is_refused(tmp_path):
-    from bsl_dataset.writer import DatasetError
+    from bsl_dataset.errors import DatasetError
 
     out = tmp_path / "ds"
     render_dataset(_tiny(), out, progress=False)

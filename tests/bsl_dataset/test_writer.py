@@ -1,16 +1,17 @@
-"""Tests for bsl_dataset.writer: atomic writes, codecs, manifest, resume."""
+"""The dataset writer: atomic writes, manifest and journal, resume, lock, full disks (and verify_dataset)."""
 
-import io
 import json
 
 import numpy as np
 import pytest
 
-from bsl_base.errors import BslError
 from bsl_base.atomic import atomic_write_bytes
-from bsl_dataset.writer import (DatasetError, DatasetWriter, decode_png16, encode_exr,
-                              encode_npz, encode_png16, read_exr, read_manifest, sha256_file,
-                              verify_dataset)
+from bsl_base.errors import BslError
+from bsl_dataset.codecs import encode_npz, encode_png16
+from bsl_dataset.errors import DatasetError
+from bsl_dataset.manifest import read_manifest, sha256_file
+from bsl_dataset.verify import verify_dataset
+from bsl_dataset.writer import DatasetWriter
 
 HEADER = {"scene": {"name": "tank", "turbidity": 0.1}, "seed": 7, "versions": {"bsl": "0.1.0"}}
 
@@ -30,57 +31,6 @@ def test_atomic_write_leaves_no_temp_files(tmp_path):
         atomic_write_bytes(p, "not bytes")
     assert p.read_bytes() == b"two"
     assert [x.name for x in tmp_path.iterdir()] == ["a.bin"]
-
-
-def test_png16_round_trip(tmp_path):
-    dn = np.random.default_rng(0).integers(0, 65536, size=(31, 47), dtype=np.uint16)
-    data = encode_png16(dn)
-    assert data == encode_png16(dn)
-    (tmp_path / "x.png").write_bytes(data)
-    out = decode_png16(tmp_path / "x.png")
-    assert out.dtype == np.uint16 and out.shape == (31, 47)
-    np.testing.assert_array_equal(out, dn)
-
-
-def test_png16_errors(tmp_path):
-    with pytest.raises(DatasetError, match="missing.png"):
-        decode_png16(tmp_path / "missing.png")
-    (tmp_path / "bad.png").write_bytes(b"not a png at all")
-    with pytest.raises(DatasetError, match="bad.png"):
-        decode_png16(tmp_path / "bad.png")
-    import cv2
-    ok, buf = cv2.imencode(".png", np.zeros((3, 3), np.uint8))
-    (tmp_path / "eight.png").write_bytes(buf.tobytes())
-    with pytest.raises(DatasetError, match="eight.png.*16-bit"):
-        decode_png16(tmp_path / "eight.png")
-    with pytest.raises(ValueError):
-        encode_png16(np.zeros((3, 3), np.float32))
-
-
-def test_exr_round_trip_exact(tmp_path):
-    rng = np.random.default_rng(1)
-    a = (rng.standard_normal((23, 17)) * 10.0 ** rng.uniform(-30, 30, (23, 17))).astype(np.float32)
-    a[0, 0], a[0, 1] = np.float32(1e-45), np.float32(3.4e38)  # denormal, near max
-    data = encode_exr(a)
-    (tmp_path / "r.exr").write_bytes(data)
-    out = read_exr(tmp_path / "r.exr")
-    assert out.dtype == np.float32 and out.shape == (23, 17)
-    assert out.tobytes() == a.tobytes()
-    assert encode_exr(a) == data  # deterministic bytes
-    with pytest.raises(DatasetError, match="nope.exr"):
-        read_exr(tmp_path / "nope.exr")
-    (tmp_path / "bad.exr").write_bytes(b"garbage")
-    with pytest.raises(DatasetError, match="bad.exr"):
-        read_exr(tmp_path / "bad.exr")
-
-
-def test_npz_round_trip_and_deterministic():
-    a, b = np.arange(12.0).reshape(3, 4), np.array([1, 2, 3], np.int32)
-    data = encode_npz(points=a, ids=b)
-    assert data == encode_npz(points=a, ids=b)
-    with np.load(io.BytesIO(data)) as z:
-        np.testing.assert_array_equal(z["points"], a)
-        np.testing.assert_array_equal(z["ids"], b)
 
 
 def test_sha256_file(tmp_path):
@@ -207,7 +157,8 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from bsl_base.atomic import DiskFullError  # noqa: E402
-from bsl_dataset.writer import LOCK, DatasetLockedError  # noqa: E402
+from bsl_dataset.errors import DatasetLockedError  # noqa: E402
+from bsl_dataset.writer import LOCK  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 _HOLDER = ("import sys; from bsl_dataset.writer import DatasetWriter; "
@@ -321,9 +272,9 @@ def test_full_disk_mid_run_keeps_the_frames_and_resumes(tmp_path, monkeypatch):
 
 
 # ---------------------------------------------------------------------- the journal: O(1) per frame, kill -9
-from bsl_dataset.writer import JOURNAL  # noqa: E402
+from bsl_dataset.manifest import JOURNAL  # noqa: E402
 
-_WRITER = ("import sys; from tests.renderer.test_dataset import HEADER, frame_files; "
+_WRITER = ("import sys; from tests.bsl_dataset.test_writer import HEADER, frame_files; "
            "from bsl_dataset.writer import DatasetWriter; w = DatasetWriter(sys.argv[1], HEADER); "
            "[w.write_frame(i, frame_files(i)) for i in range(int(sys.argv[2]))]; "
            "print('written', flush=True); sys.stdin.readline()")

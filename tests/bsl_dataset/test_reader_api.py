@@ -11,12 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bsl_dataset.codecs import encode_npz, encode_png16
+from bsl_dataset.errors import DatasetError
+from bsl_dataset.manifest import read_manifest
+from bsl_dataset.reader import CameraValues, SameForBothCameras, cameras_json, open_dataset
+from bsl_dataset.writer import DatasetWriter
 from recon.rig import rig_from_spec
 from recon.tum import tum_text
-from bsl_dataset.writer import DatasetError, DatasetWriter, encode_npz, encode_png16, open_dataset, read_manifest
-from bsl_dataset.reader import CameraValues, SameForBothCameras, cameras_json
 from scenes.loader import scene_from_dict
-from tests.renderer.fake_dataset import write_fake_dataset
+from tests.bsl_dataset.fake_dataset import write_fake_dataset
 from tests.renderer.scenes_for_tests import plane_scene
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "dataset.md"

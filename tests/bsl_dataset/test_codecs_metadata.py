@@ -12,8 +12,8 @@ import OpenEXR
 import pytest
 from PIL import Image
 
-from bsl_dataset.writer import (EXR_RADIANCE_UNITS, decode_png16, encode_exr, encode_png16, exr_attributes,
-                              read_exr, read_exr_attributes)
+from bsl_dataset.codecs import (EXR_RADIANCE_UNITS, decode_png16, encode_exr, encode_png16, exr_attributes, read_exr,
+                                read_exr_attributes)
 
 
 def png_chunks(data: bytes) -> list[tuple[bytes, bytes]]:

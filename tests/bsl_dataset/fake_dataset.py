@@ -11,7 +11,8 @@ import numpy as np
 from recon.navdata import DvlStream, ImuStream, PressureStream, write_dvl_csv, write_imu_csv, write_pressure_csv
 from recon.rig import rig_from_spec
 from recon.tum import tum_text
-from bsl_dataset.writer import DatasetWriter, encode_exr, encode_npz, encode_png16
+from bsl_dataset.codecs import encode_exr, encode_npz, encode_png16
+from bsl_dataset.writer import DatasetWriter
 from bsl_dataset.reader import cameras_json
 from scenes.loader import scene_from_dict
 from tests.renderer.scenes_for_tests import plane_scene

@@ -17,10 +17,13 @@ import numpy as np
 import png  # pypng: an independent PNG decoder that honours sBIT
 import pytest
 
-from bsl_dataset.writer import (FORMAT, DatasetError, DatasetWriter, decode_png16, encode_png16, open_dataset,
-                              png_significant_bits, read_manifest, sha256_file)
-from tests.renderer import fake_dataset
-from tests.renderer.fake_dataset import N, write_fake_dataset
+from bsl_dataset.codecs import decode_png16, encode_png16, png_significant_bits
+from bsl_dataset.errors import DatasetError
+from bsl_dataset.manifest import FORMAT, read_manifest, sha256_file
+from bsl_dataset.reader import open_dataset
+from bsl_dataset.writer import DatasetWriter
+from tests.bsl_dataset import fake_dataset
+from tests.bsl_dataset.fake_dataset import N, write_fake_dataset
 
 # DN that the old layout gave back wrong through pypng (503 -> 31, 4095 -> 255)
 KNOWN = np.array([[0, 1, 15, 16], [503, 2048, 4094, 4095]], np.uint16)

@@ -10,8 +10,9 @@ import json
 import numpy as np
 import pytest
 
-from bsl_dataset.writer import DatasetError, open_dataset
-from tests.renderer.fake_dataset import N, write_fake_dataset as _write
+from bsl_dataset.errors import DatasetError
+from bsl_dataset.reader import open_dataset
+from tests.bsl_dataset.fake_dataset import N, write_fake_dataset as _write
 
 
 def test_frames_images_radiance_truth(tmp_path):
