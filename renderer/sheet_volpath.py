@@ -1,5 +1,9 @@
 r"""Sheet-aware volumetric path tracer: ``sheet_volpath``, a Mitsuba integrator.
 
+The class is :class:`SheetVolpath`; :func:`register` puts it on the active
+variant's ``ADIntegrator`` and registers it as ``"sheet_volpath"``. Its
+plugin properties, with their defaults, are :class:`SheetVolpath.Settings`.
+
 Why
 ---
 The laser is Mitsuba's ``projector``: a delta-position light whose texture is
@@ -33,7 +37,7 @@ With ``n`` the sheet normal, ``sin psi = n . (x - c) / r``, hence
 the ray-plane crossing ``t* = n . (c - o) / (n . d)`` of width
 ``w = sigma r(t*) / |n . d|``; every other factor varies on the scale of
 centimetres. Integrating ``g`` across ``psi`` in closed form gives the thin
-sheet limit (photon planes, Bitterli & Jarosz, SIGGRAPH 2017)
+sheet limit (photon planes, Bitterli & Jarosz 2017)
 
 .. math::
 
@@ -92,13 +96,13 @@ the crossing term above counts on every path segment through the water. So:
 
 The camera's first surface in expectation (``first_surface``, default on)
 -----------------------------------------------------------------------
-In turbid water only ``T(t_s)`` ~ 15-20 % of camera paths reach the target
-unscattered, so the stripe's direct image (surface NEE to the projector at
-the first surface ``y``) is a Bernoulli draw per path: at 16 spp two or
-three paths per pixel carry the stripe core. Instead, every path on its
-first water segment (no medium vertex and no smooth surface bounce before
-it) does the surface NEE at that segment's end ``y`` weighted by the
-segment's transmittance, whether or not its free flight scatters:
+In turbid water only a small share ``T(t_s)`` of camera paths reaches the
+target unscattered, so the stripe's direct image (surface NEE to the
+projector at the first surface ``y``) is a Bernoulli draw per path. Instead,
+every path on its first water segment (no medium vertex and no smooth
+surface bounce before it) does the surface NEE at that segment's end ``y``
+weighted by the segment's transmittance, whether or not its free flight
+scatters:
 
 .. math::
 
@@ -109,67 +113,45 @@ and a path that reaches ``y`` unscattered does not do its own projector NEE
 there (its weight ``T / P(survive)`` = 1 would count the same light
 again): the expectation over the free flight of the walk's Bernoulli
 estimator, so every path is still counted once. Only with the projector as
-the scene's single emitter. Scenes turn it on unless the stripe
-connection is asked for. Measured (plane 0.85 m, 640x512, 16 spp, galvo
--5/0/+5, the extractor's Monte-Carlo noise, sensor noise off; docs/notes.md,
-sessions 6-7): clear 0.017 -> 0.012 px, coastal 0.035 -> 0.021, very_turbid
-0.19 -> 0.09 (extractor RMS with sensor noise 0.236 -> 0.157 px), at +2-5 %
-time; turbid 0.049 px with the stripe connection -> 0.033 px without it, at
-0.8x its time. This estimator steadies the stripe's peak while the halo
-beside it stays noisy, so the extractor sizes its median along the stripe
-from the centroid's own jitter, not only the peak height's (recon.centreline,
-"Noisy stripes"); with the height alone turbid got worse (0.11 px).
+the scene's single emitter. Scenes turn it on
+(:func:`renderer.scene_builder.integrator_dict`).
 
-The sheet's glow on the target (sheet NEE at surface vertices)
--------------------------------------------------------------
+The sheet's glow on the target (``sheet_nee``, default on)
+----------------------------------------------------------
 Light scattered out of the sheet at a small angle lands on the target beside
 the lit line: camera -> surface point ``y`` -> water segment through the
 sheet -> laser. By BSDF sampling at ``y`` the next segment's crossing term
 carries it, and that is heavy-tailed: the thin sheet's radiance along a ray
 is ``~ 1 / |n . d|`` (its path length through the sheet), so directions
-nearly in the sheet plane give rare, huge values (measured, turbid, 640x512,
-16 spp, galvo 0: this path type held 90-98 % of its variance in 0.1 % of the
-samples, and was the largest share of the per-pixel variance at the stripe
-and beside it). So surface points in the water within ``NEAR_SHEET_ANGLE`` of
-the sheet plane (seen from the galvo) also draw a direction toward the sheet
-(:meth:`sample_sheet_direction`): the azimuth in the sheet plane from
-Student-t lobes about the galvo's direction, the elevation ``beta`` from the
-plane with density ``~ 1 / (|beta| + b0)``, ``b0`` = the sheet's angular
-thickness. That density cancels the ``1 / |n . d|``. Along that direction the
-crossing term is evaluated to the next surface; the two direction strategies
-are combined by the balance heuristic (the BSDF-sampled segment's crossing
-term is weighted ``p_bsdf / (p_bsdf + p_sheet)``, the new one
-``p_sheet / (p_bsdf + p_sheet)``), so every path is still counted once. The
-BSDF-sampled segment takes its weight wherever the sheet NEE ran, whatever
-the NEE's own sample gave (zero below the surface, off the sheet, in shadow):
-until session 10 a helper narrowed that mask in place (Dr.Jit's ``&=``), the
-weight was lost where the NEE's sample was zero, and turbid images read 4-6 %
-high (``test_sheet_nee_does_not_change_the_mean_on_the_rig_sheet``). At
-the camera's first surface it runs for every path in expectation, as the
-projector NEE does. Measured (docs/notes.md, session 8): turbid per-pixel
-std at the stripe core 2.4x lower, raw +-5 px centroid noise 0.85 -> 0.64 px
-(clear 0.044 -> 0.034), the extractor's figures unchanged within their
-scatter, +10 % time. ``sheet_nee: false`` turns it off. It also finds the
-glow of the sheet near the galvo (in the water): along rays that pass at a
-distance ``b`` from it the crossing term grows as ``1 / b``, integrable but of
-infinite variance under BSDF sampling, whose finite-sample means are then
-mostly low (with the segments stopped 150 mm short of the galvo the two agree
-to 0.2-1.2 %, tests/renderer/test_sheet_volpath.py; session 8's 13-15 % excess
-of the sheet NEE on a 20-mrad scene was measured with the lost MIS weight
-above). Paths whose last
-vertex before the sheet is in the water (the glow seen through one more
-scattering) keep phase sampling: the largest remaining heavy tail.
+nearly in the sheet plane give rare, huge values. So surface points in the
+water within ``NEAR_SHEET_ANGLE`` of the sheet plane (seen from the galvo)
+also draw a direction toward the sheet (:meth:`SheetVolpath.sample_sheet_direction`):
+the azimuth in the sheet plane from Student-t lobes about the galvo's
+direction, the elevation ``beta`` from the plane with density
+``~ 1 / (|beta| + b0)``, ``b0`` = the sheet's angular thickness. That density
+cancels the ``1 / |n . d|``. Along that direction the crossing term is
+evaluated to the next surface; the two direction strategies are combined by
+the balance heuristic (the BSDF-sampled segment's crossing term is weighted
+``p_bsdf / (p_bsdf + p_sheet)``, the new one ``p_sheet / (p_bsdf +
+p_sheet)``), so every path is still counted once. The BSDF-sampled segment
+takes its weight wherever the sheet NEE ran, whatever the NEE's own sample
+gave (zero below the surface, off the sheet, in shadow). At the camera's
+first surface it runs for every path in expectation, as the projector NEE
+does. It also finds the glow of the sheet near the galvo (in the water):
+along rays that pass at a distance ``b`` from it the crossing term grows as
+``1 / b``, integrable but of infinite variance under BSDF sampling. Paths
+whose last vertex before the sheet is in the water (the glow seen through
+one more scattering) keep phase sampling.
 
-The stripe connection (the halo of the lit line)
------------------------------------------------
+The stripe connection (``stripe_connection``, default off)
+----------------------------------------------------------
 In turbid water most of the light around the stripe is the lit line on the
 target seen through forward-scattering water: camera path -> medium vertex
 ``x`` -> surface point ``y`` inside the lit line -> laser. Phase sampling at
 ``x`` followed by NEE at ``y`` (strategy A) finds the sub-millimetre line
 rarely. Strategy B samples ``y`` from the laser instead: a direction from the
-galvo (along the fan from the proposal described below, Gaussian across it: density
-``p_w``), its first
-surface hit ``y``, and connects ``x`` to ``y``:
+galvo (along the fan from the proposal described below, Gaussian across it:
+density ``p_w``), its first surface hit ``y``, and connects ``x`` to ``y``:
 
 .. math::
 
@@ -184,71 +166,69 @@ the walk draws its next direction from at ``x``: the guided mixture below,
 counted once. The connection runs at the first ``connection_vertices`` medium
 vertices of a path (``-1``: all); strategy A is weighted at exactly those, so
 the choice is free; it runs only at vertices near the sheet
-(:meth:`near_sheet`), a function of the vertex, so the weights stay exact.
-Off by default: ``render.stripe_connection: true`` adds it
-(:data:`CONNECTION_VERTICES` = 1) to the first surface in expectation and the
-sheet NEE. Alone (session 5, against neither) it lowered the extractor's
-Monte-Carlo noise 0.078 -> 0.057 px for 1.17x the time, and the first surface
-in expectation beat it (session 7). Together (session 8, turbid, plane 0.85 m,
-640x512, 16 spp, galvo -5/0/+5, 5 seed pairs): 0.042 -> 0.032-0.037 px, with no
-seed pair above 0.051, and a typical pixel 3-8 px beside the stripe holds 55 %
-of its expected radiance instead of 39 %; but 1.1x the time, 1.6x volpath's
-per sample, over the 1.5x budget. Both calls run inside branches (``if`` on
-the lane mask): SIMD packets with no lane at such a vertex skip them.
+(:meth:`SheetVolpath.near_sheet`), a function of the vertex, so the weights
+stay exact. ``render.stripe_connection: true`` adds it (with
+:data:`CONNECTION_VERTICES`) to the first surface in expectation and the
+sheet NEE. The fan angle of strategy B is drawn from Student-t lobes about
+the fan angle where the vertex's phase lobe crosses the sheet (plus a
+uniform part), not uniformly along the fan. Both calls run inside branches
+(``if`` on the lane mask): SIMD packets with no lane at such a vertex skip
+them.
 
-Guided directions (the glow seen head-on)
------------------------------------------
+Guided directions (``guide_fraction``, ``guide_surface``)
+---------------------------------------------------------
 With a forward-peaked phase function (HG, ``g`` ~ 0.9) the sheet's glow is
 brightest where it is seen looking back along the laser: light scattered by
 a small angle at the crossing. From a vertex ``x`` those directions lie in a
 lobe about ``c - x`` (any ray through ``c`` meets every crossing at
 scattering angle 0), which neither phase sampling about the incoming light
-nor cosine sampling at a diffuse surface finds often: rare, bright paths
-(the glow above a lit line forward-scattered onto the target beside it; the
-sheet seen through one more scattering). So the next direction is drawn
-from a one-sample mixture: at medium vertices ``1 - guide_fraction`` phase
-sampling and ``guide_fraction`` the same phase lobe turned toward ``c``; at
-diffuse (smooth, non-delta) surfaces in the water ``1 - guide_surface`` BSDF
-sampling and ``guide_surface`` the water's phase lobe toward ``c``. The
-weight is ``f / p_mix`` with the mixture's density at the sampled
-direction, so every estimator after the vertex is unchanged in expectation
-(a test compares guided and plain sampling in the same walk). Measured
-(turbid, plane 0.85 m, 16 spp; docs/notes.md): with a black target (double
-scattering only, 320x256) the per-pixel noise beside the stripe drops 11x;
-on the grey target with all bounces (640x512) medium guiding (the default,
-0.3) leaves the raw centroid noise as it is and lowers the extractor's
-error (0.094 -> 0.079 px with sensor noise) at the same cost; surface
-guiding (``guide_surface``, off by default) lowers the raw +-5 px centroid
-noise (0.84 -> 0.66 px at 0.5) but raises the extractor's error (to
-0.12-0.14 px), so it is left off.
-The stripe connection's fan angle is drawn from Student-t lobes about the
-fan angle where the vertex's phase lobe crosses the sheet (plus a uniform
-part), not uniformly along the fan.
+nor cosine sampling at a diffuse surface finds often. So the next direction
+is drawn from a one-sample mixture: at medium vertices ``1 - guide_fraction``
+phase sampling and ``guide_fraction`` the same phase lobe turned toward
+``c``; at diffuse (smooth, non-delta) surfaces in the water
+``1 - guide_surface`` BSDF sampling and ``guide_surface`` the water's phase
+lobe toward ``c``. The weight is ``f / p_mix`` with the mixture's density at
+the sampled direction, so every estimator after the vertex is unchanged in
+expectation (a test compares guided and plain sampling in the same walk).
+Medium guiding is on by default (:data:`GUIDE_FRACTION`), surface guiding off
+(:data:`GUIDE_SURFACE`).
 
-Restrictions: homogeneous media only (the project's water); the camera
-outside any medium (behind its port); no area emitters (hidden-emitter
-skipping for area lights is not implemented). Primal rendering only (no
-derivatives). JIT variants only: measured on ``llvm_ad_mono``; written for
-``cuda_ad_mono`` too (no GPU was available to time it); the scalar fallback
-renders with volpath (:func:`scalar_fallback`). Scene lengths are Mitsuba units
+Support culling (``sheet_support``)
+-----------------------------------
+Segments whose two ends lie in one of the two cones beyond the projector's
+support ``|x / z|`` give a zero crossing term and skip it
+(:meth:`SheetVolpath.crossing_lanes`; exact, not an approximation).
+
+Restrictions
+------------
+Homogeneous media only (the project's water); the camera outside any medium
+(behind its port); no area emitters (hidden-emitter skipping for area lights
+is not implemented). Primal rendering only (no derivatives). JIT variants
+only (``llvm_ad_mono``, ``cuda_ad_mono``); the scalar variants render with
+volpath (:func:`scalar_fallback`). Scene lengths are Mitsuba units
 (millimetres in this project), coefficients per unit length.
 
-Parameters (scene dict): ``max_depth``, ``rr_depth``, ``hide_emitters`` (as
-volpath), ``laser`` (the id of the projector emitter, default ``"laser"``),
-``sheet_sigma_rad`` (the sheet's Gaussian 1-sigma thickness in angle, rad),
-``fan_angle_rad`` (the full fan angle), ``first_surface`` (default true: the camera's first surface in expectation),
-``stripe_connection`` (default false; ``render.stripe_connection``),
-``connection_vertices`` (default -1: every medium vertex; scenes: :data:`CONNECTION_VERTICES`),
-``sheet_nee`` (default true: the glow at surface points also by directions toward the sheet),
-``sheet_support`` (``|x / z|`` beyond which the projector emits nothing: exact
-culling of segments outside it), ``guide_fraction`` / ``guide_surface`` (shares
-of guided directions at medium / diffuse surface vertices, defaults
-:data:`GUIDE_FRACTION`, :data:`GUIDE_SURFACE`; 0 turns guiding off), ``sheet_term`` (default true; false: projector
-NEE at medium vertices instead, i.e. volpath's estimator in this walk, for tests).
+Properties
+----------
+:class:`SheetVolpath.Settings` lists every property this integrator reads
+beyond ``max_depth``, ``rr_depth`` and ``hide_emitters`` (as volpath).
+Measurements of each estimator and the history of earlier versions:
+docs/notes.md, "sheet_volpath: measurements and history".
+
+References
+----------
+* B. Bitterli, W. Jarosz, "Beyond Points and Beams: Higher-Dimensional Photon
+  Samples for Volumetric Light Transport", ACM TOG 36(4) (SIGGRAPH 2017):
+  photon planes, the thin-sheet limit above.
+* E. Veach, L. Guibas, "Optimally Combining Sampling Techniques for Monte
+  Carlo Rendering", SIGGRAPH 1995: the balance heuristic.
+* Mitsuba 3, ``mitsuba/ad/integrators/prbvolpath.py``: the walk this one
+  extends (its ``sample_emitter``, primal).
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
 
 NAME = "sheet_volpath"
 """The plugin name scenes use (``{"type": "sheet_volpath", ...}``)."""
@@ -269,6 +249,10 @@ CONNECTION_VERTICES = 1
 """The stripe connection runs at the first this-many medium vertices of a path (scenes' value)."""
 _classes: dict = {}
 
+dr = mi = mis_weight = None
+"""Dr.Jit, Mitsuba and prb's ``mis_weight``: bound by :func:`register` (this module imports neither
+before a variant is set); the helpers and :class:`SheetVolpath`'s methods resolve them here."""
+
 
 def register() -> None:
     """Register ``sheet_volpath`` with Mitsuba for the variant that is set now.
@@ -276,15 +260,15 @@ def register() -> None:
     Call after :func:`renderer.variant.set_variant` (a Python integrator must
     subclass the active variant's classes); registering again is harmless.
     """
-    import mitsuba as mi
+    import mitsuba
 
-    variant = mi.variant()
+    variant = mitsuba.variant()
     if variant is None:
         raise RuntimeError("set a Mitsuba variant before registering sheet_volpath")
     if variant not in _classes:
         _classes[variant] = _make_class()
     cls = _classes[variant]
-    mi.register_integrator(NAME, lambda props: cls(props))
+    mitsuba.register_integrator(NAME, lambda props: cls(props))
 
 
 def scalar_fallback(scene_dict: dict) -> dict:
@@ -307,763 +291,825 @@ def scalar_fallback(scene_dict: dict) -> dict:
 def index_spectrum(spec, idx):
     """Channel ``idx`` of a Spectrum (mono variants: the only one)."""
     m = spec[0]
-    if mi.is_rgb:  # noqa: F821 (set by _make_class)
+    if mi.is_rgb:
         m[idx == 1] = spec[1]
         m[idx == 2] = spec[2]
     return m
 
 
+# ----------------------------------------------------------------------------- Dr.Jit helpers
+# (module level: the methods that dr.syntax recompiles resolve names in the module's globals)
+
+INV_SQRT2 = 1.0 / math.sqrt(2.0)
+INV_SQRT2PI = 1.0 / math.sqrt(2.0 * math.pi)
+
+
+def normal_cdf(x):
+    return 0.5 * (1.0 + dr.erf(x * INV_SQRT2))
+
+
+def normal_cdfs(mu, w, t_end):
+    """CDF of N(mu, w) at 0 and its mass on [0, t_end]."""
+    pa = normal_cdf((0.0 - mu) / w)
+    return pa, normal_cdf((t_end - mu) / w) - pa
+
+
+def truncated_normal(mu, w, pa, mass, t_end, u):
+    """Sample N(mu, w) truncated to [0, t_end] (``pa``, ``mass``: :func:`normal_cdfs`)."""
+    up = dr.clip(pa + u * mass, 1e-7, 1.0 - 1e-7)
+    t = mu + w * math.sqrt(2.0) * dr.erfinv(2.0 * up - 1.0)
+    return dr.clip(t, 0.0, t_end)
+
+
+def mixture_pdf(pdf_own, pdf_guided, share):
+    """Density of a one-sample mixture: ``(1 - share) pdf_own + share pdf_guided``."""
+    return (1.0 - share) * pdf_own + share * pdf_guided
+
+
+def mixture_weight(f, pdf_own, pdf_guided, share, active):
+    """(f / p, p) of the one-sample mixture ``p`` = :func:`mixture_pdf`; zero where ``p``
+    is zero or the lane is inactive."""
+    pdf = mixture_pdf(pdf_own, pdf_guided, share)
+    ok = active & (pdf > 0.0)
+    return dr.select(ok, f / dr.select(ok, pdf, 1.0), 0.0), dr.select(ok, pdf, 0.0)
+
+
+def normal_pdf(t, mu, w, mass):
+    z = (t - mu) / w
+    return dr.select(mass > MIN_MASS, dr.exp(-0.5 * z * z) * INV_SQRT2PI / (w * dr.maximum(mass, MIN_MASS)), 0.0)
+
+
+def student_mixture_pdf(x, centre, scale, half, weights, scales):
+    """Density on ``[-half, half]`` of a mixture of Student-t (2 dof) lobes about ``centre``
+    (weights ``weights``, scales ``scales * scale``, each truncated to the interval) and a
+    uniform part (the remaining weight)."""
+    pdf = mi.Float((1.0 - sum(weights)) / (2.0 * half))
+    for w_k, s_k in zip(weights, scales):
+        a = dr.maximum(s_k * scale, 1e-6)
+        lo, hi = (-half - centre) / a, (half - centre) / a
+        mass = 0.5 * (hi / dr.sqrt(1.0 + hi * hi) - lo / dr.sqrt(1.0 + lo * lo))
+        z = (x - centre) / a
+        dens = 0.5 / (a * (1.0 + z * z) * dr.sqrt(1.0 + z * z))
+        pdf += w_k * dr.select(mass > 1e-9, dens / dr.maximum(mass, 1e-9), 0.0)
+    return dr.select(dr.abs(x) <= half, pdf, 0.0)
+
+
+def sample_student_mixture(u_sel, u, centre, scale, half, weights, scales):
+    """Sample :func:`student_mixture_pdf` (``u_sel`` picks the component: the uniform part
+    below its weight, then the lobes in order; ``u`` places it)."""
+    x = (u - 0.5) * (2.0 * half)  # the uniform part
+    acc = mi.Float(1.0 - sum(weights))
+    for w_k, s_k in zip(weights, scales):
+        a = dr.maximum(s_k * scale, 1e-6)
+        lo, hi = (-half - centre) / a, (half - centre) / a
+        f_lo, f_hi = lo / dr.sqrt(1.0 + lo * lo), hi / dr.sqrt(1.0 + hi * hi)
+        zz = dr.clip(f_lo + u * (f_hi - f_lo), -1.0 + 1e-7, 1.0 - 1e-7)
+        pick = (u_sel >= acc) & (u_sel < acc + w_k)
+        x = dr.select(pick, dr.clip(centre + a * zz / dr.sqrt(1.0 - zz * zz), -half, half), x)
+        acc += w_k
+    return x
+
+
+def _dr_syntax(f):
+    """Mark a :class:`SheetVolpath` method for ``dr.syntax`` (Dr.Jit's vectorised ``if`` / ``while``),
+    applied by :func:`_make_class` once a variant is set: the decorator needs Dr.Jit, which this
+    module imports only then. The transformed method resolves names in this module's globals."""
+    f._dr_syntax = True
+    return f
+
+
 def _make_class():
-    import drjit as dr
-    import mitsuba as mi
-    from mitsuba.ad.integrators.common import ADIntegrator, mis_weight
+    """:class:`SheetVolpath` on the active variant's ``ADIntegrator``, its marked methods through ``dr.syntax``."""
+    import drjit
+    import mitsuba
+    from mitsuba.ad.integrators.common import ADIntegrator
+    from mitsuba.ad.integrators.common import mis_weight as prb_mis_weight
 
-    # @dr.syntax recompiles methods against the module's globals, not this closure
-    globals().update(dr=dr, mi=mi, mis_weight=mis_weight)
-    inv_sqrt2 = 1.0 / math.sqrt(2.0)
-    inv_sqrt2pi = 1.0 / math.sqrt(2.0 * math.pi)
+    globals().update(dr=drjit, mi=mitsuba, mis_weight=prb_mis_weight)
+    # nanobind classes take one base: SheetVolpath's namespace goes onto ADIntegrator
+    body = {k: v for k, v in vars(SheetVolpath).items() if k not in ("__dict__", "__weakref__")}
+    body.update({k: drjit.syntax(f) for k, f in body.items() if getattr(f, "_dr_syntax", False)},
+                __qualname__="SheetVolpathIntegrator", _base=ADIntegrator)
+    return type("SheetVolpathIntegrator", (ADIntegrator,), body)
 
-    def normal_cdf(x):
-        return 0.5 * (1.0 + dr.erf(x * inv_sqrt2))
 
-    def normal_cdfs(mu, w, t_end):
-        """CDF of N(mu, w) at 0 and its mass on [0, t_end]."""
-        pa = normal_cdf((0.0 - mu) / w)
-        return pa, normal_cdf((t_end - mu) / w) - pa
+class SheetVolpath:
+    """Volumetric path tracer with the laser sheet's single scattering sampled at the crossing on
+    every water segment; the module docstring is its estimator.
 
-    def truncated_normal(mu, w, pa, mass, t_end, u):
-        """Sample N(mu, w) truncated to [0, t_end] (``pa``, ``mass``: :func:`normal_cdfs`)."""
-        up = dr.clip(pa + u * mass, 1e-7, 1.0 - 1e-7)
-        t = mu + w * math.sqrt(2.0) * dr.erfinv(2.0 * up - 1.0)
-        return dr.clip(t, 0.0, t_end)
+    A class without a base: :func:`register` makes ``SheetVolpathIntegrator``, this namespace on
+    the active variant's ``ADIntegrator`` (a Python integrator subclasses that variant's classes,
+    and nanobind classes take a single base), with the methods marked :func:`_dr_syntax` run
+    through ``dr.syntax``. Its properties are
+    :class:`Settings` (``self.cfg``); ``max_depth``, ``rr_depth``, ``hide_emitters`` are
+    ``ADIntegrator``'s. Sections: set-up and the laser's geometry; directions toward the sheet (sheet
+    NEE); the stripe connection; guided sampling; the sheet term; the path tracer (:meth:`sample`).
+    """
 
-    def mixture_pdf(pdf_own, pdf_guided, share):
-        """Density of a one-sample mixture: ``(1 - share) pdf_own + share pdf_guided``."""
-        return (1.0 - share) * pdf_own + share * pdf_guided
+    @dataclass(frozen=True)
+    class Settings:
+        """The plugin's properties (scene-dict keys) with their defaults: the estimators' switches
+        (module docstring), then the laser's geometry. :meth:`from_props` reads them."""
 
-    def mixture_weight(f, pdf_own, pdf_guided, share, active):
-        """(f / p, p) of the one-sample mixture ``p`` = :func:`mixture_pdf`; zero where ``p``
-        is zero or the lane is inactive."""
-        pdf = mixture_pdf(pdf_own, pdf_guided, share)
-        ok = active & (pdf > 0.0)
-        return dr.select(ok, f / dr.select(ok, pdf, 1.0), 0.0), dr.select(ok, pdf, 0.0)
+        first_surface: bool = True
+        """The camera's first surface in expectation over the free flight before it (used only with
+        the projector as the scene's single emitter)."""
+        sheet_nee: bool = True
+        """The sheet's glow at surface points in the water also by directions toward the sheet."""
+        stripe_connection: bool = False
+        """Medium vertices connected to laser-lit surface points (scenes: ``render.stripe_connection``)."""
+        connection_vertices: int = -1
+        """The stripe connection at the first this-many medium vertices of a path; -1: every one
+        (scenes: :data:`CONNECTION_VERTICES`)."""
+        guide_fraction: float = GUIDE_FRACTION
+        """Share of medium-vertex directions from the phase lobe turned toward the galvo, in [0, 1); 0: off."""
+        guide_surface: float = GUIDE_SURFACE
+        """Share of the directions at diffuse surfaces in the water from that lobe, in [0, 1); 0: off."""
+        sheet_support: float = 0.0
+        """``|x / z|`` beyond which the projector emits nothing: exact culling of the segments outside
+        it (:meth:`SheetVolpath.crossing_lanes`); 0: unknown, no culling."""
+        sheet_term: bool = True
+        """False: projector NEE at medium vertices instead of the crossing term (volpath's estimator
+        in this walk: the tests' cross-check of everything else)."""
+        laser: str = "laser"
+        """The id of the projector emitter."""
+        sheet_sigma_rad: float = 7e-4
+        """The sheet's Gaussian 1-sigma thickness in angle, rad, > 0."""
+        fan_angle_rad: float = math.radians(35.0)
+        """The full fan angle, rad."""
 
-    def normal_pdf(t, mu, w, mass):
-        z = (t - mu) / w
-        return dr.select(mass > MIN_MASS, dr.exp(-0.5 * z * z) * inv_sqrt2pi / (w * dr.maximum(mass, MIN_MASS)), 0.0)
-
-    def student_mixture_pdf(x, centre, scale, half, weights, scales):
-        """Density on ``[-half, half]`` of a mixture of Student-t (2 dof) lobes about ``centre``
-        (weights ``weights``, scales ``scales * scale``, each truncated to the interval) and a
-        uniform part (the remaining weight)."""
-        pdf = mi.Float((1.0 - sum(weights)) / (2.0 * half))
-        for w_k, s_k in zip(weights, scales):
-            a = dr.maximum(s_k * scale, 1e-6)
-            lo, hi = (-half - centre) / a, (half - centre) / a
-            mass = 0.5 * (hi / dr.sqrt(1.0 + hi * hi) - lo / dr.sqrt(1.0 + lo * lo))
-            z = (x - centre) / a
-            dens = 0.5 / (a * (1.0 + z * z) * dr.sqrt(1.0 + z * z))
-            pdf += w_k * dr.select(mass > 1e-9, dens / dr.maximum(mass, 1e-9), 0.0)
-        return dr.select(dr.abs(x) <= half, pdf, 0.0)
-
-    def sample_student_mixture(u_sel, u, centre, scale, half, weights, scales):
-        """Sample :func:`student_mixture_pdf` (``u_sel`` picks the component: the uniform part
-        below its weight, then the lobes in order; ``u`` places it)."""
-        x = (u - 0.5) * (2.0 * half)  # the uniform part
-        acc = mi.Float(1.0 - sum(weights))
-        for w_k, s_k in zip(weights, scales):
-            a = dr.maximum(s_k * scale, 1e-6)
-            lo, hi = (-half - centre) / a, (half - centre) / a
-            f_lo, f_hi = lo / dr.sqrt(1.0 + lo * lo), hi / dr.sqrt(1.0 + hi * hi)
-            zz = dr.clip(f_lo + u * (f_hi - f_lo), -1.0 + 1e-7, 1.0 - 1e-7)
-            pick = (u_sel >= acc) & (u_sel < acc + w_k)
-            x = dr.select(pick, dr.clip(centre + a * zz / dr.sqrt(1.0 - zz * zz), -half, half), x)
-            acc += w_k
-        return x
-
-    class SheetVolpathIntegrator(ADIntegrator):
-        """Volumetric path tracer with the laser sheet's single scattering in
-        closed-form-guided sampling on every water segment (module docstring)."""
-
-        def __init__(self, props):
-            super().__init__(props)
-            self.laser_id = props.get("laser", "laser")
-            self.sheet_sigma = float(props.get("sheet_sigma_rad", 7e-4))
-            self.fan_angle = float(props.get("fan_angle_rad", math.radians(35.0)))
-            self.use_stripe_connection = bool(props.get("stripe_connection", False))
-            self.connection_vertices = int(props.get("connection_vertices", -1))
-            # the camera path's first surface in expectation over the free flight before it
-            self.first_surface = bool(props.get("first_surface", True))
-            # |x / z| beyond which the projector emits nothing (0: unknown, no culling)
-            self.sheet_support = float(props.get("sheet_support", 0.0))
-            # false: projector NEE at medium vertices instead of the crossing term (volpath's
-            # estimator in this code: the tests' cross-check of everything else)
-            self.use_sheet_term = bool(props.get("sheet_term", True))
-            # the sheet's glow at surface vertices in the water also by directions toward the sheet
-            self.use_sheet_nee = bool(props.get("sheet_nee", True))
-            # share of medium-vertex directions drawn from the phase lobe turned toward the galvo
-            self.guide_fraction = float(props.get("guide_fraction", GUIDE_FRACTION))
-            self.guide_surface = float(props.get("guide_surface", GUIDE_SURFACE))
+        def __post_init__(self) -> None:
             if not 0.0 <= self.guide_surface < 1.0:
                 raise ValueError(f"sheet_volpath: guide_surface must be in [0, 1), got {self.guide_surface}")
             if not 0.0 <= self.guide_fraction < 1.0:
                 raise ValueError(f"sheet_volpath: guide_fraction must be in [0, 1), got {self.guide_fraction}")
-            if not self.sheet_sigma > 0:
-                raise ValueError(f"sheet_volpath: sheet_sigma_rad must be > 0, got {self.sheet_sigma}")
-            self._scene_key = None
+            if not self.sheet_sigma_rad > 0:
+                raise ValueError(f"sheet_volpath: sheet_sigma_rad must be > 0, got {self.sheet_sigma_rad}")
 
-        # ------------------------------------------------------------ set-up
-        def prepare_scene(self, scene):
-            """Find the projector and whether other emitters need NEE at medium vertices."""
-            key = id(scene)
-            if self._scene_key == key:
-                return
-            self.projector = None
-            others = 0
-            for e in scene.emitters():
-                if e.id() == self.laser_id:
-                    self.projector = e
-                else:
-                    others += 1
-            self.other_emitters = others > 0
-            for shape in scene.shapes():
-                for medium in (shape.interior_medium(), shape.exterior_medium()):
-                    if medium is not None and not medium.is_homogeneous():
-                        raise ValueError("sheet_volpath supports homogeneous media only")
-            self._scene_key = key
+        @classmethod
+        def from_props(cls, props) -> "SheetVolpath.Settings":
+            """From Mitsuba ``Properties`` (or a dict): each field's key, its default where absent,
+            converted to the default's type."""
+            return cls(**{f.name: type(f.default)(props.get(f.name, f.default)) for f in fields(cls)})
 
-        def sheet_axes(self):
-            """(c, e_x, e_y, e_z): galvo centre (scene units) and the projector's unit axes in
-            the world. The fan spans the local y axis (texture rows) around +z; the sheet
-            normal is the local x axis."""
-            T = self.projector.world_transform()
-            c = T @ mi.Point3f(0.0, 0.0, 0.0)
-            return (c, dr.normalize(T @ mi.Vector3f(1.0, 0.0, 0.0)), dr.normalize(T @ mi.Vector3f(0.0, 1.0, 0.0)),
-                    dr.normalize(T @ mi.Vector3f(0.0, 0.0, 1.0)))
+    _base = object
+    """The class this one's namespace is put on (:func:`_make_class`: the variant's ``ADIntegrator``)."""
 
-        def fan_proposal(self, x, fwd, axes):
-            """Centre ``phi_c`` (rad along the fan) and scale ``kappa`` (rad) of the fan-angle
-            proposal of the stripe connection from a medium vertex at ``x`` whose phase lobe
-            points along ``fwd`` (unit, the direction the path came in): the lobe meets the
-            lit line near the fan angle of the point where the line ``x + t fwd`` crosses the
-            sheet plane; an angular lobe width ``a`` there spans ``a |t| / |X - c|`` of fan
-            angle. Where the crossing is undefined the centre is 0 and the scale the fan."""
-            c, ex, ey, ez = axes
-            nd = dr.dot(ex, fwd)
-            nd_safe = dr.select(nd >= 0.0, dr.maximum(nd, 1e-6), dr.minimum(nd, -1e-6))
-            t = dr.dot(ex, c - x) / nd_safe
-            v = x + t * fwd - c
-            r = dr.norm(v)
-            ok = dr.isfinite(t) & (r > 1e-3) & (dr.abs(t) < 1e7)
-            phi_c = dr.select(ok, dr.atan2(dr.dot(v, ey), dr.dot(v, ez)), 0.0)
-            kappa = dr.select(ok, dr.minimum(dr.abs(t) / dr.maximum(r, 1e-3), 1e3), 1e3)
-            return phi_c, kappa
+    def __init__(self, props):
+        self._base.__init__(self, props)
+        self.cfg = self.Settings.from_props(props)
+        self._scene_key = None
 
-        def fan_pdf(self, phi, phi_c, kappa):
-            """Density (1/rad) of the fan-angle proposal on ``[-F/2, F/2]``: a mixture of
-            Student-t (2 dof) lobes about ``phi_c`` with scales ``FAN_SCALES * kappa``
-            (the marginal of a forward-peaked phase lobe along the line) and a uniform part."""
-            return student_mixture_pdf(phi, phi_c, kappa, 0.5 * self.fan_angle, FAN_WEIGHTS, FAN_SCALES)
+    # ------------------------------------------------------------ set-up
+    def prepare_scene(self, scene):
+        """Find the projector and whether other emitters need NEE at medium vertices."""
+        key = id(scene)
+        if self._scene_key == key:
+            return
+        self.projector = None
+        others = 0
+        for e in scene.emitters():
+            if e.id() == self.cfg.laser:
+                self.projector = e
+            else:
+                others += 1
+        self.other_emitters = others > 0
+        for shape in scene.shapes():
+            for medium in (shape.interior_medium(), shape.exterior_medium()):
+                if medium is not None and not medium.is_homogeneous():
+                    raise ValueError("sheet_volpath supports homogeneous media only")
+        self._scene_key = key
 
-        def sample_fan(self, u_sel, u, phi_c, kappa):
-            """Sample :meth:`fan_pdf` (``u_sel`` picks the component, ``u`` places it)."""
-            return sample_student_mixture(u_sel, u, phi_c, kappa, 0.5 * self.fan_angle, FAN_WEIGHTS, FAN_SCALES)
+    def sheet_axes(self):
+        """(c, e_x, e_y, e_z): galvo centre (scene units) and the projector's unit axes in
+        the world. The fan spans the local y axis (texture rows) around +z; the sheet
+        normal is the local x axis."""
+        T = self.projector.world_transform()
+        c = T @ mi.Point3f(0.0, 0.0, 0.0)
+        return (c, dr.normalize(T @ mi.Vector3f(1.0, 0.0, 0.0)), dr.normalize(T @ mi.Vector3f(0.0, 1.0, 0.0)),
+                dr.normalize(T @ mi.Vector3f(0.0, 0.0, 1.0)))
 
-        def laser_direction_pdf(self, d, axes, phi_c, kappa):
-            """Solid-angle density (1/sr) of :meth:`sample_laser_direction` for unit directions
-            ``d`` leaving the galvo: :meth:`fan_pdf` along the fan, Gaussian (sigma) across it;
-            ``axes``: :meth:`sheet_axes`."""
-            _, ex, ey, ez = axes
-            s = dr.clip(dr.dot(d, ex), -1.0, 1.0)
-            psi = dr.asin(s)
-            phi = dr.atan2(dr.dot(d, ey), dr.dot(d, ez))
-            cos_psi = dr.sqrt(dr.maximum(1.0 - s * s, 1e-12))
-            gauss = dr.exp(-0.5 * dr.square(psi / self.sheet_sigma)) * inv_sqrt2pi / self.sheet_sigma
-            return gauss * self.fan_pdf(phi, phi_c, kappa) / cos_psi
+    def fan_proposal(self, x, fwd, axes):
+        """Centre ``phi_c`` (rad along the fan) and scale ``kappa`` (rad) of the fan-angle
+        proposal of the stripe connection from a medium vertex at ``x`` whose phase lobe
+        points along ``fwd`` (unit, the direction the path came in): the lobe meets the
+        lit line near the fan angle of the point where the line ``x + t fwd`` crosses the
+        sheet plane; an angular lobe width ``a`` there spans ``a |t| / |X - c|`` of fan
+        angle. Where the crossing is undefined the centre is 0 and the scale the fan."""
+        c, ex, ey, ez = axes
+        nd = dr.dot(ex, fwd)
+        nd_safe = dr.select(nd >= 0.0, dr.maximum(nd, 1e-6), dr.minimum(nd, -1e-6))
+        t = dr.dot(ex, c - x) / nd_safe
+        v = x + t * fwd - c
+        r = dr.norm(v)
+        ok = dr.isfinite(t) & (r > 1e-3) & (dr.abs(t) < 1e7)
+        phi_c = dr.select(ok, dr.atan2(dr.dot(v, ey), dr.dot(v, ez)), 0.0)
+        kappa = dr.select(ok, dr.minimum(dr.abs(t) / dr.maximum(r, 1e-3), 1e3), 1e3)
+        return phi_c, kappa
 
-        def sample_laser_direction(self, u_sel, u, axes, phi_c, kappa):
-            """A direction leaving the galvo: along the fan from :meth:`fan_pdf`, across it N(0, sigma)."""
-            _, ex, ey, ez = axes
-            phi = self.sample_fan(u_sel, u.x, phi_c, kappa)
-            psi = self.sheet_sigma * math.sqrt(2.0) * dr.erfinv(2.0 * dr.clip(u.y, 1e-7, 1.0 - 1e-7) - 1.0)
-            return dr.sin(psi) * ex + dr.cos(psi) * (dr.sin(phi) * ey + dr.cos(phi) * ez)
+    def fan_pdf(self, phi, phi_c, kappa):
+        """Density (1/rad) of the fan-angle proposal on ``[-F/2, F/2]``: a mixture of
+        Student-t (2 dof) lobes about ``phi_c`` with scales ``FAN_SCALES * kappa``
+        (the marginal of a forward-peaked phase lobe along the line) and a uniform part."""
+        return student_mixture_pdf(phi, phi_c, kappa, 0.5 * self.cfg.fan_angle_rad, FAN_WEIGHTS, FAN_SCALES)
 
-        # ------------------------------------------- directions toward the sheet
-        def sheet_frame(self, p):
-            """(n, a1, a2, h, toward) at points ``p``: the sheet normal, the unit in-plane direction
-            toward the galvo's projection, ``a2 = n x a1``, the signed distance ``h = n . (p - c)``
-            and the probability that :meth:`sample_sheet_direction` heads toward the plane
-            (``SHEET_TOWARD``; 0.5 within 3 sigma of it)."""
-            c, n, _, ez = self.sheet_axes()
-            q = c - p
-            h = -dr.dot(n, q)
-            a1 = q + h * n
-            ok = dr.squared_norm(a1) > 1e-12
-            a1 = dr.select(ok, dr.normalize(dr.select(ok, a1, ez)), ez)
-            toward = dr.select(dr.abs(h) > 3.0 * self.sheet_sigma * dr.norm(q), SHEET_TOWARD, 0.5)
-            return n, a1, dr.cross(n, a1), h, toward
+    def sample_fan(self, u_sel, u, phi_c, kappa):
+        """Sample :meth:`fan_pdf` (``u_sel`` picks the component, ``u`` places it)."""
+        return sample_student_mixture(u_sel, u, phi_c, kappa, 0.5 * self.cfg.fan_angle_rad, FAN_WEIGHTS, FAN_SCALES)
 
-        def near_sheet(self, p):
-            """Whether points ``p`` are within ``NEAR_SHEET_ANGLE`` (rad) of the sheet plane as seen
-            from the galvo: where vertices do the sheet NEE and the stripe connection (farther, the
-            light they would find is faint; BSDF and phase sampling alone carry it there, with full
-            weight)."""
-            c, n, _, _ = self.sheet_axes()
-            v = p - c
-            return dr.abs(dr.dot(n, v)) < NEAR_SHEET_ANGLE * dr.norm(v)
+    def laser_direction_pdf(self, d, axes, phi_c, kappa):
+        """Solid-angle density (1/sr) of :meth:`sample_laser_direction` for unit directions
+        ``d`` leaving the galvo: :meth:`fan_pdf` along the fan, Gaussian (sigma) across it;
+        ``axes``: :meth:`sheet_axes`."""
+        _, ex, ey, ez = axes
+        s = dr.clip(dr.dot(d, ex), -1.0, 1.0)
+        psi = dr.asin(s)
+        phi = dr.atan2(dr.dot(d, ey), dr.dot(d, ez))
+        cos_psi = dr.sqrt(dr.maximum(1.0 - s * s, 1e-12))
+        gauss = dr.exp(-0.5 * dr.square(psi / self.cfg.sheet_sigma_rad)) * INV_SQRT2PI / self.cfg.sheet_sigma_rad
+        return gauss * self.fan_pdf(phi, phi_c, kappa) / cos_psi
 
-        def sheet_direction_pdf(self, d, p):
-            """Solid-angle density (1/sr) of :meth:`sample_sheet_direction` at unit directions
-            ``d`` from points ``p``."""
-            return self.frame_direction_pdf(d, self.sheet_frame(p))
+    def sample_laser_direction(self, u_sel, u, axes, phi_c, kappa):
+        """A direction leaving the galvo: along the fan from :meth:`fan_pdf`, across it N(0, sigma)."""
+        _, ex, ey, ez = axes
+        phi = self.sample_fan(u_sel, u.x, phi_c, kappa)
+        psi = self.cfg.sheet_sigma_rad * math.sqrt(2.0) * dr.erfinv(2.0 * dr.clip(u.y, 1e-7, 1.0 - 1e-7) - 1.0)
+        return dr.sin(psi) * ex + dr.cos(psi) * (dr.sin(phi) * ey + dr.cos(phi) * ez)
 
-        def frame_direction_pdf(self, d, frame):
-            """:meth:`sheet_direction_pdf` in a :meth:`sheet_frame` computed already."""
-            n, a1, a2, h, toward = frame
-            b0 = self.sheet_sigma
-            sb = dr.clip(dr.dot(n, d), -1.0, 1.0)
-            beta = dr.asin(sb)
-            alpha = dr.atan2(dr.dot(a2, d), dr.dot(a1, d))
-            p_sign = dr.select((beta * h) <= 0.0, toward, 1.0 - toward)
-            p_beta = p_sign / ((dr.abs(beta) + b0) * dr.log(1.0 + 0.5 * math.pi / b0))
-            p_alpha = student_mixture_pdf(alpha, 0.0, 1.0, math.pi, SHEET_AZ_WEIGHTS, SHEET_AZ_SCALES)
-            return p_alpha * p_beta / dr.maximum(dr.sqrt(dr.maximum(1.0 - sb * sb, 0.0)), 1e-6)
+    # ------------------------------------------- directions toward the sheet
+    def sheet_frame(self, p):
+        """(n, a1, a2, h, toward) at points ``p``: the sheet normal, the unit in-plane direction
+        toward the galvo's projection, ``a2 = n x a1``, the signed distance ``h = n . (p - c)``
+        and the probability that :meth:`sample_sheet_direction` heads toward the plane
+        (``SHEET_TOWARD``; 0.5 within 3 sigma of it)."""
+        c, n, _, ez = self.sheet_axes()
+        q = c - p
+        h = -dr.dot(n, q)
+        a1 = q + h * n
+        ok = dr.squared_norm(a1) > 1e-12
+        a1 = dr.select(ok, dr.normalize(dr.select(ok, a1, ez)), ez)
+        toward = dr.select(dr.abs(h) > 3.0 * self.cfg.sheet_sigma_rad * dr.norm(q), SHEET_TOWARD, 0.5)
+        return n, a1, dr.cross(n, a1), h, toward
 
-        def sample_sheet_direction(self, u_sel, u, p):
-            """A direction from points ``p`` toward the sheet's glow: the azimuth in the sheet
-            plane from Student-t lobes about the galvo's direction (plus a uniform part), the
-            elevation ``beta`` from the plane with density ``~ 1 / (|beta| + b0)`` toward the
-            plane (``SHEET_TOWARD``; both sides alike within 3 sigma of it). That density
-            cancels the thin sheet's ``1 / |n . d|`` (the path length through the sheet), which
-            makes the crossing term heavy-tailed under BSDF or phase sampling. ``u_sel``,
-            ``u``: (Float, Point2f). Returns (d, pdf)."""
-            frame = self.sheet_frame(p)
-            n, a1, a2, h, toward = frame
-            b0 = self.sheet_sigma
-            alpha = sample_student_mixture(u_sel, u.x, 0.0, 1.0, math.pi, SHEET_AZ_WEIGHTS, SHEET_AZ_SCALES)
-            # u.y picks the side (below ``toward``: toward the plane) and, rescaled, the magnitude
-            go_toward = u.y < toward
-            u_b = dr.select(go_toward, u.y / toward, (u.y - toward) / (1.0 - toward))
-            b = b0 * (dr.power(1.0 + 0.5 * math.pi / b0, dr.clip(u_b, 0.0, 1.0)) - 1.0)
-            side = dr.select(h > 0.0, -1.0, 1.0)
-            beta = dr.select(go_toward, side, -side) * dr.minimum(b, 0.5 * math.pi)
-            cb = dr.cos(beta)
-            d = cb * (dr.cos(alpha) * a1 + dr.sin(alpha) * a2) + dr.sin(beta) * n
-            return d, self.frame_direction_pdf(d, frame)
+    def near_sheet(self, p):
+        """Whether points ``p`` are within ``NEAR_SHEET_ANGLE`` (rad) of the sheet plane as seen
+        from the galvo: where vertices do the sheet NEE and the stripe connection (farther, the
+        light they would find is faint; BSDF and phase sampling alone carry it there, with full
+        weight)."""
+        c, n, _, _ = self.sheet_axes()
+        v = p - c
+        return dr.abs(dr.dot(n, v)) < NEAR_SHEET_ANGLE * dr.norm(v)
 
-        def sheet_nee(self, scene, sampler, si, bsdf, medium, u_sel, u, u_term, active):
-            """The sheet's glow arriving at the surface point ``si`` (in the water): a direction
-            from :meth:`sample_sheet_direction`, the crossing term along it to the next surface,
-            times the BSDF, MIS (balance) against BSDF sampling, whose next segment's crossing
-            term carries the other weight. Returns the Spectrum to multiply by the path
-            throughput."""
-            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
-            d, p_s = self.sample_sheet_direction(u_sel, u, si.p)
-            ctx = mi.BSDFContext()
-            f_r, p_b = bsdf.eval_pdf(ctx, si, si.to_local(d), active)  # f_r includes the cosine
-            if self.guide_surface > 0.0:
-                p_b = mixture_pdf(p_b, self.guided_surface_pdf(sampler, si, medium, d, active), self.guide_surface)
-            active &= (p_s > 0.0) & dr.any(f_r > 0.0)
-            ray = si.spawn_ray(d)
-            si_end = scene.ray_intersect(ray, active)
-            crossing = self.crossing_lanes(ray, si_end.t, active)
-            value = f_r * self.sheet_term(scene, sampler, ray, si_end.t, medium, crossing, u_term) / (p_s + p_b)
-            return dr.select(active & dr.isfinite(p_s + p_b), value, 0.0)
+    def sheet_direction_pdf(self, d, p):
+        """Solid-angle density (1/sr) of :meth:`sample_sheet_direction` at unit directions
+        ``d`` from points ``p``."""
+        return self.frame_direction_pdf(d, self.sheet_frame(p))
 
-        # ------------------------------------------------- stripe connection
-        def stripe_connection(self, scene, sampler, u_sel, u, mei, phase, medium, active):
-            """From a medium vertex ``mei``, connect to a surface point lit by the laser
-            (strategy B: the laser's first surface vertex, sampled from the galvo), MIS
-            with phase sampling + surface NEE (strategy A, weighted in :meth:`sample`).
-            ``u_sel``, ``u``: its random numbers (drawn by the caller, outside the branch).
-            Returns the Spectrum to multiply by the path throughput."""
-            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
-            axes = self.sheet_axes()
-            c = axes[0]
-            phi_c, kappa = self.fan_proposal(mei.p, -mei.wi, axes)
-            d_l = self.sample_laser_direction(u_sel, u, axes, phi_c, kappa)
-            si_y = scene.ray_intersect(mi.Ray3f(c, d_l), active)
-            active &= si_y.is_valid()
-            bsdf_y = si_y.bsdf()
-            active &= mi.has_flag(bsdf_y.flags(), mi.BSDFFlags.Smooth)
-            it = dr.zeros(mi.Interaction3f)
-            it.p = si_y.p
-            it.time = mei.time
-            it.wavelengths = mei.wavelengths
-            _, e_val = self.projector.sample_direction(it, mi.Point2f(0.5, 0.5), active)
-            active &= dr.any(e_val > 0.0)
-            v = si_y.p - mei.p
-            dist2 = dr.squared_norm(v)
-            dist = dr.sqrt(dist2)
-            w = v / dist
-            active &= dist > 0.0
-            active &= ~scene.ray_test(mei.spawn_ray_to(si_y.p), active)
-            phase_ctx = mi.PhaseFunctionContext(sampler)
-            f_ph, pdf_ph = phase.eval_pdf(phase_ctx, mei, w, active)
-            if self.guide_fraction > 0.0:
-                # strategy A samples the guided mixture: its density, not the phase function's
-                mei_g, _ = self.toward_galvo(mei)
-                _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, w, active)
-                pdf_ph = mixture_pdf(pdf_ph, pdf_g, self.guide_fraction)
-            si_y.wi = si_y.to_local(-w)
-            f_r = bsdf_y.eval(mi.BSDFContext(), si_y, si_y.to_local(-d_l), active)  # includes cos toward c
-            cos_x = dr.abs(dr.dot(si_y.n, w))
-            cos_c = dr.abs(dr.dot(si_y.n, d_l))
-            p_b = self.laser_direction_pdf(d_l, axes, phi_c, kappa) * cos_c / dr.square(si_y.t)
-            p_a = pdf_ph * cos_x / dist2
-            _, _, sigma_t = medium.get_scattering_coefficients(mei, active)
-            tr = dr.exp(-sigma_t * (dist + si_y.t))
-            value = f_ph * tr * f_r * e_val * cos_x / dist2 / p_b * (p_b / (p_a + p_b))
-            return dr.select(active & (p_b > 0.0) & dr.isfinite(p_a + p_b), value, 0.0)
+    def frame_direction_pdf(self, d, frame):
+        """:meth:`sheet_direction_pdf` in a :meth:`sheet_frame` computed already."""
+        n, a1, a2, h, toward = frame
+        b0 = self.cfg.sheet_sigma_rad
+        sb = dr.clip(dr.dot(n, d), -1.0, 1.0)
+        beta = dr.asin(sb)
+        alpha = dr.atan2(dr.dot(a2, d), dr.dot(a1, d))
+        p_sign = dr.select((beta * h) <= 0.0, toward, 1.0 - toward)
+        p_beta = p_sign / ((dr.abs(beta) + b0) * dr.log(1.0 + 0.5 * math.pi / b0))
+        p_alpha = student_mixture_pdf(alpha, 0.0, 1.0, math.pi, SHEET_AZ_WEIGHTS, SHEET_AZ_SCALES)
+        return p_alpha * p_beta / dr.maximum(dr.sqrt(dr.maximum(1.0 - sb * sb, 0.0)), 1e-6)
 
-        def connects(self, n_medium, x):
-            """Whether the stripe connection runs at a path's ``n_medium``-th medium vertex at
-            ``x``: the first ``connection_vertices`` of them (all if that is negative), and only
-            near the sheet (:meth:`near_sheet`; farther the lit line's halo is faint)."""
-            near = self.near_sheet(x)
-            if self.connection_vertices < 0:
-                return near
-            return near & (n_medium <= self.connection_vertices)
+    def sample_sheet_direction(self, u_sel, u, p):
+        """A direction from points ``p`` toward the sheet's glow: the azimuth in the sheet
+        plane from Student-t lobes about the galvo's direction (plus a uniform part), the
+        elevation ``beta`` from the plane with density ``~ 1 / (|beta| + b0)`` toward the
+        plane (``SHEET_TOWARD``; both sides alike within 3 sigma of it). That density
+        cancels the thin sheet's ``1 / |n . d|`` (the path length through the sheet), which
+        makes the crossing term heavy-tailed under BSDF or phase sampling. ``u_sel``,
+        ``u``: (Float, Point2f). Returns (d, pdf)."""
+        frame = self.sheet_frame(p)
+        n, a1, a2, h, toward = frame
+        b0 = self.cfg.sheet_sigma_rad
+        alpha = sample_student_mixture(u_sel, u.x, 0.0, 1.0, math.pi, SHEET_AZ_WEIGHTS, SHEET_AZ_SCALES)
+        # u.y picks the side (below ``toward``: toward the plane) and, rescaled, the magnitude
+        go_toward = u.y < toward
+        u_b = dr.select(go_toward, u.y / toward, (u.y - toward) / (1.0 - toward))
+        b = b0 * (dr.power(1.0 + 0.5 * math.pi / b0, dr.clip(u_b, 0.0, 1.0)) - 1.0)
+        side = dr.select(h > 0.0, -1.0, 1.0)
+        beta = dr.select(go_toward, side, -side) * dr.minimum(b, 0.5 * math.pi)
+        cb = dr.cos(beta)
+        d = cb * (dr.cos(alpha) * a1 + dr.sin(alpha) * a2) + dr.sin(beta) * n
+        return d, self.frame_direction_pdf(d, frame)
 
-        # --------------------------------------------- guided phase sampling
-        def sample_guided_direction(self, sampler, mei, phase, phase_ctx, active):
-            """Direction leaving the medium vertex ``mei``: one-sample mixture of the phase
-            function about the incoming light (``1 - guide_fraction``) and the same phase lobe
-            turned toward the galvo (``guide_fraction``), where the next segment meets the sheet
-            head-on (forward scattering at the crossing). Returns (wo, f / p, p) like
-            ``phase.sample``; ``p`` is the mixture's density, so every estimator after this
-            vertex stays unbiased."""
-            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
-            u_sel = sampler.next_1d(active)
-            u1 = sampler.next_1d(active)
-            u2 = sampler.next_2d(active)
-            mei_g, ok_g = self.toward_galvo(mei)
-            active &= ok_g
-            use_g = u_sel < self.guide_fraction
-            # one phase sample, in the frame of whichever lobe this lane picked
-            mei_s = mi.MediumInteraction3f(mei)
-            mei_s.wi = dr.select(use_g, mei_g.wi, mei.wi)
-            mei_s.sh_frame = mi.Frame3f(dr.select(use_g, mei_g.sh_frame.s, mei.sh_frame.s),
-                                        dr.select(use_g, mei_g.sh_frame.t, mei.sh_frame.t),
-                                        dr.select(use_g, mei_g.sh_frame.n, mei.sh_frame.n))
-            wo, _, _ = phase.sample(phase_ctx, mei_s, u1, u2, active)
-            f, pdf_p = phase.eval_pdf(phase_ctx, mei, wo, active)
-            _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, wo, active)
-            return (wo, *mixture_weight(f, pdf_p, pdf_g, self.guide_fraction, active))
+    def sheet_nee(self, scene, sampler, si, bsdf, medium, u_sel, u, u_term, active):
+        """The sheet's glow arriving at the surface point ``si`` (in the water): a direction
+        from :meth:`sample_sheet_direction`, the crossing term along it to the next surface,
+        times the BSDF, MIS (balance) against BSDF sampling, whose next segment's crossing
+        term carries the other weight. Returns the Spectrum to multiply by the path
+        throughput."""
+        active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
+        d, p_s = self.sample_sheet_direction(u_sel, u, si.p)
+        ctx = mi.BSDFContext()
+        f_r, p_b = bsdf.eval_pdf(ctx, si, si.to_local(d), active)  # f_r includes the cosine
+        if self.cfg.guide_surface > 0.0:
+            p_b = mixture_pdf(p_b, self.guided_surface_pdf(sampler, si, medium, d, active), self.cfg.guide_surface)
+        active &= (p_s > 0.0) & dr.any(f_r > 0.0)
+        ray = si.spawn_ray(d)
+        si_end = scene.ray_intersect(ray, active)
+        crossing = self.crossing_lanes(ray, si_end.t, active)
+        value = f_r * self.sheet_term(scene, sampler, ray, si_end.t, medium, crossing, u_term) / (p_s + p_b)
+        return dr.select(active & dr.isfinite(p_s + p_b), value, 0.0)
 
-        def sample_guided_surface(self, sampler, si, bsdf, ctx, bs, medium, active):
-            """Direction leaving a diffuse surface point ``si`` in the water: one-sample mixture
-            of the BSDF's own sample ``bs`` (``1 - guide_surface``) and the water's phase lobe
-            turned toward the galvo (``guide_surface``): the sheet's forward-scattered glow
-            above a lit line. Returns (local wo, f cos / p, p), ``p`` the mixture's density."""
-            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
-            u_sel = sampler.next_1d(active)
-            u1 = sampler.next_1d(active)
-            u2 = sampler.next_2d(active)
-            mei_g, ok_g = self.surface_lobe(si, medium)
-            active &= ok_g
-            phase = medium.phase_function()
-            phase_ctx = mi.PhaseFunctionContext(sampler)
-            use_g = active & (u_sel < self.guide_surface)
-            wo_g, _, _ = phase.sample(phase_ctx, mei_g, u1, u2, use_g)
-            wo = dr.select(use_g, si.to_local(wo_g), bs.wo)
-            f_b, pdf_b = bsdf.eval_pdf(ctx, si, wo, active)
-            _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, si.to_world(wo), active)
-            return (wo, *mixture_weight(f_b, pdf_b, pdf_g, self.guide_surface, active))
+    # ------------------------------------------------- stripe connection
+    def stripe_connection(self, scene, sampler, u_sel, u, mei, phase, medium, active):
+        """From a medium vertex ``mei``, connect to a surface point lit by the laser
+        (strategy B: the laser's first surface vertex, sampled from the galvo), MIS
+        with phase sampling + surface NEE (strategy A, weighted in :meth:`sample`).
+        ``u_sel``, ``u``: its random numbers (drawn by the caller, outside the branch).
+        Returns the Spectrum to multiply by the path throughput."""
+        active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
+        axes = self.sheet_axes()
+        c = axes[0]
+        phi_c, kappa = self.fan_proposal(mei.p, -mei.wi, axes)
+        d_l = self.sample_laser_direction(u_sel, u, axes, phi_c, kappa)
+        si_y = scene.ray_intersect(mi.Ray3f(c, d_l), active)
+        active &= si_y.is_valid()
+        bsdf_y = si_y.bsdf()
+        active &= mi.has_flag(bsdf_y.flags(), mi.BSDFFlags.Smooth)
+        it = dr.zeros(mi.Interaction3f)
+        it.p = si_y.p
+        it.time = mei.time
+        it.wavelengths = mei.wavelengths
+        _, e_val = self.projector.sample_direction(it, mi.Point2f(0.5, 0.5), active)
+        active &= dr.any(e_val > 0.0)
+        v = si_y.p - mei.p
+        dist2 = dr.squared_norm(v)
+        dist = dr.sqrt(dist2)
+        w = v / dist
+        active &= dist > 0.0
+        active &= ~scene.ray_test(mei.spawn_ray_to(si_y.p), active)
+        phase_ctx = mi.PhaseFunctionContext(sampler)
+        f_ph, pdf_ph = phase.eval_pdf(phase_ctx, mei, w, active)
+        if self.cfg.guide_fraction > 0.0:
+            # strategy A samples the guided mixture: its density, not the phase function's
+            mei_g, _ = self.toward_galvo(mei)
+            _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, w, active)
+            pdf_ph = mixture_pdf(pdf_ph, pdf_g, self.cfg.guide_fraction)
+        si_y.wi = si_y.to_local(-w)
+        f_r = bsdf_y.eval(mi.BSDFContext(), si_y, si_y.to_local(-d_l), active)  # includes cos toward c
+        cos_x = dr.abs(dr.dot(si_y.n, w))
+        cos_c = dr.abs(dr.dot(si_y.n, d_l))
+        p_b = self.laser_direction_pdf(d_l, axes, phi_c, kappa) * cos_c / dr.square(si_y.t)
+        p_a = pdf_ph * cos_x / dist2
+        _, _, sigma_t = medium.get_scattering_coefficients(mei, active)
+        tr = dr.exp(-sigma_t * (dist + si_y.t))
+        value = f_ph * tr * f_r * e_val * cos_x / dist2 / p_b * (p_b / (p_a + p_b))
+        return dr.select(active & (p_b > 0.0) & dr.isfinite(p_a + p_b), value, 0.0)
 
-        def surface_lobe(self, si, medium):
-            """The water's phase lobe at the surface point ``si`` turned toward the galvo (a medium
-            interaction for ``phase.sample`` / ``eval_pdf``) and where it is defined."""
-            at_si = dr.zeros(mi.MediumInteraction3f)
-            at_si.p = si.p
-            at_si.medium = medium
-            at_si.time = si.time
-            at_si.wavelengths = si.wavelengths
-            return self.toward_galvo(at_si)
+    def connects(self, n_medium, x):
+        """Whether the stripe connection runs at a path's ``n_medium``-th medium vertex at
+        ``x``: the first ``connection_vertices`` of them (all if that is negative), and only
+        near the sheet (:meth:`near_sheet`; farther the lit line's halo is faint)."""
+        near = self.near_sheet(x)
+        if self.cfg.connection_vertices < 0:
+            return near
+        return near & (n_medium <= self.cfg.connection_vertices)
 
-        def guided_surface_pdf(self, sampler, si, medium, d, active):
-            """Solid-angle density of :meth:`sample_guided_surface`'s guided part at world
-            directions ``d`` from ``si``."""
-            mei_g, ok_g = self.surface_lobe(si, medium)
-            phase_ctx = mi.PhaseFunctionContext(sampler)
-            _, pdf_g = medium.phase_function().eval_pdf(phase_ctx, mei_g, d, active & ok_g)
-            return dr.select(ok_g, pdf_g, 0.0)
+    # --------------------------------------------- guided phase sampling
+    def sample_guided_direction(self, sampler, mei, phase, phase_ctx, active):
+        """Direction leaving the medium vertex ``mei``: one-sample mixture of the phase
+        function about the incoming light (``1 - guide_fraction``) and the same phase lobe
+        turned toward the galvo (``guide_fraction``), where the next segment meets the sheet
+        head-on (forward scattering at the crossing). Returns (wo, f / p, p) like
+        ``phase.sample``; ``p`` is the mixture's density, so every estimator after this
+        vertex stays unbiased."""
+        active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
+        u_sel = sampler.next_1d(active)
+        u1 = sampler.next_1d(active)
+        u2 = sampler.next_2d(active)
+        mei_g, ok_g = self.toward_galvo(mei)
+        active &= ok_g
+        use_g = u_sel < self.cfg.guide_fraction
+        # one phase sample, in the frame of whichever lobe this lane picked
+        mei_s = mi.MediumInteraction3f(mei)
+        mei_s.wi = dr.select(use_g, mei_g.wi, mei.wi)
+        mei_s.sh_frame = mi.Frame3f(dr.select(use_g, mei_g.sh_frame.s, mei.sh_frame.s),
+                                    dr.select(use_g, mei_g.sh_frame.t, mei.sh_frame.t),
+                                    dr.select(use_g, mei_g.sh_frame.n, mei.sh_frame.n))
+        wo, _, _ = phase.sample(phase_ctx, mei_s, u1, u2, active)
+        f, pdf_p = phase.eval_pdf(phase_ctx, mei, wo, active)
+        _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, wo, active)
+        return (wo, *mixture_weight(f, pdf_p, pdf_g, self.cfg.guide_fraction, active))
 
-        def toward_galvo(self, mei):
-            """A copy of the medium interaction ``mei`` whose incoming direction is turned so that
-            its phase lobe (forward: ``wo = -wi``) points at the galvo; and where that is defined."""
-            to_c = self.sheet_axes()[0] - mei.p
-            mei_g = mi.MediumInteraction3f(mei)
-            mei_g.wi = -dr.normalize(to_c)
-            mei_g.sh_frame = mi.Frame3f(mei_g.wi)
-            return mei_g, dr.squared_norm(to_c) > 0.0
+    def sample_guided_surface(self, sampler, si, bsdf, ctx, bs, medium, active):
+        """Direction leaving a diffuse surface point ``si`` in the water: one-sample mixture
+        of the BSDF's own sample ``bs`` (``1 - guide_surface``) and the water's phase lobe
+        turned toward the galvo (``guide_surface``): the sheet's forward-scattered glow
+        above a lit line. Returns (local wo, f cos / p, p), ``p`` the mixture's density."""
+        active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
+        u_sel = sampler.next_1d(active)
+        u1 = sampler.next_1d(active)
+        u2 = sampler.next_2d(active)
+        mei_g, ok_g = self.surface_lobe(si, medium)
+        active &= ok_g
+        phase = medium.phase_function()
+        phase_ctx = mi.PhaseFunctionContext(sampler)
+        use_g = active & (u_sel < self.cfg.guide_surface)
+        wo_g, _, _ = phase.sample(phase_ctx, mei_g, u1, u2, use_g)
+        wo = dr.select(use_g, si.to_local(wo_g), bs.wo)
+        f_b, pdf_b = bsdf.eval_pdf(ctx, si, wo, active)
+        _, pdf_g = phase.eval_pdf(phase_ctx, mei_g, si.to_world(wo), active)
+        return (wo, *mixture_weight(f_b, pdf_b, pdf_g, self.cfg.guide_surface, active))
 
-        @staticmethod
-        def coefficients(medium, ray, active):
-            """(sigma_s, sigma_t) of a homogeneous ``medium`` (per scene unit) at ``ray.o``."""
-            mei = dr.zeros(mi.MediumInteraction3f)
-            mei.p = ray.o
-            mei.medium = medium
-            mei.time = ray.time
-            mei.wavelengths = ray.wavelengths
-            sigma_s, _, sigma_t = medium.get_scattering_coefficients(mei, active)
-            return sigma_s, sigma_t
+    def surface_lobe(self, si, medium):
+        """The water's phase lobe at the surface point ``si`` turned toward the galvo (a medium
+        interaction for ``phase.sample`` / ``eval_pdf``) and where it is defined."""
+        at_si = dr.zeros(mi.MediumInteraction3f)
+        at_si.p = si.p
+        at_si.medium = medium
+        at_si.time = si.time
+        at_si.wavelengths = si.wavelengths
+        return self.toward_galvo(at_si)
 
-        # ------------------------------------------------------- sheet term
-        @staticmethod
-        def sheet_term_numbers(sampler, active):
-            """The random numbers :meth:`sheet_term` uses: (Float, Float, Point2f)."""
-            return sampler.next_1d(active), sampler.next_1d(active), sampler.next_2d(active)
+    def guided_surface_pdf(self, sampler, si, medium, d, active):
+        """Solid-angle density of :meth:`sample_guided_surface`'s guided part at world
+        directions ``d`` from ``si``."""
+        mei_g, ok_g = self.surface_lobe(si, medium)
+        phase_ctx = mi.PhaseFunctionContext(sampler)
+        _, pdf_g = medium.phase_function().eval_pdf(phase_ctx, mei_g, d, active & ok_g)
+        return dr.select(ok_g, pdf_g, 0.0)
 
-        def crossing_lanes(self, ray, t_end, active):
-            """``active`` less the lanes whose segment ``[0, t_end)`` of ``ray`` lies outside the
-            projector's support, where the crossing term is zero (a new mask). Exact: {x : +-n.(x - c)
-            >= s |x - c|} is a convex cone outside the support (sin psi <= tan psi), and a segment
-            with both ends in one cone lies in it. No culling where ``sheet_support`` is 0."""
-            if self.sheet_support <= 0.0:
-                return mi.Bool(active)
-            c, n, _, _ = self.sheet_axes()
-            s_max = 1.02 * self.sheet_support
-            v0 = ray.o - c
-            s0 = dr.dot(n, v0) / dr.maximum(dr.norm(v0), 1e-12)
-            v1 = v0 + dr.minimum(t_end, 1e30) * ray.d
-            s1 = dr.select(dr.isinf(t_end), dr.dot(n, ray.d), dr.dot(n, v1) / dr.maximum(dr.norm(v1), 1e-12))
-            return active & ~(((s0 > s_max) & (s1 > s_max)) | ((s0 < -s_max) & (s1 < -s_max)))
+    def toward_galvo(self, mei):
+        """A copy of the medium interaction ``mei`` whose incoming direction is turned so that
+        its phase lobe (forward: ``wo = -wi``) points at the galvo; and where that is defined."""
+        to_c = self.sheet_axes()[0] - mei.p
+        mei_g = mi.MediumInteraction3f(mei)
+        mei_g.wi = -dr.normalize(to_c)
+        mei_g.sh_frame = mi.Frame3f(mei_g.wi)
+        return mei_g, dr.squared_norm(to_c) > 0.0
 
-        def sheet_term(self, scene, sampler, ray, t_end, medium, active, u=None):
-            """Laser single scattering along ``ray`` over ``[0, t_end)`` in
-            ``medium`` (Spectrum, to be multiplied by the path throughput). ``u``: its random
-            numbers (Float, Float, Point2f), drawn by a caller inside a branch; None: from
-            ``sampler``. Callers pass ``active`` through :meth:`crossing_lanes` first (lanes
-            outside the support would give zero after a shadow ray)."""
-            active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
-            c, n, _, _ = self.sheet_axes()
-            if u is None:
-                u = self.sheet_term_numbers(sampler, active)
-            u_sel, u_t, u_e = u
+    @staticmethod
+    def coefficients(medium, ray, active):
+        """(sigma_s, sigma_t) of a homogeneous ``medium`` (per scene unit) at ``ray.o``."""
+        mei = dr.zeros(mi.MediumInteraction3f)
+        mei.p = ray.o
+        mei.medium = medium
+        mei.time = ray.time
+        mei.wavelengths = ray.wavelengths
+        sigma_s, _, sigma_t = medium.get_scattering_coefficients(mei, active)
+        return sigma_s, sigma_t
 
-            sigma_s, sigma_t = self.coefficients(medium, ray, active)
-            rate = dr.maximum(dr.mean(sigma_t), 1e-12)
+    # ------------------------------------------------------- sheet term
+    @staticmethod
+    def sheet_term_numbers(sampler, active):
+        """The random numbers :meth:`sheet_term` uses: (Float, Float, Point2f)."""
+        return sampler.next_1d(active), sampler.next_1d(active), sampler.next_2d(active)
 
-            nd = dr.dot(n, ray.d)
-            nd_safe = dr.select(nd >= 0.0, dr.maximum(nd, 1e-7), dr.minimum(nd, -1e-7))
-            t_star = dr.dot(n, c - ray.o) / nd_safe
-            r_star = dr.norm(ray.o + t_star * ray.d - c)
-            w1 = self.sheet_sigma * dr.maximum(r_star, 1e-3) / dr.abs(nd_safe)
-            w2 = WIDE_FACTOR * w1
+    def crossing_lanes(self, ray, t_end, active):
+        """``active`` less the lanes whose segment ``[0, t_end)`` of ``ray`` lies outside the
+        projector's support, where the crossing term is zero (a new mask). Exact: {x : +-n.(x - c)
+        >= s |x - c|} is a convex cone outside the support (sin psi <= tan psi), and a segment
+        with both ends in one cone lies in it. No culling where ``sheet_support`` is 0."""
+        if self.cfg.sheet_support <= 0.0:
+            return mi.Bool(active)
+        c, n, _, _ = self.sheet_axes()
+        s_max = 1.02 * self.cfg.sheet_support
+        v0 = ray.o - c
+        s0 = dr.dot(n, v0) / dr.maximum(dr.norm(v0), 1e-12)
+        v1 = v0 + dr.minimum(t_end, 1e30) * ray.d
+        s1 = dr.select(dr.isinf(t_end), dr.dot(n, ray.d), dr.dot(n, v1) / dr.maximum(dr.norm(v1), 1e-12))
+        return active & ~(((s0 > s_max) & (s1 > s_max)) | ((s0 < -s_max) & (s1 < -s_max)))
 
-            # masses of the two Gaussians on [0, t_end] and the mixture weights
-            pa1, m1 = normal_cdfs(t_star, w1, t_end)
-            pa2, m2 = normal_cdfs(t_star, w2, t_end)
-            q1 = dr.select(m1 > MIN_MASS, MIX_NARROW, 0.0)
-            q2 = dr.select(m2 > MIN_MASS, MIX_WIDE, 0.0)
-            q3 = 1.0 - q1 - q2
-            narrow = u_sel < q1
-            t12 = truncated_normal(t_star, dr.select(narrow, w1, w2), dr.select(narrow, pa1, pa2),
-                                   dr.select(narrow, m1, m2), t_end, u_t)
-            e_mass = 1.0 - dr.exp(-rate * t_end)
-            t3 = -dr.log(dr.maximum(1.0 - u_t * e_mass, 1e-30)) / rate
-            t3 = dr.minimum(t3, t_end)
-            t = dr.select(u_sel < q1 + q2, t12, t3)
-            pdf = (q1 * normal_pdf(t, t_star, w1, m1) + q2 * normal_pdf(t, t_star, w2, m2)
-                   + q3 * rate * dr.exp(-rate * t) / dr.maximum(e_mass, 1e-30))
-            active = active & (pdf > 0.0) & (t < t_end) & dr.isfinite(t)
+    def sheet_term(self, scene, sampler, ray, t_end, medium, active, u=None):
+        """Laser single scattering along ``ray`` over ``[0, t_end)`` in
+        ``medium`` (Spectrum, to be multiplied by the path throughput). ``u``: its random
+        numbers (Float, Float, Point2f), drawn by a caller inside a branch; None: from
+        ``sampler``. Callers pass ``active`` through :meth:`crossing_lanes` first (lanes
+        outside the support would give zero after a shadow ray)."""
+        active = mi.Bool(active)  # a copy: narrowing it must not narrow the caller's mask
+        c, n, _, _ = self.sheet_axes()
+        if u is None:
+            u = self.sheet_term_numbers(sampler, active)
+        u_sel, u_t, u_e = u
 
-            x = ray.o + t * ray.d
-            it = dr.zeros(mi.Interaction3f)
-            it.p = x
-            it.t = t
-            it.time = ray.time
-            it.wavelengths = ray.wavelengths
-            ds, e_val = self.projector.sample_direction(it, u_e, active)
-            active &= (ds.pdf > 0.0) & dr.any(e_val > 0.0)  # outside the fan: no shadow ray
+        sigma_s, sigma_t = self.coefficients(medium, ray, active)
+        rate = dr.maximum(dr.mean(sigma_t), 1e-12)
 
-            mei = dr.zeros(mi.MediumInteraction3f)
-            mei.p = x
-            mei.t = t
-            mei.wi = -ray.d
-            mei.sh_frame = mi.Frame3f(mei.wi)
-            mei.medium = medium
-            mei.time = ray.time
-            mei.wavelengths = ray.wavelengths
-            phase_ctx = mi.PhaseFunctionContext(sampler)
-            f_ph, _ = medium.phase_function().eval_pdf(phase_ctx, mei, ds.d, active)
+        nd = dr.dot(n, ray.d)
+        nd_safe = dr.select(nd >= 0.0, dr.maximum(nd, 1e-7), dr.minimum(nd, -1e-7))
+        t_star = dr.dot(n, c - ray.o) / nd_safe
+        r_star = dr.norm(ray.o + t_star * ray.d - c)
+        w1 = self.cfg.sheet_sigma_rad * dr.maximum(r_star, 1e-3) / dr.abs(nd_safe)
+        w2 = WIDE_FACTOR * w1
 
-            shadow = it.spawn_ray_to(ds.p)
-            active &= ~scene.ray_test(shadow, active)
-            tr = dr.exp(-sigma_t * (t + ds.dist))
-            value = tr * sigma_s * f_ph * e_val / pdf
-            return dr.select(active, value, 0.0)
+        # masses of the two Gaussians on [0, t_end] and the mixture weights
+        pa1, m1 = normal_cdfs(t_star, w1, t_end)
+        pa2, m2 = normal_cdfs(t_star, w2, t_end)
+        q1 = dr.select(m1 > MIN_MASS, MIX_NARROW, 0.0)
+        q2 = dr.select(m2 > MIN_MASS, MIX_WIDE, 0.0)
+        q3 = 1.0 - q1 - q2
+        narrow = u_sel < q1
+        t12 = truncated_normal(t_star, dr.select(narrow, w1, w2), dr.select(narrow, pa1, pa2),
+                               dr.select(narrow, m1, m2), t_end, u_t)
+        e_mass = 1.0 - dr.exp(-rate * t_end)
+        t3 = -dr.log(dr.maximum(1.0 - u_t * e_mass, 1e-30)) / rate
+        t3 = dr.minimum(t3, t_end)
+        t = dr.select(u_sel < q1 + q2, t12, t3)
+        pdf = (q1 * normal_pdf(t, t_star, w1, m1) + q2 * normal_pdf(t, t_star, w2, m2)
+               + q3 * rate * dr.exp(-rate * t) / dr.maximum(e_mass, 1e-30))
+        active = active & (pdf > 0.0) & (t < t_end) & dr.isfinite(t)
 
-        # ------------------------------------------------------ path tracing
-        @dr.syntax
-        def sample(self, mode, scene, sampler, ray, δL, state_in, active, **kwargs):
-            if mode != dr.ADMode.Primal:
-                raise RuntimeError("sheet_volpath renders primal images only (no derivatives)")
-            self.prepare_scene(scene)
-            has_sheet = self.projector is not None and self.use_sheet_term
-            connect = has_sheet and self.use_stripe_connection
-            guide = has_sheet and self.guide_fraction > 0.0
-            guide_surface = has_sheet and self.guide_surface > 0.0
-            other_emitters = self.other_emitters or not has_sheet
-            first_surface = has_sheet and self.first_surface and not self.other_emitters
-            sheet_nee = has_sheet and self.use_sheet_nee
+        x = ray.o + t * ray.d
+        it = dr.zeros(mi.Interaction3f)
+        it.p = x
+        it.t = t
+        it.time = ray.time
+        it.wavelengths = ray.wavelengths
+        ds, e_val = self.projector.sample_direction(it, u_e, active)
+        active &= (ds.pdf > 0.0) & dr.any(e_val > 0.0)  # outside the fan: no shadow ray
 
-            ray = mi.Ray3f(ray)
-            depth = mi.UInt32(0)
-            L = mi.Spectrum(0.0)
-            throughput = mi.Spectrum(1.0)
-            eta = mi.Float(1.0)
-            active = mi.Bool(active)
-            medium = dr.zeros(mi.MediumPtr)
-            last_scatter_event = dr.zeros(mi.Interaction3f)
-            last_scatter_direction_pdf = mi.Float(1.0)
-            valid_ray = mi.Bool(False)
-            specular_chain = mi.Bool(True)
-            from_medium = mi.Bool(False)  # the last non-null vertex was a medium vertex
-            fwd_prev = mi.Vector3f(0.0, 0.0, 1.0)  # -wi at that medium vertex (its phase lobe's axis)
-            n_medium = mi.UInt32(0)  # medium vertices on the path so far
-            fresh = mi.Bool(True)  # no medium vertex and no smooth surface bounce yet
-            sn_prev = mi.Bool(False)  # the last vertex was a surface that did the sheet NEE (MIS below)
-            channel = 0
-            if dr.hint(mi.is_rgb, mode="scalar"):
-                n_channels = dr.size_v(mi.Spectrum)
-                channel = mi.UInt32(dr.minimum(n_channels * sampler.next_1d(active), n_channels - 1))
+        mei = dr.zeros(mi.MediumInteraction3f)
+        mei.p = x
+        mei.t = t
+        mei.wi = -ray.d
+        mei.sh_frame = mi.Frame3f(mei.wi)
+        mei.medium = medium
+        mei.time = ray.time
+        mei.wavelengths = ray.wavelengths
+        phase_ctx = mi.PhaseFunctionContext(sampler)
+        f_ph, _ = medium.phase_function().eval_pdf(phase_ctx, mei, ds.d, active)
 
-            while dr.hint(active, label="sheet_volpath"):
-                active &= dr.any(throughput != 0.0)
+        shadow = it.spawn_ray_to(ds.p)
+        active &= ~scene.ray_test(shadow, active)
+        tr = dr.exp(-sigma_t * (t + ds.dist))
+        value = tr * sigma_s * f_ph * e_val / pdf
+        return dr.select(active, value, 0.0)
 
-                # ----------------------------------------- russian roulette
-                q = dr.minimum(dr.max(throughput) * dr.square(eta), 0.99)
-                perform_rr = depth > self.rr_depth
-                active &= (sampler.next_1d(active) < q) | ~perform_rr
-                throughput[perform_rr] = throughput * dr.rcp(q)
+    # ------------------------------------------------------ path tracing
+    @_dr_syntax
+    def sample(self, mode, scene, sampler, ray, δL, state_in, active, **kwargs):
+        if mode != dr.ADMode.Primal:
+            raise RuntimeError("sheet_volpath renders primal images only (no derivatives)")
+        self.prepare_scene(scene)
+        has_sheet = self.projector is not None and self.cfg.sheet_term
+        connect = has_sheet and self.cfg.stripe_connection
+        guide = has_sheet and self.cfg.guide_fraction > 0.0
+        guide_surface = has_sheet and self.cfg.guide_surface > 0.0
+        other_emitters = self.other_emitters or not has_sheet
+        first_surface = has_sheet and self.cfg.first_surface and not self.other_emitters
+        sheet_nee = has_sheet and self.cfg.sheet_nee
 
-                # the whole segment to the next surface (homogeneous media)
-                si = scene.ray_intersect(ray, active)
-                active_medium = active & (medium != None)  # noqa: E711 (Dr.Jit pointer test)
-                active_surface = active & ~active_medium
+        ray = mi.Ray3f(ray)
+        depth = mi.UInt32(0)
+        L = mi.Spectrum(0.0)
+        throughput = mi.Spectrum(1.0)
+        eta = mi.Float(1.0)
+        active = mi.Bool(active)
+        medium = dr.zeros(mi.MediumPtr)
+        last_scatter_event = dr.zeros(mi.Interaction3f)
+        last_scatter_direction_pdf = mi.Float(1.0)
+        valid_ray = mi.Bool(False)
+        specular_chain = mi.Bool(True)
+        from_medium = mi.Bool(False)  # the last non-null vertex was a medium vertex
+        fwd_prev = mi.Vector3f(0.0, 0.0, 1.0)  # -wi at that medium vertex (its phase lobe's axis)
+        n_medium = mi.UInt32(0)  # medium vertices on the path so far
+        fresh = mi.Bool(True)  # no medium vertex and no smooth surface bounce yet
+        sn_prev = mi.Bool(False)  # the last vertex was a surface that did the sheet NEE (MIS below)
+        channel = 0
+        if dr.hint(mi.is_rgb, mode="scalar"):
+            n_channels = dr.size_v(mi.Spectrum)
+            channel = mi.UInt32(dr.minimum(n_channels * sampler.next_1d(active), n_channels - 1))
 
-                # ------------------- laser single scattering on this water segment
-                if dr.hint(has_sheet, mode="scalar"):
-                    on_sheet = active_medium & (depth + 1 < self.max_depth)
-                    u_st = self.sheet_term_numbers(sampler, on_sheet)
-                    crossing = self.crossing_lanes(ray, si.t, on_sheet)
-                    w_dir = mi.Float(1.0)
-                    if dr.hint(sheet_nee, mode="scalar"):
-                        # this segment's direction came from BSDF sampling at a surface that also did the
-                        # sheet NEE: balance heuristic against it (a branch: only such lanes pay for the pdf)
-                        mis_sn = crossing & sn_prev
-                        if mis_sn:
-                            p_sn = self.sheet_direction_pdf(ray.d, last_scatter_event.p)
-                            p_dir = last_scatter_direction_pdf
-                            w_dir = dr.select(mis_sn & (p_dir + p_sn > 0.0), p_dir / (p_dir + p_sn), 1.0)
-                    if crossing:  # a branch: packets whose segments all miss the sheet's support skip it
-                        L[crossing] += throughput * w_dir * self.sheet_term(scene, sampler, ray, si.t, medium,
-                                                                            crossing, u_st)
+        while dr.hint(active, label="sheet_volpath"):
+            active &= dr.any(throughput != 0.0)
 
-                # ------------------------------------------------ free flight
-                ray.maxt[active_medium] = si.t
-                mei = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel, active_medium)
-                mei.t[active_medium & (si.t < mei.t)] = dr.inf
-                tr, free_flight_pdf = medium.transmittance_eval_pdf(mei, si, active_medium)
-                tr_pdf = index_spectrum(free_flight_pdf, channel)
-                weight = mi.Spectrum(1.0)
-                weight[active_medium] = dr.select(tr_pdf > 0.0, tr / tr_pdf, 0.0)
+            # ----------------------------------------- russian roulette
+            q = dr.minimum(dr.max(throughput) * dr.square(eta), 0.99)
+            perform_rr = depth > self.rr_depth
+            active &= (sampler.next_1d(active) < q) | ~perform_rr
+            throughput[perform_rr] = throughput * dr.rcp(q)
 
-                if dr.hint(first_surface, mode="scalar"):
-                    # every lane on the camera's first water segment does the surface NEE at its end,
-                    # weighted by the segment's transmittance instead of the free flight's survival
-                    fs_lane = active_medium & fresh & si.is_valid() & (depth + 1 < self.max_depth)
-                    fs_deep = depth + 2 < self.max_depth  # room for the sheet NEE's crossing vertex
-                    _, sigma_t_seg = self.coefficients(medium, ray, fs_lane)
-                    thr_fs = throughput * dr.exp(-sigma_t_seg * si.t)
-                escaped_medium = active_medium & ~mei.is_valid()
-                act_medium_scatter = active_medium & mei.is_valid()
-                depth[act_medium_scatter] += 1
-                last_scatter_event[act_medium_scatter] = mei
-                active &= depth < self.max_depth
-                act_medium_scatter &= active
-                n_medium[act_medium_scatter] += 1
-                weight[act_medium_scatter] *= mei.sigma_s
-                throughput *= weight
+            # the whole segment to the next surface (homogeneous media)
+            si = scene.ray_intersect(ray, active)
+            active_medium = active & (medium != None)  # noqa: E711 (Dr.Jit pointer test)
+            active_surface = active & ~active_medium
 
-                phase_ctx = mi.PhaseFunctionContext(sampler)
-                phase = mei.medium.phase_function()
-                phase[~act_medium_scatter] = dr.zeros(mi.PhaseFunctionPtr)
-
-                # ---------------------------------------- surface interactions
-                active_surface |= escaped_medium
-
-                # emitters hit by the path (environment, area lights)
-                count_direct = (active_surface & (depth == 0)) | specular_chain
-                emitter = si.emitter(scene)
-                active_e = active_surface & (emitter != None) & ~((depth == 0) & self.hide_emitters)  # noqa: E711
-                ds = mi.DirectionSample3f(scene, si, last_scatter_event)
-                emitter_pdf = scene.pdf_emitter_direction(last_scatter_event, ds, active_e)
-                emitted = emitter.eval(si, active_e)
-                contrib = dr.select(count_direct, throughput * emitted,
-                                    throughput * mis_weight(last_scatter_direction_pdf, emitter_pdf) * emitted)
-                L[active_e] += contrib
-
-                active_surface &= si.is_valid()
-                ctx = mi.BSDFContext()
-                bsdf = si.bsdf(ray)
-
-                # ------------------------------------- next-event estimation
-                active_e_surface = (active_surface & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-                                    & (depth + 1 < self.max_depth))
-                sample_emitters = mei.medium.use_emitter_sampling()
-                specular_chain &= ~act_medium_scatter
-                specular_chain |= act_medium_scatter & ~sample_emitters
-                active_e_medium = act_medium_scatter & sample_emitters & other_emitters
-                surf_nee = mi.Bool(active_e_surface)
-                if dr.hint(first_surface, mode="scalar"):
-                    fs_nee = fs_lane & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-                    surf_nee |= fs_nee
-                active_e = surf_nee | active_e_medium
-                emitted, ds = self.sample_emitter(mei, si, active_e_medium, surf_nee, scene, sampler,
-                                                  medium, channel, active_e)
-                if dr.hint(has_sheet, mode="scalar"):
-                    # the crossing term carries the laser's single scattering at medium vertices
-                    is_projector = ds.emitter == mi.EmitterPtr(self.projector)
-                    emitted[active_e_medium & is_projector] = 0.0
-                if dr.hint(connect, mode="scalar"):
-                    # strategy A of the stripe connection: medium vertex -> (phase sampling) -> this
-                    # surface point -> projector; MIS weight against strategy B
-                    mis_a = (active_e_surface & from_medium & is_projector
-                             & self.connects(n_medium, last_scatter_event.p))
-                    if mis_a:
-                        x_prev = last_scatter_event.p
-                        p_a = (last_scatter_direction_pdf * dr.abs(dr.dot(si.n, ray.d))
-                               / dr.squared_norm(si.p - x_prev))
-                        axes = self.sheet_axes()
-                        phi_c, kappa = self.fan_proposal(x_prev, fwd_prev, axes)
-                        p_b = (self.laser_direction_pdf(-ds.d, axes, phi_c, kappa) * dr.abs(dr.dot(si.n, ds.d))
-                               / dr.square(ds.dist))
-                        emitted *= dr.select(p_a + p_b > 0.0, p_a / (p_a + p_b), 1.0)
-                    # strategy B: connect this medium vertex to a laser-lit surface point
-                    on_stripe = act_medium_scatter & (depth + 1 < self.max_depth) & self.connects(n_medium, mei.p)
-                    u_sel_c = sampler.next_1d(on_stripe)
-                    u_c = sampler.next_2d(on_stripe)
-                    if on_stripe:  # a branch: packets with no lane at such a vertex skip it
-                        L += throughput * self.stripe_connection(scene, sampler, u_sel_c, u_c, mei, phase, medium,
-                                                                 on_stripe)
-                bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), surf_nee)
-                phase_val, phase_pdf = phase.eval_pdf(phase_ctx, mei, ds.d, active_e_medium)
-                nee_weight = dr.select(surf_nee, bsdf_val, phase_val)
-                nee_directional_pdf = dr.select(ds.delta, 0.0, dr.select(surf_nee, bsdf_pdf, phase_pdf))
-                thr_nee = mi.Spectrum(throughput)
-                if dr.hint(first_surface, mode="scalar"):
-                    thr_nee[fs_nee] = thr_fs
-                contrib = thr_nee * nee_weight * mis_weight(ds.pdf, nee_directional_pdf) * emitted
-                sn_lane = mi.Bool(False)
+            # ------------------- laser single scattering on this water segment
+            if dr.hint(has_sheet, mode="scalar"):
+                on_sheet = active_medium & (depth + 1 < self.max_depth)
+                u_st = self.sheet_term_numbers(sampler, on_sheet)
+                crossing = self.crossing_lanes(ray, si.t, on_sheet)
+                w_dir = mi.Float(1.0)
                 if dr.hint(sheet_nee, mode="scalar"):
-                    # the sheet's glow at this surface point by a direction toward the sheet (MIS with
-                    # the BSDF's direction, whose next segment's crossing term takes the other weight)
-                    sn_lane = active_e_surface & (medium != None) & (depth + 2 < self.max_depth)  # noqa: E711
-                    if dr.hint(first_surface, mode="scalar"):
-                        sn_lane = (sn_lane & ~fresh) | (fs_nee & fs_deep)
-                    sn_lane &= self.near_sheet(si.p)
-                    u_sel_s = sampler.next_1d(sn_lane)
-                    u_s = sampler.next_2d(sn_lane)
-                    u_term = self.sheet_term_numbers(sampler, sn_lane)
-                    if sn_lane:  # a branch: packets with no lane near the sheet skip it
-                        L[sn_lane] += thr_nee * self.sheet_nee(scene, sampler, si, bsdf, medium, u_sel_s, u_s,
-                                                               u_term, sn_lane)
-                L[active_e] += contrib
+                    # this segment's direction came from BSDF sampling at a surface that also did the
+                    # sheet NEE: balance heuristic against it (a branch: only such lanes pay for the pdf)
+                    mis_sn = crossing & sn_prev
+                    if mis_sn:
+                        p_sn = self.sheet_direction_pdf(ray.d, last_scatter_event.p)
+                        p_dir = last_scatter_direction_pdf
+                        w_dir = dr.select(mis_sn & (p_dir + p_sn > 0.0), p_dir / (p_dir + p_sn), 1.0)
+                if crossing:  # a branch: packets whose segments all miss the sheet's support skip it
+                    L[crossing] += throughput * w_dir * self.sheet_term(scene, sampler, ray, si.t, medium,
+                                                                        crossing, u_st)
 
-                # ------------------------------------ phase function sampling
-                valid_ray |= act_medium_scatter
-                if dr.hint(guide, mode="scalar"):
-                    wo, phase_weight, phase_pdf = self.sample_guided_direction(sampler, mei, phase, phase_ctx,
-                                                                               act_medium_scatter)
-                else:
-                    wo, phase_weight, phase_pdf = phase.sample(phase_ctx, mei, sampler.next_1d(act_medium_scatter),
-                                                               sampler.next_2d(act_medium_scatter),
-                                                               act_medium_scatter)
-                act_medium_scatter &= phase_pdf > 0.0
-                throughput[act_medium_scatter] *= phase_weight
-                ray[act_medium_scatter] = mei.spawn_ray(wo)
-                last_scatter_direction_pdf[act_medium_scatter] = phase_pdf
-                fwd_prev[act_medium_scatter] = -mei.wi
-                from_medium |= act_medium_scatter
+            # ------------------------------------------------ free flight
+            ray.maxt[active_medium] = si.t
+            mei = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel, active_medium)
+            mei.t[active_medium & (si.t < mei.t)] = dr.inf
+            tr, free_flight_pdf = medium.transmittance_eval_pdf(mei, si, active_medium)
+            tr_pdf = index_spectrum(free_flight_pdf, channel)
+            weight = mi.Spectrum(1.0)
+            weight[active_medium] = dr.select(tr_pdf > 0.0, tr / tr_pdf, 0.0)
 
-                # --------------------------------------------- BSDF sampling
-                bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(active_surface),
-                                              sampler.next_2d(active_surface), active_surface)
-                if dr.hint(guide_surface, mode="scalar"):
-                    # diffuse surfaces in the water: mixture with the water's phase lobe toward the galvo
-                    in_water = medium != None  # noqa: E711 (Dr.Jit pointer test)
-                    g_s = (active_surface & in_water & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-                           & ~mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta))
-                    wo_s, w_s, pdf_s = self.sample_guided_surface(sampler, si, bsdf, ctx, bs, medium, g_s)
-                    bs.wo[g_s] = wo_s
-                    bs.pdf[g_s] = pdf_s
-                    bsdf_weight[g_s] = w_s
-                active_surface &= bs.pdf > 0
-                throughput[active_surface] *= bsdf_weight
-                eta[active_surface] *= bs.eta
-                ray[active_surface] = si.spawn_ray(si.to_world(bs.wo))
-                non_null_bsdf = active_surface & ~mi.has_flag(bs.sampled_type, mi.BSDFFlags.Null)
-                sn_prev[act_medium_scatter] = False
-                sn_prev[active_surface] = sn_lane & non_null_bsdf
-                depth[non_null_bsdf] += 1
-                last_scatter_event[non_null_bsdf] = si
-                from_medium &= ~non_null_bsdf
-                last_scatter_direction_pdf[non_null_bsdf] = bs.pdf
-                valid_ray |= non_null_bsdf
-                specular_chain |= non_null_bsdf & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-                smooth_bounce = active_surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Smooth)
-                specular_chain &= ~smooth_bounce
-                fresh &= ~act_medium_scatter & ~smooth_bounce
-                has_medium_trans = active_surface & si.is_medium_transition()
-                medium[has_medium_trans] = si.target_medium(ray.d)
-                active &= active_surface | act_medium_scatter
+            if dr.hint(first_surface, mode="scalar"):
+                # every lane on the camera's first water segment does the surface NEE at its end,
+                # weighted by the segment's transmittance instead of the free flight's survival
+                fs_lane = active_medium & fresh & si.is_valid() & (depth + 1 < self.max_depth)
+                fs_deep = depth + 2 < self.max_depth  # room for the sheet NEE's crossing vertex
+                _, sigma_t_seg = self.coefficients(medium, ray, fs_lane)
+                thr_fs = throughput * dr.exp(-sigma_t_seg * si.t)
+            escaped_medium = active_medium & ~mei.is_valid()
+            act_medium_scatter = active_medium & mei.is_valid()
+            depth[act_medium_scatter] += 1
+            last_scatter_event[act_medium_scatter] = mei
+            active &= depth < self.max_depth
+            act_medium_scatter &= active
+            n_medium[act_medium_scatter] += 1
+            weight[act_medium_scatter] *= mei.sigma_s
+            throughput *= weight
 
-            return L, valid_ray, [], L
+            phase_ctx = mi.PhaseFunctionContext(sampler)
+            phase = mei.medium.phase_function()
+            phase[~act_medium_scatter] = dr.zeros(mi.PhaseFunctionPtr)
 
-        @dr.syntax
-        def sample_emitter(self, mei, si, active_medium, active_surface, scene, sampler, medium, channel, active):
-            """Emitter sample from a medium or surface vertex with the transmittance
-            of the shadow ray through homogeneous media and null interfaces
-            (prbvolpath's ``sample_emitter``, primal): ``(value, DirectionSample3f)``."""
-            active = mi.Bool(active)
-            ref_interaction = dr.zeros(mi.Interaction3f)
-            ref_interaction[active_medium] = mei
-            ref_interaction[active_surface] = si
-            ds, emitter_val = scene.sample_emitter_direction(ref_interaction, sampler.next_2d(active), False, active)
-            invalid = ds.pdf == 0.0
-            emitter_val[invalid] = 0.0
-            active &= ~invalid
+            # ---------------------------------------- surface interactions
+            active_surface |= escaped_medium
 
-            medium = dr.select(active, medium, dr.zeros(mi.MediumPtr))
-            medium[(active_surface & si.is_medium_transition())] = si.target_medium(ds.d)
-            ray = ref_interaction.spawn_ray_to(ds.p)
-            max_dist = mi.Float(ray.maxt)
-            total_dist = mi.Float(0.0)
-            si = dr.zeros(mi.SurfaceInteraction3f)
-            transmittance = mi.Spectrum(1.0)
-            while dr.hint(active, label="sheet_volpath shadow ray"):
-                remaining = max_dist - total_dist
-                ray.maxt = remaining
-                active &= remaining > 0.0
-                si = scene.ray_intersect(ray, active)
-                in_medium = active & (medium != None)  # noqa: E711
-                seg = dr.minimum(remaining, si.t)
-                _, sigma_t = self.coefficients(medium, ray, in_medium)
-                transmittance[in_medium] *= dr.exp(-sigma_t * seg)
-                hit = active & si.is_valid() & (si.t < remaining)
-                bsdf = si.bsdf(ray)
-                transmittance[hit] *= bsdf.eval_null_transmission(si, hit)
-                total_dist[hit] += si.t
-                ray[hit] = si.spawn_ray(mi.Vector3f(ray.d))
-                has_medium_trans = hit & si.is_medium_transition()
-                medium[has_medium_trans] = si.target_medium(ray.d)
-                active &= hit & dr.any(transmittance != 0.0)
-            return emitter_val * transmittance, ds
+            # emitters hit by the path (environment, area lights)
+            count_direct = (active_surface & (depth == 0)) | specular_chain
+            emitter = si.emitter(scene)
+            active_e = active_surface & (emitter != None) & ~((depth == 0) & self.hide_emitters)  # noqa: E711
+            ds = mi.DirectionSample3f(scene, si, last_scatter_event)
+            emitter_pdf = scene.pdf_emitter_direction(last_scatter_event, ds, active_e)
+            emitted = emitter.eval(si, active_e)
+            contrib = dr.select(count_direct, throughput * emitted,
+                                throughput * mis_weight(last_scatter_direction_pdf, emitter_pdf) * emitted)
+            L[active_e] += contrib
 
-        def to_string(self):
-            return f"SheetVolpathIntegrator[max_depth = {self.max_depth}, sheet_sigma = {self.sheet_sigma}]"
+            active_surface &= si.is_valid()
+            ctx = mi.BSDFContext()
+            bsdf = si.bsdf(ray)
 
-    return SheetVolpathIntegrator
+            # ------------------------------------- next-event estimation
+            active_e_surface = (active_surface & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+                                & (depth + 1 < self.max_depth))
+            sample_emitters = mei.medium.use_emitter_sampling()
+            specular_chain &= ~act_medium_scatter
+            specular_chain |= act_medium_scatter & ~sample_emitters
+            active_e_medium = act_medium_scatter & sample_emitters & other_emitters
+            surf_nee = mi.Bool(active_e_surface)
+            if dr.hint(first_surface, mode="scalar"):
+                fs_nee = fs_lane & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+                surf_nee |= fs_nee
+            active_e = surf_nee | active_e_medium
+            emitted, ds = self.sample_emitter(mei, si, active_e_medium, surf_nee, scene, sampler,
+                                              medium, channel, active_e)
+            if dr.hint(has_sheet, mode="scalar"):
+                # the crossing term carries the laser's single scattering at medium vertices
+                is_projector = ds.emitter == mi.EmitterPtr(self.projector)
+                emitted[active_e_medium & is_projector] = 0.0
+            if dr.hint(connect, mode="scalar"):
+                # strategy A of the stripe connection: medium vertex -> (phase sampling) -> this
+                # surface point -> projector; MIS weight against strategy B
+                mis_a = (active_e_surface & from_medium & is_projector
+                         & self.connects(n_medium, last_scatter_event.p))
+                if mis_a:
+                    x_prev = last_scatter_event.p
+                    p_a = (last_scatter_direction_pdf * dr.abs(dr.dot(si.n, ray.d))
+                           / dr.squared_norm(si.p - x_prev))
+                    axes = self.sheet_axes()
+                    phi_c, kappa = self.fan_proposal(x_prev, fwd_prev, axes)
+                    p_b = (self.laser_direction_pdf(-ds.d, axes, phi_c, kappa) * dr.abs(dr.dot(si.n, ds.d))
+                           / dr.square(ds.dist))
+                    emitted *= dr.select(p_a + p_b > 0.0, p_a / (p_a + p_b), 1.0)
+                # strategy B: connect this medium vertex to a laser-lit surface point
+                on_stripe = act_medium_scatter & (depth + 1 < self.max_depth) & self.connects(n_medium, mei.p)
+                u_sel_c = sampler.next_1d(on_stripe)
+                u_c = sampler.next_2d(on_stripe)
+                if on_stripe:  # a branch: packets with no lane at such a vertex skip it
+                    L += throughput * self.stripe_connection(scene, sampler, u_sel_c, u_c, mei, phase, medium,
+                                                             on_stripe)
+            bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), surf_nee)
+            phase_val, phase_pdf = phase.eval_pdf(phase_ctx, mei, ds.d, active_e_medium)
+            nee_weight = dr.select(surf_nee, bsdf_val, phase_val)
+            nee_directional_pdf = dr.select(ds.delta, 0.0, dr.select(surf_nee, bsdf_pdf, phase_pdf))
+            thr_nee = mi.Spectrum(throughput)
+            if dr.hint(first_surface, mode="scalar"):
+                thr_nee[fs_nee] = thr_fs
+            contrib = thr_nee * nee_weight * mis_weight(ds.pdf, nee_directional_pdf) * emitted
+            sn_lane = mi.Bool(False)
+            if dr.hint(sheet_nee, mode="scalar"):
+                # the sheet's glow at this surface point by a direction toward the sheet (MIS with
+                # the BSDF's direction, whose next segment's crossing term takes the other weight)
+                sn_lane = active_e_surface & (medium != None) & (depth + 2 < self.max_depth)  # noqa: E711
+                if dr.hint(first_surface, mode="scalar"):
+                    sn_lane = (sn_lane & ~fresh) | (fs_nee & fs_deep)
+                sn_lane &= self.near_sheet(si.p)
+                u_sel_s = sampler.next_1d(sn_lane)
+                u_s = sampler.next_2d(sn_lane)
+                u_term = self.sheet_term_numbers(sampler, sn_lane)
+                if sn_lane:  # a branch: packets with no lane near the sheet skip it
+                    L[sn_lane] += thr_nee * self.sheet_nee(scene, sampler, si, bsdf, medium, u_sel_s, u_s,
+                                                           u_term, sn_lane)
+            L[active_e] += contrib
+
+            # ------------------------------------ phase function sampling
+            valid_ray |= act_medium_scatter
+            if dr.hint(guide, mode="scalar"):
+                wo, phase_weight, phase_pdf = self.sample_guided_direction(sampler, mei, phase, phase_ctx,
+                                                                           act_medium_scatter)
+            else:
+                wo, phase_weight, phase_pdf = phase.sample(phase_ctx, mei, sampler.next_1d(act_medium_scatter),
+                                                           sampler.next_2d(act_medium_scatter),
+                                                           act_medium_scatter)
+            act_medium_scatter &= phase_pdf > 0.0
+            throughput[act_medium_scatter] *= phase_weight
+            ray[act_medium_scatter] = mei.spawn_ray(wo)
+            last_scatter_direction_pdf[act_medium_scatter] = phase_pdf
+            fwd_prev[act_medium_scatter] = -mei.wi
+            from_medium |= act_medium_scatter
+
+            # --------------------------------------------- BSDF sampling
+            bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(active_surface),
+                                          sampler.next_2d(active_surface), active_surface)
+            if dr.hint(guide_surface, mode="scalar"):
+                # diffuse surfaces in the water: mixture with the water's phase lobe toward the galvo
+                in_water = medium != None  # noqa: E711 (Dr.Jit pointer test)
+                g_s = (active_surface & in_water & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+                       & ~mi.has_flag(bsdf.flags(), mi.BSDFFlags.Delta))
+                wo_s, w_s, pdf_s = self.sample_guided_surface(sampler, si, bsdf, ctx, bs, medium, g_s)
+                bs.wo[g_s] = wo_s
+                bs.pdf[g_s] = pdf_s
+                bsdf_weight[g_s] = w_s
+            active_surface &= bs.pdf > 0
+            throughput[active_surface] *= bsdf_weight
+            eta[active_surface] *= bs.eta
+            ray[active_surface] = si.spawn_ray(si.to_world(bs.wo))
+            non_null_bsdf = active_surface & ~mi.has_flag(bs.sampled_type, mi.BSDFFlags.Null)
+            sn_prev[act_medium_scatter] = False
+            sn_prev[active_surface] = sn_lane & non_null_bsdf
+            depth[non_null_bsdf] += 1
+            last_scatter_event[non_null_bsdf] = si
+            from_medium &= ~non_null_bsdf
+            last_scatter_direction_pdf[non_null_bsdf] = bs.pdf
+            valid_ray |= non_null_bsdf
+            specular_chain |= non_null_bsdf & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            smooth_bounce = active_surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Smooth)
+            specular_chain &= ~smooth_bounce
+            fresh &= ~act_medium_scatter & ~smooth_bounce
+            has_medium_trans = active_surface & si.is_medium_transition()
+            medium[has_medium_trans] = si.target_medium(ray.d)
+            active &= active_surface | act_medium_scatter
+
+        return L, valid_ray, [], L
+
+    @_dr_syntax
+    def sample_emitter(self, mei, si, active_medium, active_surface, scene, sampler, medium, channel, active):
+        """Emitter sample from a medium or surface vertex with the transmittance
+        of the shadow ray through homogeneous media and null interfaces
+        (prbvolpath's ``sample_emitter``, primal): ``(value, DirectionSample3f)``."""
+        active = mi.Bool(active)
+        ref_interaction = dr.zeros(mi.Interaction3f)
+        ref_interaction[active_medium] = mei
+        ref_interaction[active_surface] = si
+        ds, emitter_val = scene.sample_emitter_direction(ref_interaction, sampler.next_2d(active), False, active)
+        invalid = ds.pdf == 0.0
+        emitter_val[invalid] = 0.0
+        active &= ~invalid
+
+        medium = dr.select(active, medium, dr.zeros(mi.MediumPtr))
+        medium[(active_surface & si.is_medium_transition())] = si.target_medium(ds.d)
+        ray = ref_interaction.spawn_ray_to(ds.p)
+        max_dist = mi.Float(ray.maxt)
+        total_dist = mi.Float(0.0)
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        transmittance = mi.Spectrum(1.0)
+        while dr.hint(active, label="sheet_volpath shadow ray"):
+            remaining = max_dist - total_dist
+            ray.maxt = remaining
+            active &= remaining > 0.0
+            si = scene.ray_intersect(ray, active)
+            in_medium = active & (medium != None)  # noqa: E711
+            seg = dr.minimum(remaining, si.t)
+            _, sigma_t = self.coefficients(medium, ray, in_medium)
+            transmittance[in_medium] *= dr.exp(-sigma_t * seg)
+            hit = active & si.is_valid() & (si.t < remaining)
+            bsdf = si.bsdf(ray)
+            transmittance[hit] *= bsdf.eval_null_transmission(si, hit)
+            total_dist[hit] += si.t
+            ray[hit] = si.spawn_ray(mi.Vector3f(ray.d))
+            has_medium_trans = hit & si.is_medium_transition()
+            medium[has_medium_trans] = si.target_medium(ray.d)
+            active &= hit & dr.any(transmittance != 0.0)
+        return emitter_val * transmittance, ds
+
+    def to_string(self):
+        return f"SheetVolpathIntegrator[max_depth = {self.max_depth}, sheet_sigma = {self.cfg.sheet_sigma_rad}]"

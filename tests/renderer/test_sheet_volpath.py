@@ -514,3 +514,34 @@ def test_scalar_fallback_renders_water_with_volpath():
     assert d["integrator"]["type"] == "sheet_volpath"  # the input is not modified
     other = {"type": "scene", "integrator": {"type": "path", "max_depth": 8}}
     assert scalar_fallback(other) is other
+
+
+# ----------------------------------------------------------------- the plugin's properties
+def test_settings_list_every_property_with_its_default():
+    # one table of the properties (renderer.sheet_volpath.SheetVolpath.Settings); the scene builder
+    # sets none that it does not list
+    import dataclasses
+
+    from renderer.render_dataset import prepare
+    from renderer.sheet_volpath import CONNECTION_VERTICES, GUIDE_FRACTION, GUIDE_SURFACE, SheetVolpath
+
+    s = SheetVolpath.Settings.from_props({})
+    assert s == SheetVolpath.Settings()
+    assert (s.first_surface, s.sheet_nee, s.stripe_connection, s.connection_vertices) == (True, True, False, -1)
+    assert (s.guide_fraction, s.guide_surface, s.sheet_support, s.sheet_term) == (GUIDE_FRACTION, GUIDE_SURFACE,
+                                                                                   0.0, True)
+    d = prepare(plane_scene(0.85, water="turbid", scale=0.25)).scene_dict["integrator"]
+    names = {f.name for f in dataclasses.fields(SheetVolpath.Settings)}
+    assert set(d) - {"type", "max_depth", "rr_depth", "hide_emitters"} <= names
+    s = SheetVolpath.Settings.from_props(d)
+    assert s.connection_vertices == CONNECTION_VERTICES and s.first_surface and not s.stripe_connection
+
+
+@pytest.mark.parametrize("key, value, match", [("guide_surface", 1.0, r"guide_surface must be in \[0, 1\)"),
+                                               ("guide_fraction", -0.1, r"guide_fraction must be in \[0, 1\)"),
+                                               ("sheet_sigma_rad", 0.0, "sheet_sigma_rad must be > 0")])
+def test_settings_reject_values_out_of_range(key, value, match):
+    from renderer.sheet_volpath import SheetVolpath
+
+    with pytest.raises(ValueError, match=match):
+        SheetVolpath.Settings.from_props({key: value})
