@@ -641,7 +641,7 @@ class TestTurbid:
         # a faint streak (9 DN over one column, 32 lines = one noise block, 130 px from a weak stripe)
         # wins every line's argmax: the block is "steady" but its per-line SNR is ~3; in a frame with
         # weak blocks it is searched as weak, and the stripe's track goes through it
-        import recon.centreline as rc
+        import recon.centreline_blocks as rc
 
         signal, u = stripe(512, 320, u0=160.3, a=0.01, sigma=1.0, amp=5.0)
         signal[192:224, 290] += 9.0
@@ -661,7 +661,7 @@ class TestTurbid:
         # a weak stripe (sigma 0.8 px, 8 e- peak, 5 e- read noise: per-pixel SNR ~1.4) that fades to 30 %
         # over lines 160-351: where the search over all columns finds nothing, the sub-block's own lines
         # are searched within +-3 px of the track of its neighbours (no gross error: the truth is known)
-        import recon.centreline as rc
+        import recon.centreline_blocks as rc
 
         signal, u = stripe(512, 320, u0=160.3, a=0.01, b=1e-5, sigma=0.8, amp=8.0)
         signal[160:352] *= 0.3

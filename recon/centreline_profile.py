@@ -1,0 +1,349 @@
+"""Centreline stages on the stripe's profile: windows, medians along the stripe, the local
+background (a straight line through two flanks; the one-sided step), and the noise.
+
+Helpers of :mod:`recon.centreline` (their parameters ``p`` are a
+:class:`recon.centreline.CentrelineParams`); arrays are per scan line, ``(H, ...)``
+for ``H`` lines, columns along the line, image units (DN for integer images).
+
+Local background (:func:`_flank_background`)
+    A straight line ``base + slope * i`` through the medians of two flanks of
+    ``background_px`` pixels at the window's ends; a flank pixel more than
+    ``threshold`` off that line, or medians that differ by more than
+    ``max(threshold, fraction * (peak - lower median))``, mark a contaminated
+    flank (another stripe): the lower median is then used as a constant.
+
+Noise (:func:`_noise_sigma`)
+    ``1.4826 * median(|d|) / sqrt(2)`` over the differences ``d`` between
+    neighbouring raw pixels inside a flank, per block of 32 lines, the
+    smaller of the two flanks' values, floored at 0.5 for integer images.
+
+One-sided background (:func:`_step_background`; ``background="step"``, the default)
+    In scattering water the camera sees the laser sheet's glow: every camera
+    ray that crosses the sheet in front of the target picks up its single
+    scattering, the rays on the other side of the stripe do not. The
+    background therefore steps up at the stripe on one side (the side away
+    from the laser's baseline) and rises smoothly away from it. A straight
+    line through two flanks leaves the odd part of a step, ``s (H(x) - 1/2)
+    - s x / span``, under the stripe; the centroid moves by ~``2.5 s / h`` px
+    towards the glow (``h`` the peak; a 4 % step: 0.1 px), Steger similarly.
+    Only the odd part of the background about the stripe centre biases
+    either method, so it is measured from it: per line, on the 3-line median
+    profile ``y`` around the coarse column, ``m`` the parabola vertex of the
+    peak, ``o(x) = (y(m + x) - y(m - x)) / 2`` for ``x`` beyond the stripe
+    (``x >= 1.5 w + 1``, ``w`` the equivalent width, up to 15 px) is fitted
+    by ``slope x + s / 2``; a line whose fit residual exceeds half the
+    detection threshold (a second stripe, an edge) gives no estimate. The
+    step ``s`` of a line is the median of the estimates over ``+-step_lines``
+    lines (measured on every 2nd line), kept where it exceeds 4 times its own
+    standard error; ``s (Phi((u - m) / (w / sqrt(2 pi))) - 1/2)`` (the step
+    with the stripe's own width: a sheet crossing at the target has the
+    stripe's thickness) is subtracted within +-26 px, and the method then
+    removes the straight-line background as before (level, slope, and the
+    even part: a hinge or a symmetric halo does not bias a window that is
+    symmetric about the centre). A position error ``d`` of the step leaves
+    an even bump ``~ s d phi``: no first-order bias. The corrected copy
+    holds only the stripe's columns.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_SEARCH = 2          # the peak pixel / Steger candidates lie within +-2 px of the coarse column
+_MAD_TO_SIGMA = 1.482602218505602
+_NOISE_BLOCK = 32      # lines per block of the noise estimate
+
+
+def _windows(img: np.ndarray, c0: np.ndarray, half: int):
+    """A (H, W - K + 1, K) view of all K-pixel row windows, the clipped start columns, and ``fits``.
+
+    Window ``v`` starts at ``c0[v] - half``; one that would leave the image is
+    shifted inside and has ``fits`` False. Requires ``W >= K = 2 half + 1``.
+    """
+    H, W = img.shape
+    K = 2 * half + 1
+    start = c0 - half
+    fits = (start >= 0) & (start <= W - K)
+    start = np.clip(start, 0, W - K)
+    view = np.lib.stride_tricks.as_strided(img, shape=(H, W - K + 1, K),
+                                           strides=(img.strides[0], img.strides[1], img.strides[1]),
+                                           writeable=False)
+    return view, start, fits
+
+
+def _band(img: np.ndarray, c0: np.ndarray, half: int, half_rows: int):
+    """Windows ``img[v + j, c0[v] + i]``, ``|j| <= half_rows`` (rows clipped), ``|i| <= half``.
+
+    Returns
+    -------
+    win : (H, 2 half_rows + 1, 2 half + 1) array in the image dtype
+    fits : (H,) bool, see :func:`_windows`
+    """
+    H = img.shape[0]
+    view, start, fits = _windows(img, c0, half)
+    rows = np.clip(np.arange(H)[:, None] + np.arange(-half_rows, half_rows + 1)[None, :], 0, H - 1)
+    return view[rows, start[:, None]], fits
+
+
+def _median_lines(win: np.ndarray, n: int) -> np.ndarray:
+    """Median across ``n`` neighbouring lines of (H, J, K) windows -> (H, J - n + 1, K)."""
+    if n == 1:
+        return win
+    if n == 3:
+        a, b, c = win[:, :-2], win[:, 1:-1], win[:, 2:]
+        return np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    return np.median(sliding_window_view(win, n, axis=1), axis=-1)
+
+
+def _edge_median(view: np.ndarray, start: np.ndarray, top: bool) -> np.ndarray:
+    """The first (``top``) or last image row at windows ``start`` (n,), fireflies removed -> (n, K).
+
+    A line median there would see the edge row twice and keep a firefly. The
+    edge row ``x0`` is kept except where it is an outlier against the next
+    two rows inwards, ``x0 - m > 2 (ref - m)`` with ``ref = max(x1, 2 x1 - x2)``
+    (the larger of the neighbour and the linear extrapolation) and ``m`` the
+    window minimum of ``x1``; there it is replaced by ``ref``. A stripe of any
+    slope passes unchanged, a firefly (several times the stripe) does not.
+    """
+    H = view.shape[0]
+    rows = np.array([0, 1, 2] if top else [H - 1, H - 2, H - 3])
+    x0, x1, x2 = view[rows[:, None], start[None, :]].astype(np.float64)
+    ref = np.maximum(x1, 2.0 * x1 - x2)
+    m = x1.min(axis=-1, keepdims=True)
+    return np.where(x0 - m > 2.0 * (ref - m), ref, x0)
+
+
+def _median_first(a: np.ndarray) -> np.ndarray:
+    """Median over the first axis."""
+    return _median_last(np.moveaxis(a, 0, -1))
+
+
+def _median_last(a: np.ndarray) -> np.ndarray:
+    """Median over the last axis."""
+    k = a.shape[-1]
+    if k == 1:
+        return a[..., 0]
+    if k == 2:
+        return 0.5 * (a[..., 0] + a[..., 1])
+    if k == 3:
+        x, y, z = a[..., 0], a[..., 1], a[..., 2]
+        return np.maximum(np.minimum(x, y), np.minimum(np.maximum(x, y), z))
+    return np.median(a, axis=-1)
+
+
+def _noise_sigma(raw: np.ndarray, nb: int, is_int: bool, params) -> np.ndarray:
+    """Background noise sigma per line, shape (H,), from the raw flank pixels of (H, K) lines.
+
+    ``1.4826 * median(|d|) / sqrt(2)`` over the differences ``d`` between
+    neighbouring pixels inside a flank, per block of ``_NOISE_BLOCK`` lines
+    (shot noise makes it vary across the image, e.g. under a glow); the
+    smaller of the left and the right flank's value (another stripe in one
+    flank inflates it), floored at 0.5 for integer images (quantisation).
+    """
+    H, K = raw.shape
+    if params.noise_sigma is not None:
+        return np.full(H, float(params.noise_sigma))
+    floor = 0.5 if is_int else 0.0
+    n = max(nb, 2)
+    nblk = max(H // _NOISE_BLOCK, 1)
+    size = H // nblk                                        # >= _NOISE_BLOCK lines per block (one block if fewer)
+    f = np.ascontiguousarray(raw[:nblk * size, np.r_[0:n, K - n:K]].T, dtype=np.float64)   # (2n, lines)
+    d = np.abs(f[1:] - f[:-1])                               # row n-1: the jump between the flanks
+    sigma = np.inf
+    for side in (d[:n - 1], d[n:]):
+        side = side.reshape(n - 1, nblk, size).transpose(1, 0, 2).reshape(nblk, -1)
+        kth = side.shape[1] // 2
+        sigma = np.minimum(sigma, np.partition(side, kth, axis=1)[:, kth])
+    sigma = np.maximum(_MAD_TO_SIGMA / math.sqrt(2.0) * sigma, floor)
+    return sigma[np.minimum(np.arange(H) // size, nblk - 1)]
+
+
+def _flank_background(left_px, right_px, half: int, peak, threshold, fraction: float):
+    """Straight-line background ``base + slope * i``, ``i`` the offset from the window centre.
+
+    ``left_px`` / ``right_px`` (nb, ...) are the flank pixels at offsets
+    ``-half .. -half + nb - 1`` and ``half - nb + 1 .. half``. The line goes
+    through the two flank medians. A flank is taken to be contaminated (by
+    another stripe) where a flank pixel is more than ``threshold`` off that
+    line, or the medians differ by more than ``max(threshold, fraction *
+    (peak - lower median))``; the lower median is then used as a constant.
+
+    Returns
+    -------
+    base, slope : arrays shaped like ``left_px[0]``
+    contaminated : bool array, same shape
+    """
+    nb = left_px.shape[0]
+    ml, mr = _median_first(left_px), _median_first(right_px)
+    span = 2.0 * half - (nb - 1)
+    slope = (mr - ml) / span
+    base = 0.5 * (ml + mr)
+    lo = np.minimum(ml, mr)
+    contaminated = np.abs(mr - ml) > np.maximum(threshold, fraction * (peak - lo))
+    if nb > 1:
+        off = np.arange(nb, dtype=np.float64).reshape((nb,) + (1,) * (left_px.ndim - 1))
+        res_l = np.abs(left_px - (base + slope * (off - half))).max(axis=0)
+        res_r = np.abs(right_px - (base + slope * (off + (half - nb + 1)))).max(axis=0)
+        contaminated |= np.maximum(res_l, res_r) > threshold
+    return np.where(contaminated, lo, base), np.where(contaminated, 0.0, slope), contaminated
+
+
+def _max_columns(a: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """``a[:, start:stop].max(axis=1)`` for few columns (numpy reduces short rows slowly)."""
+    out = a[:, start].copy()
+    for k in range(start + 1, stop):
+        np.maximum(out, a[:, k], out=out)
+    return out
+
+
+_STEP_HALF = 18          # pairs m +- x are sampled within +-_STEP_HALF px of the coarse column
+_STEP_BAND = 26          # the step model is subtracted within +-_STEP_BAND px of the coarse column
+_STEP_MIN_LINES = 5      # fewest valid per-line estimates behind a step
+_STEP_STRIDE = 2         # the step is measured on every 2nd line (it is a median along the stripe)
+
+
+def _peak_subpixel(y: np.ndarray, centre: int):
+    """Peak pixel within +-_SEARCH of column ``centre`` of (n, K) profiles and its parabola vertex.
+
+    Returns (k1 (n,) int64, m (n,) float64 within k1 +- 0.5, peak value y[k1] (n,))."""
+    n = len(y)
+    r = np.arange(n)
+    k1 = np.argmax(y[:, centre - _SEARCH:centre + _SEARCH + 1], axis=1) + (centre - _SEARCH)
+    yl, y0, yr = y[r, k1 - 1], y[r, k1], y[r, k1 + 1]
+    curv = yl - 2.0 * y0 + yr
+    m = k1 + np.clip(np.divide(0.5 * (yl - yr), curv, out=np.zeros(n), where=curv < 0), -0.5, 0.5)
+    return k1, m, y0
+
+
+def _median3_rows(view: np.ndarray, start: np.ndarray, lines: np.ndarray, cols: slice) -> np.ndarray:
+    """Median of image lines ``lines - 1, lines, lines + 1`` (clipped) over window columns ``cols``, float64."""
+    H = view.shape[0]
+    st = start[lines]
+    c = view[lines, st][:, cols]
+    if H < 3:
+        return c.astype(np.float64)
+    a = view[np.maximum(lines - 1, 0), st][:, cols]
+    b = view[np.minimum(lines + 1, H - 1), st][:, cols]
+    return np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c)).astype(np.float64)   # (exact in any dtype)
+
+
+def _step_background(img: np.ndarray, c0: np.ndarray, p, is_int: bool, margin: int = 0):
+    """Measure and remove a one-sided background step at the stripe (module docstring).
+
+    ``margin``: columns kept beyond every coarse column in the returned image
+    (at least the widest window of the method that follows).
+
+    Returns
+    -------
+    image : (H, W') float64 copy of columns ``lo .. lo + W' - 1`` (all coarse
+        columns +- ``margin``, clipped to the image) with ``s (Phi((u - m) /
+        sigma) - 1/2)`` subtracted per line within ``+-_STEP_BAND`` px of
+        ``c0``, or None when no line has a significant step (the input is
+        then used unchanged).
+    step : (H,) float64, the subtracted step height ``s`` per line (0: none).
+    lo : int, the first column of ``image`` in the input.
+    """
+    H, W = img.shape
+    X, R0 = _STEP_HALF - _SEARCH - 1, _STEP_HALF
+    K = 2 * _STEP_HALF + 1
+    none = (None, np.zeros(H), 0)
+    if W < K or H < 3:
+        return none
+    view, start, fits = _windows(img, c0, _STEP_HALF)
+    stride = _STEP_STRIDE if H >= 16 * _STEP_STRIDE else 1
+    sub = np.arange(0, H, stride)                                            # the lines measured
+    raw = view[sub, start[sub]]                                              # (n, K)
+    y = _median3_rows(view, start, sub, slice(None))                         # 3-line median
+    sigma = _noise_sigma(raw, p.background_px, is_int, p)
+    nb = p.background_px
+    base = np.minimum(_median_last(y[:, :nb]), _median_last(y[:, K - nb:]))
+    k1, m, y0 = _peak_subpixel(y, R0)
+    h = y0 - base
+    valid = fits[sub] & (h > np.maximum(p.threshold_sigma * sigma, p.min_height))
+    if not np.any(valid):
+        return none
+    n_sub = len(sub)
+    # equivalent width (area / height) over +-6 px: where the stripe ends
+    near = y[np.arange(n_sub)[:, None], k1[:, None] + np.arange(-6, 7)] - base[:, None]
+    w_eq = np.clip(np.divide(near.sum(axis=1), h, out=np.ones(n_sub), where=h > 0), 1.0, 8.0)
+    x_near = np.maximum(np.ceil(1.5 * w_eq) + 1.0, 3.0)
+    # odd part of the profile about m: o(x) = (y(m + x) - y(m - x)) / 2 (linear interpolation), fitted
+    # by o = slope x + s / 2 beyond the stripe (x >= x_near)
+    x = np.arange(1, X + 1, dtype=np.float64)
+    ri = np.arange(n_sub)[:, None]
+
+    def at(q):                                                               # y at fractional (n, X) positions
+        i = np.floor(q).astype(np.int64)
+        f = q - i
+        return (1.0 - f) * y[ri, i] + f * y[ri, i + 1]
+
+    o = 0.5 * (at(m[:, None] + x) - at(m[:, None] - x))
+    w = (x[None, :] >= x_near[:, None]).astype(np.float64)
+    n, sx, sxx = w.sum(axis=1), w @ x, w @ (x * x)
+    so, sxo = (w * o).sum(axis=1), (w * o) @ x
+    det = n * sxx - sx * sx
+    valid &= (n >= 3) & (det > 0)
+    det = np.where(det > 0, det, 1.0)
+    slope = (n * sxo - sx * so) / det
+    c = (so - slope * sx) / np.where(n > 0, n, 1.0)
+    resid = np.abs(o - (slope[:, None] * x + c[:, None])) * w
+    # a second stripe or an edge in the samples: the residual of the fit exceeds noise (and 1 % of h)
+    valid &= resid.max(axis=1) <= np.maximum(0.5 * p.threshold_sigma * sigma, 0.01 * h)
+    s_line = np.where(valid, 2.0 * c, np.nan)
+
+    # along the stripe: median of the valid estimates over +-step_lines lines, kept where significant
+    L = -(-p.step_lines // stride)
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    pad = np.concatenate([np.full(L, np.nan), s_line, np.full(L, np.nan)])
+    win = np.sort(sliding_window_view(pad, 2 * L + 1), axis=1)              # (n, 2L+1), NaN sorted last
+    count = np.sum(np.isfinite(win), axis=1)
+    enough = valid & (count >= max(_STEP_MIN_LINES, (2 * L + 1) // 3))
+    if not np.any(enough):
+        return none
+    rows = np.flatnonzero(enough)
+    win, count = win[rows], count[rows]
+    lo, hi = (count - 1) // 2, count // 2
+    r = np.arange(len(rows))
+    s_med = 0.5 * (win[r, lo] + win[r, hi])
+    dev = np.sort(np.abs(win - s_med[:, None]), axis=1)                        # NaN stays last
+    mad = 0.5 * (dev[r, lo] + dev[r, hi])
+    s_err = _MAD_TO_SIGMA * mad * math.sqrt(math.pi / 2.0) / np.sqrt(count)  # sigma of a median of `count`
+    keep = (np.abs(s_med) > 4.0 * s_err) & (s_med != 0)
+    if not np.any(keep):
+        return none
+    step_sub = np.zeros(n_sub)
+    step_sub[rows[keep]] = s_med[keep]
+    # every line: the step of the nearest measured line, at the line's own sub-pixel peak
+    nearest = np.minimum((np.arange(H) + stride // 2) // stride, n_sub - 1)
+    step = step_sub[nearest]
+    lines = np.flatnonzero(step != 0)
+    if stride == 1:
+        m_lines = m[lines]
+    else:
+        _, m_lines, _ = _peak_subpixel(_median3_rows(view, start, lines, slice(R0 - _SEARCH - 1, R0 + _SEARCH + 2)),
+                                       _SEARCH + 1)
+        m_lines = m_lines + (R0 - _SEARCH - 1)
+    from scipy.special import ndtr
+
+    Bh = _STEP_BAND
+    cols = np.clip(c0[lines, None] + np.arange(-Bh, Bh + 1)[None, :], 0, W - 1)     # (n, 2Bh+1) absolute
+    sig = w_eq[nearest[lines], None] / math.sqrt(2.0 * math.pi)
+    reach = max(int(margin), Bh) + 1
+    lo, hi = max(int(c0.min()) - reach, 0), min(int(c0.max()) + reach + 1, W)
+    out = img[:, lo:hi].astype(np.float64)                                           # only the stripe's columns
+    delta = step[lines, None] * (ndtr((cols - (start[lines, None] + m_lines[:, None])) / sig) - 0.5)
+    uniq = np.ones(cols.shape, bool)                                                 # clipped duplicates once
+    uniq[:, 1:] = cols[:, 1:] != cols[:, :-1]
+    out[np.broadcast_to(lines[:, None], cols.shape)[uniq], cols[uniq] - lo] -= delta[uniq]
+    return out, step, lo
+
+
+def _gauss_derivs(x: np.ndarray, sigma: float):
+    """Continuous Gaussian ``G``, ``G'``, ``G''`` at ``x``."""
+    g = np.exp(-0.5 * (x / sigma) ** 2) / (math.sqrt(2.0 * math.pi) * sigma)
+    return g, -x / sigma ** 2 * g, (x * x / sigma ** 4 - 1.0 / sigma ** 2) * g
