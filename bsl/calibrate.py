@@ -341,12 +341,12 @@ def imu_study(out, base_scene_path, K, dist, seeds=(0, 1, 2, 3, 4), duration_s: 
     """
     import cv2
 
+    from bsl_sensors.imu import ImuNoise, imu_timestamps, synthesize_imu
     from calib.imu import calibrate_camera_imu
     from calib.stereo import T_from_opencv_rt
     from recon.rig import scale_intrinsic_matrix
     from recon.se3 import invert_transform
     from recon.trajectory import exciting_trajectory
-    from renderer.imu import ImuNoise, imu_timestamps, synthesize_imu
     from renderer.render_dataset import render_dataset
 
     t0 = time.perf_counter()
@@ -439,8 +439,8 @@ def write_imu_outputs(out, result: ImuStudyResult, rig_spec) -> dict:
     ``timeshift_cam_imu``; at ``result.image_size``, the rendered images' size, when set: K rescaled
     from the rig's) and ``imu_kalibr.yaml`` (the synthesised IMU's noise model, 400 Hz).
     Returns name -> path."""
+    from bsl_sensors.imu import ImuNoise
     from calib.export import export_kalibr_camchain, export_kalibr_imu, rig_yaml_text
-    from renderer.imu import ImuNoise
     from scenes.schema import RigSpec
 
     out = Path(out)
@@ -585,8 +585,8 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     with p1, p2 free the principal points carry ~0.4 px more uncertainty
     (measured: rotation 0.014 instead of 0.004 deg), which also feeds the port
     distance."""
+    from bsl_sensors.imu import ImuNoise
     from calib.export import export_kalibr_imu
-    from renderer.imu import ImuNoise
     from renderer.render_dataset import render_dataset
     from scenes.loader import PACKAGE_DIR
 

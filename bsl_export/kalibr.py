@@ -34,9 +34,9 @@ import numpy as np
 import yaml
 
 from bsl_base.atomic import replace_outputs
+from bsl_dataset.reader import open_dataset
 from bsl_export.common import DEFAULT_EPOCH_NS, ExportError, stamps_ns
 from bsl_export.euroc import to_8bit
-from bsl_dataset.reader import open_dataset
 from scenes.schema import BoardTarget
 
 __all__ = ["KALIBR_OUTPUTS", "KALIBR_TOPICS", "export_kalibr", "kalibr_target_dict"]

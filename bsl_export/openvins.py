@@ -41,10 +41,10 @@ from pathlib import Path
 import numpy as np
 
 from bsl_base.atomic import replace_outputs
+from bsl_dataset.reader import open_dataset
 from bsl_export.common import ExportError, quat_xyzw, rendered_stereo
 from bsl_export.rosbag import TOPICS
 from recon.se3 import invert_transform
-from bsl_dataset.reader import open_dataset
 
 __all__ = ["OPENVINS_OUTPUTS", "OPENVINS_TOPICS", "export_openvins", "openvins_files"]
 
@@ -117,9 +117,9 @@ def openvins_files(ds) -> dict[str, str]:
     ExportError
         Without an IMU (imu.csv and the rig's ``T_L_I``) or with a noise-free one.
     """
+    from bsl_sensors.imu import GRAVITY_M_S2
     from calib.errors import CalibrationError
     from calib.export import kalibr_camchain_dict
-    from renderer.imu import GRAVITY_M_S2
 
     imu = ds.imu()
     if imu is None or ds.T_L_I is None:

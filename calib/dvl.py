@@ -45,7 +45,7 @@ translation along ``a`` are free); :func:`calibrate_camera_dvl` refuses
 motions whose second singular value of the stacked BSL rotation vectors is
 below :data:`MIN_SECOND_AXIS_ROTATION_RAD` (RMS per pair).
 
-DVL scale: the renderer's DVL (:mod:`renderer.dvl`) draws a per-run scale
+DVL scale: the renderer's DVL (:mod:`bsl_sensors.dvl`) draws a per-run scale
 error (1-sigma 0.5 %); unmodelled, a 1 % error moved ``t_L_D`` by 15 mm in
 the end-to-end test (tests/calib/test_dvl.py), estimated it left 1 mm. The
 scale is observable only when the motion translates independently of its

@@ -9,12 +9,12 @@ One loop, on one clock (``t = ticks / 400 Hz``, the IMU rate), every
 1. ``move_vehicle``: the vehicle model (:class:`nav.vehicle.Vehicle`) advances
    under the thrust commanded in the previous step (the *true* motion);
 2. ``sense``: the sensors are synthesised along that motion over the step, with the
-   scene's noise: IMU (:func:`renderer.imu.synthesize_imu`, bias random walk
-   carried over from step to step by :func:`renderer.imu.walk_biases`), DVL
-   (:func:`renderer.dvl.synthesize_dvl` with bottom lock from the scene; one
+   scene's noise: IMU (:func:`bsl_sensors.imu.synthesize_imu`, bias random walk
+   carried over from step to step by :func:`bsl_sensors.imu.walk_biases`), DVL
+   (:func:`bsl_sensors.dvl.synthesize_dvl` with bottom lock from the scene; one
    scale error per run and white noise per report:
-   :func:`renderer.dvl.draw_scale_error`, :func:`renderer.dvl.add_velocity_noise`),
-   pressure (:func:`renderer.pressure.synthesize_pressure`); ``scan``: laser
+   :func:`bsl_sensors.dvl.draw_scale_error`, :func:`bsl_sensors.dvl.add_velocity_noise`),
+   pressure (:func:`bsl_sensors.pressure.synthesize_pressure`); ``scan``: laser
    scans from the fast geometric mode (:class:`renderer.fast_scan.FastScanner` centrelines
    with ``noise_px``, matched and triangulated by
    :func:`recon.reconstruct.scan_from_centrelines`: the same path as
@@ -345,27 +345,26 @@ class ClosedLoop:
     """
 
     def __init__(self, path, settings: NavigateSettings | None = None):
+        from bsl_sensors.dvl import draw_scale_error
+        from bsl_sensors.nav_sensors import (dvl_beams_from_spec, dvl_noise_from_spec, imu_noise_from_spec,
+                                             pressure_noise_from_spec, sensor_generators)
+        from nav.control import PositionController, VelocityController
         from nav.cruise import Guidance, mission_cruise
-        from scenes.loader import load_mission
         from nav.layout import mission_scene, pool_geometry
         from nav.obstacle import AvoidanceParams, LocalScanMap
         from nav.safety import SafetyMap, SafetyParams
-        from nav.control import PositionController, VelocityController
         from nav.vehicle import DEFAULT_T_V_L, Vehicle, VehicleParams, pose_from_state
         from recon.fusion import InitialState
-        from recon.streaming_fusion import StreamingFusion
         from recon.mapping import nav_extrinsics
         from recon.navdata import WATER_DENSITY_KG_M3
         from recon.reconstruct import ReconstructionParams, stripe_axis
         from recon.rig import rig_from_spec
         from recon.se3 import invert_transform
-        from renderer.dvl import draw_scale_error
+        from recon.streaming_fusion import StreamingFusion
         from renderer.fast_scan import FastScanner
         from renderer.groundtruth import SceneRaycaster
-        from renderer.nav_sensors import (dvl_beams_from_spec, dvl_noise_from_spec, imu_noise_from_spec,
-                                          pressure_noise_from_spec, sensor_generators)
         from scenes.geometry import scene_meshes
-        from scenes.loader import load_scene
+        from scenes.loader import load_mission, load_scene
 
         cfg = self.cfg = NavigateSettings() if settings is None else settings
         self.avoid_params = cfg.avoidance if cfg.avoidance is not None else AvoidanceParams()
@@ -482,10 +481,10 @@ class ClosedLoop:
     def sense(self, k: int, t_prev: float, t_now: float, vtraj):
         """2. IMU, DVL and pressure over ``(t_prev, t_now]`` (and ``t_prev`` itself on the first step),
         handed to the estimator; returns the step's precomputed motion and its scan times."""
+        from bsl_sensors.dvl import add_velocity_noise, synthesize_dvl
+        from bsl_sensors.imu import synthesize_imu, walk_biases
+        from bsl_sensors.pressure import synthesize_pressure
         from recon.navdata import DvlStream, ImuStream, NavStreams
-        from renderer.dvl import add_velocity_noise, synthesize_dvl
-        from renderer.imu import synthesize_imu, walk_biases
-        from renderer.pressure import synthesize_pressure
 
         c1 = time.perf_counter()
         cfg, rates, rngs = self.cfg, self.nav.rates_hz, self.rngs

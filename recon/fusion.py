@@ -211,12 +211,12 @@ class FusionConfig:
     gyro_noise_density (rad/s/sqrt(Hz)), accel_noise_density (m/s^2/sqrt(Hz)),
     gyro_random_walk (rad/s^2/sqrt(Hz)), accel_random_walk (m/s^3/sqrt(Hz)) :
         IMU noise assumed by the EKF (defaults: the simulator's ADIS16448 /
-        EuRoC values, ``renderer.imu.ImuNoise``).
+        EuRoC values, ``bsl_sensors.imu.ImuNoise``).
     dvl_sigma_m_s : DVL noise per axis, m/s (default: the simulator's 2 mm/s white
-        noise, ``renderer.dvl.DvlNoise``, widened to 3 mm/s for its unmodelled
+        noise, ``bsl_sensors.dvl.DvlNoise``, widened to 3 mm/s for its unmodelled
         0.5 % scale error).
     pressure_sigma_pa : pressure noise, Pa (default: the simulator's 20 Pa white
-        noise and 0.2 mbar = 20 Pa resolution, ``renderer.pressure.PressureNoise``:
+        noise and 0.2 mbar = 20 Pa resolution, ``bsl_sensors.pressure.PressureNoise``:
         ``hypot(20, 20 / sqrt(12))``).
     sigma_position_m, sigma_velocity_m_s, sigma_rotation_rad, sigma_bias_gyro_rad_s,
     sigma_bias_accel_m_s2 : initial standard deviations of the EKF (per axis).

@@ -25,7 +25,7 @@ Layout (DESIGN.md)::
     poses_gt.tum             T_W_L per frame: t tx ty tz qx qy qz qw (one distinct pose per frame
                              when the rig moves)
     imu.csv, dvl.csv, pressure.csv, ...
-                             with a moving rig, when renderer.nav_sensors is available: the
+                             with a moving rig, when bsl_sensors.nav_sensors is available: the
                              navigation streams of the scene's ``navigation`` section
 
 A moving rig comes from the scene's ``motion`` section
@@ -277,9 +277,9 @@ def static_files(prep: Prepared) -> tuple[str, ...]:
 
 
 def nav_streams(prep: Prepared, seed: int | None = None):
-    """The navigation streams of a moving rig (``renderer.nav_sensors.synthesize_nav``),
+    """The navigation streams of a moving rig (``bsl_sensors.nav_sensors.synthesize_nav``),
     or None without a trajectory."""
-    from renderer.nav_sensors import synthesize_nav
+    from bsl_sensors.nav_sensors import synthesize_nav
 
     if prep.trajectory is None:
         return None

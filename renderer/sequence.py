@@ -57,7 +57,7 @@ class ScanSequence:
     scans : K :class:`recon.scan.Scan` (points in L of their scan; ``frame`` = k).
     mode : 'fast' or 'render'.
     nav : :class:`recon.navdata.NavStreams` of the scene's navigation sensors
-        along the motion (None without motion or without ``renderer.nav_sensors``).
+        along the motion (None without motion or without ``bsl_sensors.nav_sensors``).
     """
 
     times_s: np.ndarray
@@ -264,7 +264,7 @@ def _nav(scene: SceneSpec, traj, caster, seed):
     if traj is None:
         return None
     try:
-        from renderer.nav_sensors import synthesize_nav
+        from bsl_sensors.nav_sensors import synthesize_nav
     except ImportError:
         return None
     return synthesize_nav(scene, traj, caster, seed)

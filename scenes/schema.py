@@ -775,7 +775,7 @@ class NavRates(Strict):
 
 class ImuNoiseSpec(Strict):
     """Continuous-time IMU noise densities (Kalibr names and units; defaults:
-    :class:`renderer.imu.ImuNoise`, the EuRoC ADIS16448 values)."""
+    :class:`bsl_sensors.imu.ImuNoise`, the EuRoC ADIS16448 values)."""
 
     gyro_noise_density: Range(0, 1) = 1.6968e-4
     """rad/s/sqrt(Hz); consumer MEMS ~1e-2."""
@@ -786,12 +786,12 @@ class ImuNoiseSpec(Strict):
 
 
 class DvlNoiseSpec(Strict):
-    """DVL bottom tracking (:mod:`renderer.dvl`): white velocity noise per
+    """DVL bottom tracking (:mod:`bsl_sensors.dvl`): white velocity noise per
     axis of D, a scale-factor error drawn once per run, the AHRS heading random
     walk of its dead reckoning, and the Janus beam geometry for drop-outs
     (all four beams must hit a surface at a slant range in [min, max]).
     Defaults: Water Linked DVL A50 (22.5 deg beams, 0.05-50 m, 1 % long-term
-    accuracy) and Teledyne Pathfinder (0.2 cm/s); see :class:`renderer.dvl.DvlNoise`."""
+    accuracy) and Teledyne Pathfinder (0.2 cm/s); see :class:`bsl_sensors.dvl.DvlNoise`."""
 
     velocity_sigma_m_s: Range(0, 1) = 0.002
     scale_factor_sigma: Range(0, 0.2) = 0.005

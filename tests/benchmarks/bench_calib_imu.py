@@ -24,10 +24,10 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
+from bsl_sensors.imu import ImuNoise, imu_timestamps, simulate_camera_poses, synthesize_imu  # noqa: E402
 from calib.imu import calibrate_camera_imu  # noqa: E402
 from recon.se3 import orthonormalize_rotation, transform_from  # noqa: E402
 from recon.trajectory import exciting_trajectory  # noqa: E402
-from renderer.imu import ImuNoise, imu_timestamps, simulate_camera_poses, synthesize_imu  # noqa: E402
 
 TABLE_II_T_L_I = np.array([  # paper Table II as printed (IMU -> left camera)
     [0.9959, -0.0885, 0.0195, 0.0312],

@@ -21,12 +21,12 @@ if "numpy" not in sys.modules:
 
 import numpy as np  # noqa: E402
 
+from bsl_sensors.dvl import DvlNoise, synthesize_dvl  # noqa: E402
+from bsl_sensors.imu import ImuNoise, imu_timestamps, synthesize_imu  # noqa: E402
+from bsl_sensors.pressure import PressureNoise, synthesize_pressure  # noqa: E402
 from recon.fusion import MODES, FusionConfig, InitialState, NavExtrinsics, fuse  # noqa: E402
 from recon.navdata import NavStreams  # noqa: E402
 from recon.trajectory import exciting_trajectory  # noqa: E402
-from renderer.dvl import DvlNoise, synthesize_dvl  # noqa: E402
-from renderer.imu import ImuNoise, imu_timestamps, synthesize_imu  # noqa: E402
-from renderer.pressure import PressureNoise, synthesize_pressure  # noqa: E402
 from tests.benchmarks.timing import best_time  # noqa: E402
 from tests.recon.fusion_cases import T_L_D, T_L_I, T_L_P  # noqa: E402  (Table II, as the tests use them)
 

@@ -50,8 +50,8 @@ def _read(out: Path):
 
 def run(duration_s: float = 6.0, rate_hz: float = 20.0, scale: float = 0.25, spp: int = 4,
         knot_spacing_s: float = 0.25) -> dict:
-    from calib.imu import calibrate_camera_imu
     from bsl_export.kalibr import export_kalibr
+    from calib.imu import calibrate_camera_imu
     from renderer.render_dataset import render_dataset
 
     scene = _scene(duration_s, rate_hz, scale, spp)

@@ -334,9 +334,9 @@ def run_recon(waters=("turbid", "very_turbid"), spp: int = 16, z_m: float = 0.85
     import tempfile
 
     from bsl.pipeline import reconstruct_dataset, surface_errors
+    from bsl_dataset.reader import open_dataset
     from recon.reconstruct import ReconstructionParams
     from recon.scan import merge_scans
-    from bsl_dataset.reader import open_dataset
     from renderer.render_dataset import render_dataset
     from tests.renderer.scenes_for_tests import plane_scene
 

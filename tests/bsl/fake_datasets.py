@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from bsl_dataset.codecs import encode_npz, encode_png16
+from bsl_dataset.reader import cameras_json
+from bsl_dataset.writer import DatasetWriter
 from recon.navdata import ImuStream, write_imu_csv
 from recon.rig import rig_from_spec
 from recon.tum import tum_text
-from bsl_dataset.codecs import encode_npz, encode_png16
-from bsl_dataset.writer import DatasetWriter
-from bsl_dataset.reader import cameras_json
 from scenes.loader import load_scene, scene_from_dict
 from tests.renderer.scenes_for_tests import plane_scene
 

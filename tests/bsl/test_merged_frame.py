@@ -8,9 +8,9 @@ import pytest
 
 import bsl.pipeline as pipeline
 from bsl.cli import main
+from bsl_dataset.reader import open_dataset
 from recon.scan import Scan, read_ply
 from recon.se3 import invert_transform
-from bsl_dataset.reader import open_dataset
 from tests.bsl.fake_datasets import write_dataset
 
 Z_WALL_W = 1.2

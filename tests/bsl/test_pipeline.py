@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from bsl.cli import main
-from bsl_dataset.reader import open_dataset
 from bsl.pipeline import reconstruct_dataset
+from bsl_dataset.errors import DatasetError
+from bsl_dataset.reader import open_dataset
 from eval.plane_eval import evaluate_planes, surface_errors
 from recon.reconstruct import ReconstructionParams, reconstruct_frame
 from recon.scan import merge_scans
-from bsl_dataset.errors import DatasetError
 from renderer.render_dataset import render_dataset
 from tests.renderer.scenes_for_tests import plane_scene
 

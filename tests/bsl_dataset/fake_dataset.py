@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
+from bsl_dataset.codecs import encode_exr, encode_npz, encode_png16
+from bsl_dataset.reader import cameras_json
+from bsl_dataset.writer import DatasetWriter
 from recon.navdata import DvlStream, ImuStream, PressureStream, write_dvl_csv, write_imu_csv, write_pressure_csv
 from recon.rig import rig_from_spec
 from recon.tum import tum_text
-from bsl_dataset.codecs import encode_exr, encode_npz, encode_png16
-from bsl_dataset.writer import DatasetWriter
-from bsl_dataset.reader import cameras_json
 from scenes.loader import scene_from_dict
 from tests.renderer.scenes_for_tests import plane_scene
 

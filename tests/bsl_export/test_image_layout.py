@@ -10,12 +10,12 @@ import numpy as np
 import png  # pypng
 import yaml
 
+from bsl_dataset.codecs import encode_png16
 from bsl_export.euroc import export_euroc
 from bsl_export.rosbag import export_rosbag
-from bsl_dataset.codecs import encode_png16
-from tests.bsl_export.bag_reading import read_rosbags
 from tests.bsl_dataset import fake_dataset
 from tests.bsl_dataset.fake_dataset import N, write_fake_dataset
+from tests.bsl_export.bag_reading import read_rosbags
 
 
 def _dataset(tmp_path, monkeypatch):

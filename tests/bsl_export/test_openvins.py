@@ -12,9 +12,9 @@ import pytest
 import yaml
 
 from bsl.cli import main
+from bsl_dataset.reader import open_dataset
 from bsl_export.common import ExportError
 from bsl_export.openvins import OPENVINS_OUTPUTS, export_openvins
-from bsl_dataset.reader import open_dataset
 
 
 def _yaml(path) -> dict:

@@ -81,9 +81,9 @@ def test_kalibr_outputs_not_ours_are_refused(tmp_path):
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
 
+    from bsl_dataset.reader import open_dataset
     from bsl_export.common import DEFAULT_EPOCH_NS, ExportError
     from bsl_export.kalibr import _bag_is_ours, _refuse_foreign_outputs, _write_bag
-    from bsl_dataset.reader import open_dataset
     from tests.bsl_dataset.fake_dataset import write_fake_dataset
 
     write_fake_dataset(tmp_path / "ds", exr=False, imu=True)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from bsl_export.rosbag import export_rosbag
-from tests.bsl_export.bag_reading import EPOCH, read_rosbags
 from tests.bsl_dataset.fake_dataset import write_fake_dataset
+from tests.bsl_export.bag_reading import EPOCH, read_rosbags
 
 
 def test_dvl_pressure_messages(tmp_path):

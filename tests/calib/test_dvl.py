@@ -352,9 +352,9 @@ def end_to_end_inputs():
     """Fast scans (160x128 cameras, 0.02 px centreline noise) over 0.6 s galvo sweeps every 1.2 s
     of the orbit about the calibration field, local maps with the true in-window motion, and the
     renderer's DVL dead reckoning (default noise). Shared with bench_gicp. Returns a dict."""
+    from bsl_sensors.dvl import DvlNoise, synthesize_dvl_dead_reckoning
     from recon.reconstruct import scan_from_centrelines, stripe_axis
     from recon.rig import rig_from_spec
-    from renderer.dvl import DvlNoise, synthesize_dvl_dead_reckoning
     from renderer.fast_scan import FastScanner
     from renderer.groundtruth import SceneRaycaster
     from scenes.geometry import scene_meshes

@@ -84,9 +84,9 @@ def test_missing_inputs_are_one_line_errors(tmp_path):
 @pytest.fixture(scope="module")
 def short_dataset(tmp_path_factory):
     """10 holds of the calibration scene, fast scans at 20 Hz during the holds (every 2nd line)."""
-    from renderer.sequence import scan_sequence
-    from recon.motion import trajectory_from_spec
     from bsl_dataset.moving_rig import write_nav_streams
+    from recon.motion import trajectory_from_spec
+    from renderer.sequence import scan_sequence
     from scenes.loader import dump_scene, scene_from_dict
 
     raw = yaml.safe_load(EXPERIMENT_SCENE.read_text())

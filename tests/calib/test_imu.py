@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from bsl_sensors.imu import GRAVITY_W, ImuNoise, imu_timestamps, simulate_camera_poses, synthesize_imu
 from calib.errors import CalibrationError
 from calib.imu import _camera_model, _imu_model, calibrate_camera_imu
 from recon.se3 import orthonormalize_rotation, transform_from
 from recon.trajectory import SinusoidTrajectory, exciting_trajectory
-from renderer.imu import GRAVITY_W, ImuNoise, imu_timestamps, simulate_camera_poses, synthesize_imu
 
 # Paper Table II, T_L_I (IMU -> left camera) as printed; re-orthonormalised.
 TABLE_II_T_L_I = np.array([
@@ -63,7 +63,7 @@ def result(noisy: bool):
 
 
 def test_measurement_models_match_the_simulator():
-    """The CasADi IMU/camera models, fed the true state and parameters, reproduce renderer.imu exactly."""
+    """The CasADi IMU/camera models, fed the true state and parameters, reproduce bsl_sensors.imu exactly."""
     traj, t_cam, T_W_L, imu = dataset(False)
     idx = np.arange(0, imu.t_s.size, 97)
     t = imu.t_s[idx] - TD

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from bsl_base.errors import BslError
 from calib.detect import Detection
 from calib.errors import CalibrationError
 from calib.stereo import (StereoCalibration, T_from_opencv_rt, calibrate_stereo, corners_collinear, opencv_rt_from_T,
                           rotation_angle_deg, stereo_errors)
-from bsl_base.errors import BslError
 from recon.camera import PinholeCamera
 from recon.rig import rig_from_spec
 from recon.se3 import invert_transform, transform_points

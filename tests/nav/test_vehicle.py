@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import yaml
 
+from bsl_sensors.dvl import dvl_true_velocity
+from bsl_sensors.imu import synthesize_imu
 from nav.control import body_velocity_from_dvl, yaw_rate_from_gyro
 from nav.vehicle import (DEFAULT_T_V_L, Vehicle, VehicleError, VehicleParams, _hermite5, allocate, max_axis_force,
                          pose_from_state, wrap_angle)
 from recon.se3 import check_transform, invert_transform
-from renderer.dvl import dvl_true_velocity
-from renderer.imu import synthesize_imu
 
 ROOT = Path(__file__).resolve().parents[2]
 from tests.nav.vehicle_cases import quad_root  # noqa: E402

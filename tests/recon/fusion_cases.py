@@ -3,13 +3,13 @@ tests/benchmarks/bench_fusion.py: the paper's Table II extrinsics, an ROV-like t
 synthesised IMU (400 Hz) / DVL (12 Hz) / pressure (60 Hz) streams and the true initial state."""
 import numpy as np
 
+from bsl_sensors.dvl import synthesize_dvl
+from bsl_sensors.imu import imu_timestamps, synthesize_imu
+from bsl_sensors.pressure import synthesize_pressure
 from recon.fusion import InitialState, NavExtrinsics
 from recon.navdata import DvlStream, NavStreams
 from recon.se3 import orthonormalize_rotation
 from recon.trajectory import exciting_trajectory
-from renderer.dvl import synthesize_dvl
-from renderer.imu import imu_timestamps, synthesize_imu
-from renderer.pressure import synthesize_pressure
 
 
 def table_ii(M):

@@ -1,7 +1,7 @@
 """Multi-rate fusion (recon.fusion) against analytic trajectories and synthesised sensors.
 
 Ground truth: the trajectory's exact state (recon.trajectory); sensors from the
-simulator (renderer.imu / dvl / pressure), which model the lever arms
+simulator (bsl_sensors.imu / dvl / pressure), which model the lever arms
 independently of the estimator.
 """
 
@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from bsl_sensors.dvl import DvlNoise, synthesize_dvl
+from bsl_sensors.imu import ImuNoise, imu_timestamps, synthesize_imu
+from bsl_sensors.pressure import PressureNoise, synthesize_pressure
 from recon.fusion import (MODES, FusionConfig, FusionError, InitialState, NavExtrinsics, exp_so3, fuse,
                           interval_weights, strapdown)
 from recon.navdata import DvlStream, ImuStream, NavStreams, PressureStream
-from renderer.dvl import DvlNoise, synthesize_dvl
-from renderer.imu import ImuNoise, imu_timestamps, synthesize_imu
-from renderer.pressure import PressureNoise, synthesize_pressure
 from tests.recon.fusion_cases import EXT, T_L_D, T_L_I, nav_streams, rov_trajectory, true_initial
 
 

@@ -8,12 +8,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bsl_sensors.dvl import DvlNoise
+from bsl_sensors.imu import ImuNoise
+from bsl_sensors.pressure import PressureNoise
 from recon.fusion import FusionConfig, FusionError, fuse
-from recon.streaming_fusion import StreamingFusion
 from recon.navdata import DvlStream, ImuStream, NavStreams, PressureStream
-from renderer.dvl import DvlNoise
-from renderer.imu import ImuNoise
-from renderer.pressure import PressureNoise
+from recon.streaming_fusion import StreamingFusion
 from tests.recon.fusion_cases import EXT, nav_streams, rov_trajectory, true_initial
 
 DURATION = 4.0

@@ -14,13 +14,7 @@ from recon.refraction import FlatPort, RefractiveCamera
 from recon.rig import rig_from_spec
 from recon.scan import PlyData, Scan, merge_scans, read_ply, write_ply
 from recon.se3 import invert_transform, rotation_about_axis, transform_from, transform_points
-from recon.triangulate import (
-    camera_model,
-    pinhole_in_air,
-    pinhole_water_scaled,
-    triangulate,
-    triangulate_rays,
-)
+from recon.triangulate import camera_model, pinhole_in_air, pinhole_water_scaled, triangulate, triangulate_rays
 from scenes.loader import RIGS_DIR, load_rig
 
 W, H = 1280, 1024

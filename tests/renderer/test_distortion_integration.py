@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from calib.detect import detect_board
-from renderer.render_dataset import prepare, render_frame
 from renderer.mitsuba_scene import MitsubaStereo
+from renderer.render_dataset import prepare, render_frame
 from scenes.loader import PACKAGE_DIR, load_scene, scene_from_dict
 
 pytestmark = pytest.mark.render

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from recon.centreline import extract_centreline
-from recon.se3 import invert_transform, transform_points
-from recon.tum import read_tum
 from bsl_dataset.codecs import decode_png16
 from bsl_dataset.manifest import read_manifest
 from bsl_dataset.verify import verify_dataset
+from recon.centreline import extract_centreline
+from recon.se3 import invert_transform, transform_points
+from recon.tum import read_tum
 from renderer.groundtruth import HousingError
 from renderer.render_dataset import MotionSetupError, frame_truth, prepare, render_dataset, render_frame
 from scenes.loader import scene_from_dict
@@ -127,7 +127,7 @@ def test_moving_dataset(tmp_path):
     assert verify_dataset(out) == [] and m["complete"]
     assert not any("pointmap" in f for f in m["files"])  # the rig moves: no static point maps
     try:
-        import renderer.nav_sensors  # noqa: F401
+        import bsl_sensors.nav_sensors  # noqa: F401
     except ImportError:
         pass
     else:  # navigation streams along the same motion

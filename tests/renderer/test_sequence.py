@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from renderer.sequence import SequenceError, galvo_angles_rad, scan_sequence, scan_times
 from recon.motion import trajectory_from_spec
 from recon.reconstruct import ReconstructionParams
 from renderer.render_dataset import MotionSetupError
+from renderer.sequence import SequenceError, galvo_angles_rad, scan_sequence, scan_times
 from scenes.geometry import scene_meshes
 from scenes.loader import load_scene, scene_from_dict
 from tests.renderer.scenes_for_tests import ROOT, plane_scene
@@ -113,7 +113,7 @@ def test_bad_settings():
 
 
 def test_navigation_streams_come_with_a_moving_sequence():
-    pytest.importorskip("renderer.nav_sensors")
+    pytest.importorskip("bsl_sensors.nav_sensors")
     from recon.navdata import NavStreams
 
     seq = scan_sequence(_pool(), t_start_s=0.0, t_end_s=0.5, progress=False, params=PARAMS)

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import yaml
 
+from bsl_sensors.imu import ImuNoise
 from recon.motion import trajectory_from_spec
 from recon.navdata import WATER_DENSITY_KG_M3
 from recon.tum import write_tum
-from renderer.imu import ImuNoise
 from scenes.loader import PACKAGE_DIR, SceneError, dump_scene, load_scene, scene_from_dict
 from scenes.schema import NavigationSpec, RigSpec
 

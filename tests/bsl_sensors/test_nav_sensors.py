@@ -1,4 +1,4 @@
-"""All navigation sensors on one clock (renderer.nav_sensors): timestamps,
+"""All navigation sensors on one clock (bsl_sensors.nav_sensors): timestamps,
 noise-free streams against independent truths on the pool scene, seeds and
 independent sub-streams, files that the recon readers read back."""
 
@@ -7,14 +7,16 @@ import math
 import numpy as np
 import pytest
 
+from bsl_dataset.moving_rig import write_nav_streams
+from bsl_sensors.imu import GRAVITY_W
+from bsl_sensors.nav_sensors import (SENSORS, dvl_noise_from_spec, imu_noise_from_spec, pressure_noise_from_spec,
+                                     sensor_times, synthesize_nav)
 from recon.motion import trajectory_from_spec
 from recon.navdata import read_dvl_csv, read_imu_csv, read_pressure_csv
 from recon.se3 import invert_transform
 from recon.tum import read_tum
-from renderer.imu import GRAVITY_W
-from bsl_dataset.moving_rig import write_nav_streams
-from renderer.nav_sensors import (SENSORS, dvl_noise_from_spec, imu_noise_from_spec, pressure_noise_from_spec,
-                                  sensor_times, synthesize_nav)
+from renderer.groundtruth import SceneRaycaster
+from scenes.geometry import scene_meshes
 from scenes.loader import PACKAGE_DIR, load_scene
 
 
@@ -22,6 +24,11 @@ from scenes.loader import PACKAGE_DIR, load_scene
 def pool():
     scene = load_scene(PACKAGE_DIR / "motion_pool.yaml")
     return scene, trajectory_from_spec(scene.motion, scene.rig_pose.as_matrix(), PACKAGE_DIR)
+
+
+def _nav(scene, tr, **kw):
+    """synthesize_nav with the scene's surfaces for the DVL beams, as the renderer passes them."""
+    return synthesize_nav(scene, tr, SceneRaycaster(scene_meshes(scene)), **kw)
 
 
 def _quiet(scene, **nav):
@@ -51,7 +58,7 @@ def test_sensor_times_one_clock_at_the_papers_rates(pool):
 
 def test_noise_free_streams_match_independent_truths(pool):
     scene, tr = pool
-    nav = synthesize_nav(_quiet(scene), tr)
+    nav = _nav(_quiet(scene), tr)
     rig = scene.rig
     # pressure: Pascal's law at the sensor (the DVL's origin), by hand from the pose
     t_p = nav.pressure.t_s
@@ -80,16 +87,16 @@ def test_noise_free_streams_match_independent_truths(pool):
 def test_dropouts_come_from_the_scene_geometry(pool):
     scene, tr = pool
     short = _quiet(scene, dvl=scene.navigation.dvl.model_copy(update={"max_range_m": 0.8}))
-    nav = synthesize_nav(short, tr)  # altitude 0.78 -> 0.68 m; outer beams need 0.78 / cos(22.5) = 0.84 m
+    nav = _nav(short, tr)  # altitude 0.78 -> 0.68 m; outer beams need 0.78 / cos(22.5) = 0.84 m
     assert not nav.dvl.valid[0] and nav.dvl.valid[-1]
     assert 0 < nav.dvl.valid.sum() < len(nav.dvl)
 
 
 def test_seeds_and_independent_sub_streams(pool):
     scene, tr = pool
-    a = synthesize_nav(scene, tr, seed=3)
-    b = synthesize_nav(scene, tr, seed=3)
-    c = synthesize_nav(scene, tr, seed=4)
+    a = _nav(scene, tr, seed=3)
+    b = _nav(scene, tr, seed=3)
+    c = _nav(scene, tr, seed=4)
     for x, y in ((a.imu.accel_m_s2, b.imu.accel_m_s2), (a.dvl.velocity_D_m_s, b.dvl.velocity_D_m_s),
                  (a.pressure.pressure_pa, b.pressure.pressure_pa), (a.dvl_dr.T_D0_D, b.dvl_dr.T_D0_D)):
         np.testing.assert_array_equal(x, y)
@@ -97,13 +104,12 @@ def test_seeds_and_independent_sub_streams(pool):
     assert not np.array_equal(a.dvl.velocity_D_m_s, c.dvl.velocity_D_m_s)
     # changing the DVL's noise changes neither the IMU's nor the pressure sensor's noise
     louder = scene.navigation.dvl.model_copy(update={"velocity_sigma_m_s": 0.05})
-    d = synthesize_nav(scene.model_copy(update={"navigation": scene.navigation.model_copy(update={"dvl": louder})}),
-                       tr, seed=3)
+    d = _nav(scene.model_copy(update={"navigation": scene.navigation.model_copy(update={"dvl": louder})}), tr, seed=3)
     np.testing.assert_array_equal(d.imu.accel_m_s2, a.imu.accel_m_s2)
     np.testing.assert_array_equal(d.pressure.pressure_pa, a.pressure.pressure_pa)
     assert not np.array_equal(d.dvl.velocity_D_m_s, a.dvl.velocity_D_m_s)
     # default noise is there: DVL within a few sigma of the truth, pressure in 0.2 mbar steps
-    quiet = synthesize_nav(_quiet(scene), tr)
+    quiet = _nav(_quiet(scene), tr)
     res = a.dvl.velocity_D_m_s - quiet.dvl.velocity_D_m_s
     assert 0 < np.abs(res).max() < 0.02
     np.testing.assert_allclose(a.pressure.pressure_pa / 20.0, np.round(a.pressure.pressure_pa / 20.0), atol=1e-9)
@@ -124,7 +130,7 @@ def test_noise_switch_maps_the_spec(pool):
 def test_rig_without_imu_or_dvl(pool):
     scene, tr = pool
     bare = scene.model_copy(update={"rig": scene.rig.model_copy(update={"T_L_I": None, "T_L_D": None})})
-    nav = synthesize_nav(_quiet(bare), tr)
+    nav = _nav(_quiet(bare), tr)
     assert nav.imu is None and nav.dvl is None and nav.dvl_dr is None
     z = tr.pose(nav.pressure.t_s)[:, 2, 3]  # the sensor at L's origin without a DVL
     np.testing.assert_allclose(nav.pressure.pressure_pa, 101325.0 + 997.0 * 9.81 * (1.4 - z), rtol=1e-13)
@@ -133,16 +139,22 @@ def test_rig_without_imu_or_dvl(pool):
 def test_given_times_are_used(pool):
     scene, tr = pool
     times = {"imu": np.linspace(0, 8, 101), "dvl": np.array([1.0, 2.0, 3.0]), "pressure": np.array([0.5, 7.5])}
-    nav = synthesize_nav(_quiet(scene), tr, times=times)
+    nav = _nav(_quiet(scene), tr, times=times)
     for k in times:
         np.testing.assert_array_equal(getattr(nav, k).t_s, times[k])
     with pytest.raises(ValueError, match="missing dvl"):
-        synthesize_nav(scene, tr, times={"imu": times["imu"], "pressure": times["pressure"]})
+        _nav(scene, tr, times={"imu": times["imu"], "pressure": times["pressure"]})
+
+
+def test_a_dvl_needs_the_surfaces_its_beams_hit(pool):
+    scene, tr = pool
+    with pytest.raises(ValueError, match="caster: the rig has a DVL"):
+        synthesize_nav(scene, tr)
 
 
 def test_write_nav_streams_round_trip(pool, tmp_path):
     scene, tr = pool
-    nav = synthesize_nav(scene, tr)
+    nav = _nav(scene, tr)
     t_cam = sensor_times(tr.t_start_s, tr.t_end_s, scene.navigation.rates_hz)["camera"]
     out = write_nav_streams(tmp_path / "ds", nav, t_cam, tr.pose(t_cam))
     assert set(out) == {"imu.csv", "dvl.csv", "dvl_dr.tum", "pressure.csv", "poses_gt.tum"}

@@ -1,4 +1,4 @@
-"""DVL synthesis (renderer.dvl) against analytic cases: constant body velocity,
+"""DVL synthesis (bsl_sensors.dvl) against analytic cases: constant body velocity,
 rotation with a lever arm (v = omega x r), slant-range drop-outs over a floor,
 noise statistics, and dead reckoning equal to the true relative pose."""
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from bsl_sensors.dvl import (DvlBeams, DvlNoise, dvl_beam_ranges, dvl_true_velocity, synthesize_dvl,
+                             synthesize_dvl_dead_reckoning)
 from recon.motion import ExactTrajectory, RotationInPlaceTrajectory, StraightTrajectory
 from recon.se3 import invert_transform, rotation_about_axis, transform_from
-from renderer.dvl import (DvlBeams, DvlNoise, dvl_beam_ranges, dvl_true_velocity, synthesize_dvl,
-                          synthesize_dvl_dead_reckoning)
 from renderer.groundtruth import SceneRaycaster
 
 # a DVL 30 cm behind and 5 cm below a forward-looking camera, head looking down (Table II-like)

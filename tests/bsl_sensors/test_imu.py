@@ -5,15 +5,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from bsl_sensors.imu import GRAVITY_W, ImuNoise, imu_timestamps, simulate_camera_poses, synthesize_imu
 from recon.se3 import orthonormalize_rotation, transform_from
 from recon.trajectory import SinusoidTrajectory, Trajectory, exciting_trajectory
-from renderer.imu import (
-    GRAVITY_W,
-    ImuNoise,
-    imu_timestamps,
-    simulate_camera_poses,
-    synthesize_imu,
-)
 
 # Paper Table II, T_L_I (IMU -> left camera) as printed (shared/reference/rov_scanner_parameters.yaml);
 # the rotation is rounded to 4 digits, so re-orthonormalise it.

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from bsl_base.rng import as_generator
+from bsl_sensors.imu import GRAVITY_M_S2
 from recon.navdata import STANDARD_ATMOSPHERE_PA, PressureStream, pressure_from_depth
 from recon.se3 import check_transform
 from recon.trajectory import Trajectory
-from renderer.imu import GRAVITY_M_S2
 from scenes.schema import PressureNoiseSpec
 
 __all__ = ["PressureNoise", "sensor_depth", "synthesize_pressure"]

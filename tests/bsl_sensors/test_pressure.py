@@ -1,4 +1,4 @@
-"""Pressure synthesis (renderer.pressure): Pascal's law by hand, the sensor's
+"""Pressure synthesis (bsl_sensors.pressure): Pascal's law by hand, the sensor's
 lever arm, resolution, white-noise statistics, above the surface."""
 
 import math
@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
+from bsl_sensors.pressure import PressureNoise, sensor_depth, synthesize_pressure
 from recon.motion import RotationInPlaceTrajectory, StraightTrajectory
 from recon.navdata import WATER_DENSITY_KG_M3
 from recon.se3 import transform_from
-from renderer.pressure import PressureNoise, sensor_depth, synthesize_pressure
 
 
 def _down_run(z0=-0.5, dz=-2.0):

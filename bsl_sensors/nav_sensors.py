@@ -3,9 +3,9 @@
 - :func:`sensor_times`: camera, scan, IMU, DVL and pressure timestamps
   ``t_start + k / rate`` (the paper's 100 / 40 / 400 / 12 / 60 Hz by default),
   all on the camera clock and all starting at ``t_start``.
-- :func:`synthesize_nav`: IMU (:func:`renderer.imu.synthesize_imu`), DVL
-  velocity and dead reckoning (:mod:`renderer.dvl`) and pressure
-  (:mod:`renderer.pressure`) as :class:`recon.navdata.NavStreams`. A sensor
+- :func:`synthesize_nav`: IMU (:func:`bsl_sensors.imu.synthesize_imu`), DVL
+  velocity and dead reckoning (:mod:`bsl_sensors.dvl`) and pressure
+  (:mod:`bsl_sensors.pressure`) as :class:`recon.navdata.NavStreams`. A sensor
   the rig does not have (no ``T_L_I`` / ``T_L_D``) gives None; the pressure
   sensor is always there (at ``rig.pressure_sensor_pose()``).
 
@@ -24,13 +24,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from bsl_sensors.dvl import DvlBeams, DvlNoise, synthesize_dvl, synthesize_dvl_dead_reckoning
+from bsl_sensors.imu import ImuNoise, imu_timestamps, synthesize_imu
+from bsl_sensors.pressure import PressureNoise, synthesize_pressure
 from recon.navdata import WATER_DENSITY_KG_M3, NavStreams
 from recon.trajectory import Trajectory
-from renderer.dvl import DvlBeams, DvlNoise, synthesize_dvl, synthesize_dvl_dead_reckoning
-from renderer.groundtruth import SceneRaycaster
-from renderer.imu import ImuNoise, imu_timestamps, synthesize_imu
-from renderer.pressure import PressureNoise, synthesize_pressure
-from scenes.geometry import scene_meshes
 
 __all__ = [
     "SENSORS",
@@ -78,12 +76,12 @@ def sensor_times(t_start_s: float, t_end_s: float, rates) -> dict[str, np.ndarra
 
 
 def imu_noise_from_spec(nav) -> ImuNoise | None:
-    """The :class:`renderer.imu.ImuNoise` of a ``NavigationSpec`` (None when noise is off)."""
+    """The :class:`bsl_sensors.imu.ImuNoise` of a ``NavigationSpec`` (None when noise is off)."""
     return ImuNoise(**nav.imu.model_dump()) if nav.noise else None
 
 
 def dvl_noise_from_spec(nav) -> DvlNoise | None:
-    """The :class:`renderer.dvl.DvlNoise` of a ``NavigationSpec`` (None when noise is off)."""
+    """The :class:`bsl_sensors.dvl.DvlNoise` of a ``NavigationSpec`` (None when noise is off)."""
     if not nav.noise:
         return None
     d = nav.dvl
@@ -91,13 +89,13 @@ def dvl_noise_from_spec(nav) -> DvlNoise | None:
 
 
 def dvl_beams_from_spec(nav) -> DvlBeams:
-    """The :class:`renderer.dvl.DvlBeams` of a ``NavigationSpec`` (geometry: independent of the noise switch)."""
+    """The :class:`bsl_sensors.dvl.DvlBeams` of a ``NavigationSpec`` (geometry: independent of the noise switch)."""
     d = nav.dvl
     return DvlBeams(d.beam_angle_deg, d.beam_azimuth_deg, d.min_range_m, d.max_range_m)
 
 
 def pressure_noise_from_spec(nav) -> PressureNoise | None:
-    """The :class:`renderer.pressure.PressureNoise` of a ``NavigationSpec`` (mbar -> Pa; None when noise is off)."""
+    """The :class:`bsl_sensors.pressure.PressureNoise` of a ``NavigationSpec`` (mbar -> Pa; None when noise is off)."""
     if not nav.noise:
         return None
     return PressureNoise(sigma_pa=100.0 * nav.pressure.sigma_mbar, resolution_pa=100.0 * nav.pressure.resolution_mbar)
@@ -122,9 +120,10 @@ def synthesize_nav(scene_spec, trajectory: Trajectory, caster=None, seed: int | 
         ``navigation`` (rates, noise, water, surface) are used.
     trajectory : recon.trajectory.Trajectory
         ``T_W_L(t)``, W z-up, camera clock (e.g. :func:`recon.motion.trajectory_from_spec`).
-    caster : renderer.groundtruth.SceneRaycaster, optional
-        Surfaces for the DVL beams; None: built from the scene's meshes
-        (:func:`scenes.geometry.scene_meshes`, frame 0) when the rig has a DVL.
+    caster : object with ``cast(origins, dirs)``, needed when the rig has a DVL
+        The surfaces the DVL beams hit (first hits of world-frame rays: ``(t, points, target)``), e.g.
+        ``renderer.groundtruth.SceneRaycaster(scenes.geometry.scene_meshes(scene_spec))``, which the
+        renderer's callers pass (this package does not ray-cast itself).
     seed : int, optional
         Default: ``scene_spec.seed``.
     times : dict, optional
@@ -147,6 +146,9 @@ def synthesize_nav(scene_spec, trajectory: Trajectory, caster=None, seed: int | 
     missing = [k for k in need if k not in times]
     if missing:
         raise ValueError(f"times: missing {', '.join(missing)} (give every stream of this rig, see sensor_times)")
+    if rig.T_L_D is not None and caster is None:
+        raise ValueError("caster: the rig has a DVL; pass the surfaces its beams hit (e.g. "
+                         "renderer.groundtruth.SceneRaycaster(scenes.geometry.scene_meshes(scene)))")
 
     imu = None
     if rig.T_L_I is not None:
@@ -154,8 +156,6 @@ def synthesize_nav(scene_spec, trajectory: Trajectory, caster=None, seed: int | 
                              seed=rngs["imu"]).as_stream()
     dvl = dvl_dr = None
     if rig.T_L_D is not None:
-        if caster is None:
-            caster = SceneRaycaster(scene_meshes(scene_spec))
         T_L_D = rig.T_L_D.as_matrix()
         noise = dvl_noise_from_spec(nav)
         beams = dvl_beams_from_spec(nav)
