@@ -210,7 +210,7 @@ def air_intrinsics_from_rig(rig_spec, resolution_scale: float = 1.0, image_sizes
 def write_stereo_outputs(out, stereo, template_rig, ports=None, T_L_I=None, timeshift_cam_imu_s=None) -> dict:
     """Calibration YAML (rig format, with ``T_L_I`` when given) + OpenCV FileStorage + Kalibr camchain
     (``T_cam_imu`` and ``timeshift_cam_imu``, t_imu = t_cam + shift, when given)."""
-    from calib.export import export_kalibr_camchain, export_opencv_stereo, export_rig_yaml
+    from calib.rig_files import export_kalibr_camchain, export_opencv_stereo, export_rig_yaml
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -266,7 +266,7 @@ def calibrate_dataset_command(what: str, dataset, out, air=None, air_dataset=Non
     r = calibrate_port_dataset(ds, air=intr, progress=progress)
     if air_spec is None:
         return DatasetCalibrationRun([port_table(r)], None)
-    from calib.export import write_rig_with_ports
+    from calib.rig_files import write_rig_with_ports
 
     path = write_rig_with_ports(out / "rig_calibrated.yaml", air_spec,
                                 {cam: r.calibrations[cam].port for cam in ("left", "right")})
@@ -440,7 +440,7 @@ def write_imu_outputs(out, result: ImuStudyResult, rig_spec) -> dict:
     from the rig's) and ``imu_kalibr.yaml`` (the synthesised IMU's noise model, 400 Hz).
     Returns name -> path."""
     from bsl_sensors.imu import ImuNoise
-    from calib.export import export_kalibr_camchain, export_kalibr_imu, rig_yaml_text
+    from calib.rig_files import export_kalibr_camchain, export_kalibr_imu, rig_yaml_text
     from scenes.schema import RigSpec
 
     out = Path(out)
@@ -586,7 +586,7 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
     (measured: rotation 0.014 instead of 0.004 deg), which also feeds the port
     distance."""
     from bsl_sensors.imu import ImuNoise
-    from calib.export import export_kalibr_imu
+    from calib.rig_files import export_kalibr_imu
     from renderer.render_dataset import render_dataset
     from scenes.loader import PACKAGE_DIR
 

@@ -1,7 +1,7 @@
 """``bsl study turbidity``: the water ladder against range on a plane target.
 
-The study (cells, measures, outputs) is :func:`eval.turbidity.run_study`; the
-rendering of its cells is :func:`renderer.turbidity.run_cells`, which this
+The study (cells, measures, outputs) is :func:`eval.turbidity_metrics.run_study`; the
+rendering of its cells is :func:`renderer.turbidity_cells.run_cells`, which this
 command hands to it (eval and renderer are peers: neither imports the other).
 """
 from __future__ import annotations
@@ -15,8 +15,8 @@ def cmd_study(args) -> int:
         from bsl_base.errors import BslError
 
         raise BslError(f"--workers: expected 0 (this process) or more, got {args.workers}")
-    from eval.turbidity import run_study
-    from renderer.turbidity import run_cells
+    from eval.turbidity_metrics import run_study
+    from renderer.turbidity_cells import run_cells
 
     report = run_study(args.out, run_cells, quick=args.quick, workers=args.workers, seed=args.seed,
                        progress=not args.quiet)

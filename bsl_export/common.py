@@ -84,7 +84,7 @@ def rendered_stereo(ds):
     """The rendered cameras of an open dataset as the camera fields of a
     :class:`calib.stereo.StereoCalibration` (``K_L``, ``dist_L``, ``K_R``, ``dist_R``, ``T_L_R``,
     ``T_R_L``, ``image_size`` = (width, height) of the images), what
-    :func:`calib.export.kalibr_camchain_dict` reads."""
+    :func:`calib.rig_files.kalibr_camchain_dict` reads."""
     from types import SimpleNamespace
 
     L, R = ds.rig.left, ds.rig.right

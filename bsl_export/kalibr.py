@@ -12,7 +12,7 @@
   16-bit image and all it detects corners on) and ``/imu0`` (``sensor_msgs/Imu``, in I);
 * ``DIR/camchain_truth.yaml`` and ``DIR/imu_truth.yaml``: the rendered
   cameras, ``T_cn_cnm1``, ``T_cam_imu`` and the IMU noise in Kalibr's own
-  format (:func:`calib.export.kalibr_camchain_dict`, :func:`calib.export.kalibr_imu_dict`),
+  format (:func:`calib.rig_files.kalibr_camchain_dict`, :func:`calib.rig_files.kalibr_imu_dict`),
   to compare with what ``kalibr_calibrate_imu_camera`` returns.
 
 Run Kalibr on them, e.g.::
@@ -71,7 +71,7 @@ def _board(ds) -> BoardTarget:
 
 
 def _camchain(ds) -> dict:
-    from calib.export import kalibr_camchain_dict
+    from calib.rig_files import kalibr_camchain_dict
 
     L, R = ds.rig.left, ds.rig.right
     zero = np.zeros(5)
@@ -83,7 +83,7 @@ def _camchain(ds) -> dict:
 
 
 def _imu_yaml(ds) -> dict:
-    from calib.export import kalibr_imu_dict
+    from calib.rig_files import kalibr_imu_dict
 
     nav = ds.scene.navigation
     if not nav.noise:

@@ -119,7 +119,7 @@ def openvins_files(ds) -> dict[str, str]:
     """
     from bsl_sensors.imu import GRAVITY_M_S2
     from calib.errors import CalibrationError
-    from calib.export import kalibr_camchain_dict
+    from calib.rig_files import kalibr_camchain_dict
 
     imu = ds.imu()
     if imu is None or ds.T_L_I is None:

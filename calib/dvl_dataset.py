@@ -281,7 +281,7 @@ def _write(out: Path, result: DvlDatasetCalibration, scene) -> dict:
     files["calibration"] = out / "dvl_calibration.yaml"
     atomic_write_bytes(files["calibration"], text.encode())
     if scene is not None:
-        from calib.export import rig_yaml_text
+        from calib.rig_files import rig_yaml_text
         from scenes.schema import RigSpec
 
         d = scene.rig.model_dump(mode="json", exclude_none=True)

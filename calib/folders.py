@@ -139,7 +139,7 @@ def run_stereo_folders(left, right, board, out_dir, *, template_rig=None, black_
     black_level : sensor offset subtracted before detection, DN.
     zero_tangent : radial distortion only (k1, k2), as for rendered datasets.
     """
-    from calib.export import export_kalibr_camchain, export_opencv_stereo, export_rig_yaml
+    from calib.rig_files import export_kalibr_camchain, export_opencv_stereo, export_rig_yaml
     from calib.stereo import calibrate_stereo
     from scenes.loader import RIGS_DIR, load_board, load_rig
 
@@ -195,8 +195,8 @@ def run_port_folders(left, right, board, air_rig, out_dir, *, black_level: float
     mapped onto the images' size (:func:`recon.rig.rig_for_images`). Writes ``rig_calibrated.yaml``
     (the air rig with both ports replaced) into ``out_dir`` after both fits succeed.
     """
-    from calib.export import rig_yaml_text
     from calib.port import calibrate_port_robust
+    from calib.rig_files import rig_yaml_text
     from recon.rig import rig_for_images
     from scenes.loader import load_board, load_rig
     from scenes.schema import RigSpec

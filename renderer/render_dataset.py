@@ -56,11 +56,11 @@ from bsl_dataset.writer import DatasetWriter
 from recon.rig import StereoRig
 from recon.se3 import check_transform, invert_transform, transform_points
 from recon.tum import tum_text
+from renderer.camera_chain import SensorModel
 from renderer.groundtruth import (HousingError, SceneRaycaster, check_housings, check_lights, point_map,
                                   true_board_corners, true_stripe)
 from renderer.mitsuba_frames import MM_PER_M
 from renderer.scene_builder import build_scene_dict, laser_to_world, render_rig, target_id
-from renderer.sensor import SensorModel
 from scenes.geometry import moving_board_T_W_B, scene_meshes, target_mesh_world
 from scenes.loader import dump_scene
 from scenes.schema import SceneSpec, SensorSpec
@@ -128,7 +128,7 @@ class Prepared:
     T_W_B: np.ndarray | None = None
     """(F, 4, 4) poses of the moving board."""
     resamplers: dict = field(default_factory=dict)
-    """Per camera with lens distortion: ideal film -> distorted image (renderer.distortion)."""
+    """Per camera with lens distortion: ideal film -> distorted image (renderer.distorted_film)."""
     T_W_L_frames: np.ndarray | None = None
     """(F, 4, 4) rig pose per frame when the rig moves (None: static at ``T_W_L``)."""
     trajectory: object | None = None
@@ -252,7 +252,7 @@ def prepare(scene: SceneSpec, trajectory=None, base_dir=None) -> Prepared:
                 raise HousingError(f"{e} at board pose {i} (sequence.board_poses)") from None
     wl = scene.rig.laser.wavelength_nm * 1e-9
     sensors = {n: sensor_model(getattr(scene.rig, n).sensor, wl, rs.resolution_scale) for n in CAMERAS}
-    from renderer.distortion import DistortionResampler
+    from renderer.distorted_film import DistortionResampler
     from renderer.scene_builder import render_film
 
     resamplers = {}

@@ -183,13 +183,13 @@ def _interface(T_W_C, n, dist_m, half_m, int_ior, ext_ior, exterior_water: bool)
 def render_film(cam) -> tuple[np.ndarray, int, int]:
     """Intrinsics and size of the film Mitsuba renders for ``cam``: the camera
     itself, or with lens distortion the ideal (undistorted) supersampled film
-    of :func:`renderer.distortion.ideal_film`, resampled after rendering."""
+    of :func:`renderer.distorted_film.ideal_film`, resampled after rendering."""
     from recon.distortion import is_identity
 
     dist = getattr(cam, "dist", None)
     if dist is None or is_identity(dist):
         return cam.K, cam.width, cam.height
-    from renderer.distortion import ideal_film
+    from renderer.distorted_film import ideal_film
 
     return ideal_film(cam.K, dist, cam.width, cam.height)
 

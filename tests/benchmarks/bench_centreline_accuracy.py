@@ -13,7 +13,7 @@ Part 2 (``run_turbid``): the issue-12 case: plane at 0.85 m, 640x512, 16 spp,
 default sensor noise, three galvo angles, turbid and very_turbid water, the
 scene's default integrator (printed); the extractor against the truth (RMS,
 p99, rows kept) and the refractive reconstruction against the true plane
-(plane RMS, bias; eval.turbidity.plane_errors)."""
+(plane RMS, bias; eval.turbidity_metrics.plane_errors)."""
 from __future__ import annotations
 
 import dataclasses
@@ -79,7 +79,7 @@ def run(angles_deg=(-5.0, 0.0, 5.0)) -> list[dict]:
 
 
 def run_turbid(waters=("turbid", "very_turbid"), z_m: float = 0.85, angles_deg=(-5.0, 0.0, 5.0)) -> list[dict]:
-    from eval.turbidity import plane_errors
+    from eval.turbidity_metrics import plane_errors
     from recon.centreline import extract_centreline
     from recon.reconstruct import ReconstructionParams, scan_from_centrelines
     from renderer.groundtruth import true_stripe

@@ -160,9 +160,9 @@ def equal_noise_spp(ladder, target: float) -> tuple[float, str]:
 
 def _band_stereos(scene_dict: dict, truths, width: int, kind: str = "volpath") -> list:
     """One ``kind`` renderer per galvo angle whose left film is cropped to that angle's true stripe
-    plus :data:`renderer.turbidity.CROP_MARGIN_PX` columns each side: ``[(stereo, lo), ...]``."""
+    plus :data:`renderer.turbidity_cells.CROP_MARGIN_PX` columns each side: ``[(stereo, lo), ...]``."""
     from renderer.mitsuba_scene import MitsubaStereo
-    from renderer.turbidity import crop_columns
+    from renderer.turbidity_cells import crop_columns
 
     out = []
     for st in truths:
@@ -178,7 +178,7 @@ def _reference_u(stereo, lo: int, width: int, sensor, spp: int, chunk: int = 64)
     """The extractor's per-row positions ({row: u px}, sensor noise off) on a converged band render
     (``spp`` in chunks of ``chunk``, seeds 70000 + k), and the reference's own noise (px: half the
     RMS difference between the extractor on its two halves)."""
-    from renderer.turbidity import extend_band
+    from renderer.turbidity_cells import extend_band
 
     ch = np.stack([stereo.render("left", chunk, 70000 + k) for k in range(max(spp // chunk, 2))])
     u = [_clean_u(sensor, extend_band(x, lo, width)) for x in (ch.mean(0), ch[: len(ch) // 2].mean(0),
@@ -205,7 +205,7 @@ def run(waters=PRESET_ORDER, spp: int = 16, angles_deg=(-5.0, 0.0, 5.0), z_m: fl
     from renderer.mitsuba_scene import MitsubaStereo
     from renderer.render_dataset import noise_rng, prepare
     from renderer.scene_builder import laser_to_world
-    from renderer.turbidity import extend_band
+    from renderer.turbidity_cells import extend_band
     from scenes.samplers import sampler_for
     from tests.renderer.scenes_for_tests import plane_scene
 

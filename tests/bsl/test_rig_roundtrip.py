@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from bsl.cli import main
-from calib.export import rig_yaml_text
+from calib.rig_files import rig_yaml_text
 from recon.rig import RigGeometryError, rig_for_images, rig_from_spec, scale_for_images, scale_intrinsic_matrix
 from scenes.loader import RIGS_DIR, load_rig
 from scenes.schema import RigSpec

@@ -167,7 +167,7 @@ def test_calibrate_imu_camchain_at_the_rendered_images(tmp_path):
         np.testing.assert_allclose(cc[k]["intrinsics"], [K[0, 0], K[1, 1], K[0, 2], K[1, 2]], rtol=1e-15)
     np.testing.assert_allclose(cc["cam0"]["T_cam_imu"], T_L_I, atol=1e-15)
     from calib.errors import CalibrationError
-    from calib.export import kalibr_camchain_from_rig
+    from calib.rig_files import kalibr_camchain_from_rig
     from recon.rig import RigGeometryError
 
     with pytest.raises((CalibrationError, RigGeometryError), match="aspect"):

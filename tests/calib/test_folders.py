@@ -155,7 +155,7 @@ def test_stereo_from_plain_folders(rendered, tmp_path, capsys):
 def test_port_from_plain_folders_with_the_air_rig(tmp_path, capsys):
     from bsl.calibrate import calibrate_port_dataset
     from bsl_dataset.reader import open_dataset
-    from calib.export import rig_yaml_text
+    from calib.rig_files import rig_yaml_text
     from renderer.render_dataset import render_dataset
     from scenes.loader import load_rig
 

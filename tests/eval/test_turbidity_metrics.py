@@ -12,8 +12,8 @@ import pytest
 from scipy.integrate import quad
 from scipy.special import erf
 
-from eval.turbidity import (SheetSetup, Water, centreline_errors, hg_phase, plane_errors, single_scatter_model,
-                            stripe_contrast, write_outputs)
+from eval.turbidity_metrics import (SheetSetup, Water, centreline_errors, hg_phase, plane_errors, single_scatter_model,
+                                    stripe_contrast, write_outputs)
 
 SETUP = SheetSetup(galvo_m=(0.0687, 0.0, 0.05), focal_px=625.0, n_water=1.337, power_w=0.4,
                    fan_rad=math.radians(35.0), sheet_sigma_rad=7e-4, albedo=0.5)
@@ -154,7 +154,7 @@ def test_flatten_needs_two_stripes_for_a_plane_rms():
     """Known answer: stripes of points 8 mm in front of the true plane z = 1 m. Two stripes (two galvo
     angles) give a plane RMS of ~0 and the 8 mm bias; one stripe alone is a curve, so its plane RMS is not
     reported (a plane turned about it would hide the error), while bias and RMS to truth still are."""
-    from eval.turbidity import METHODS, flatten
+    from eval.turbidity_metrics import METHODS, flatten
 
     t = np.linspace(-0.2, 0.2, 50)
 
@@ -182,7 +182,7 @@ def test_flatten_needs_two_stripes_for_a_plane_rms():
 
 
 def row(**kw):
-    from eval.turbidity import COLUMNS
+    from eval.turbidity_metrics import COLUMNS
 
     r = {k: 1.0 for k in COLUMNS}
     r.update(water="clear", integrator="sheet_volpath", width=64, height=48, spp=4, frames=1, range_m=0.5,
@@ -218,9 +218,9 @@ def test_cli_bad_workers(tmp_path):
 
 
 def test_run_study_hands_every_cell_to_the_renderer_and_writes_the_outputs(tmp_path):
-    """The study without rendering: a stand-in for renderer.turbidity.run_cells gets the cells and the
+    """The study without rendering: a stand-in for renderer.turbidity_cells.run_cells gets the cells and the
     analysis, its rows become the table; the outputs replace the earlier ones as a whole."""
-    from eval.turbidity import OUTPUTS, analyse_rendered, run_study, study_cells
+    from eval.turbidity_metrics import OUTPUTS, analyse_rendered, run_study, study_cells
 
     seen = {}
 
@@ -249,8 +249,8 @@ def test_run_study_hands_every_cell_to_the_renderer_and_writes_the_outputs(tmp_p
 
 @pytest.mark.slow
 def test_quick_study_end_to_end(tmp_path):
-    from eval.turbidity import run_study
-    from renderer.turbidity import run_cells
+    from eval.turbidity_metrics import run_study
+    from renderer.turbidity_cells import run_cells
 
     report = run_study(tmp_path / "q", run_cells, quick=True, progress=False)
     data = json.loads((report.parent / "table.json").read_text())
@@ -272,7 +272,7 @@ def test_quick_study_end_to_end(tmp_path):
 def test_extend_band_continues_the_edge_radiance():
     """The cropped film's surround holds each row's median of the band's outer columns (no step at
     the band's edge), the band itself is unchanged; a band at the film's edge has no surround there."""
-    from renderer.turbidity import extend_band
+    from renderer.turbidity_cells import extend_band
 
     rng = np.random.default_rng(0)
     band = rng.uniform(1.0, 2.0, (4, 20)).astype(np.float32)

@@ -22,7 +22,7 @@ normalized coordinates, :mod:`recon.distortion`) is rendered in two steps:
    ``supersample``-fold binning of the ideal film.
 
 Pixel values are radiance (what Mitsuba's film holds and what
-:class:`renderer.sensor.SensorModel` takes), so resampling needs no
+:class:`renderer.camera_chain.SensorModel` takes), so resampling needs no
 Jacobian weighting. Pure numpy/cv2: no Mitsuba import.
 
 How ``renderer/render_dataset.py`` should use it, per camera ``cam``
@@ -30,7 +30,7 @@ How ``renderer/render_dataset.py`` should use it, per camera ``cam``
 rig spec through :func:`recon.rig.camera_from_spec`)::
 
     from recon.distortion import is_identity
-    from renderer.distortion import DistortionResampler, ideal_film
+    from renderer.distorted_film import DistortionResampler, ideal_film
 
     if not is_identity(cam.dist):
         K_i, w_i, h_i = ideal_film(cam.K, cam.dist, cam.width, cam.height, supersample=2)
@@ -42,7 +42,7 @@ rig spec through :func:`recon.rig.camera_from_spec`)::
         dn = sensor.expose(radiance, rng)      # then the sensor model as before
 
 Ground truth needs nothing extra: ``cam.project`` / ``cam.backproject``
-include the distortion. Accuracy (tests/renderer/test_distortion_render.py:
+include the distortion. Accuracy (tests/renderer/test_distorted_film.py:
 pixel-integrated Gaussian dots, sigma 1.5 px, resampled from an analytic ideal
 image, intensity centroids vs ``PinholeCamera(K, W, H, dist).project``):
 max 0.012 px (rms 0.007) at ``supersample=2`` for k1 = -0.3 barrel, +0.3

@@ -1,11 +1,11 @@
-"""Tests for renderer.sensor: smoke, shapes, errors, then accuracy."""
+"""Tests for renderer.camera_chain: smoke, shapes, errors, then accuracy."""
 
 import math
 
 import numpy as np
 import pytest
 
-from renderer.sensor import SensorModel
+from renderer.camera_chain import SensorModel
 
 # Exact SI constants, typed in independently of the module under test.
 H_PLANCK = 6.62607015e-34

@@ -3,7 +3,7 @@
 Per cell one stereo pair per galvo angle is rendered with the scene's default
 integrator (:mod:`renderer.scene_builder`) and exposed through the rig's
 sensor model (:func:`render_cell`); the analysis (centrelines, reconstruction,
-measures) is :mod:`eval.turbidity`, which defines the study and runs it through
+measures) is :mod:`eval.turbidity_metrics`, which defines the study and runs it through
 :func:`run_cells`. Cells are independent: they run on
 :func:`renderer.parallel.run_tasks` (``workers``: local processes; 0 runs them
 in this process).
@@ -40,7 +40,7 @@ EDGE_PX = 8
 
 def cell_scene(water, range_m: float, scale: float, spp: int, angles_deg, seed: int = 0, noise: bool = True):
     """The bundled plane scene with this water (anything with ``absorption_per_m``, ``scattering_per_m``,
-    ``hg_g``, e.g. :class:`eval.turbidity.Water`), the plane at ``range_m`` (m, along the optical axis) and
+    ``hg_g``, e.g. :class:`eval.turbidity_metrics.Water`), the plane at ``range_m`` (m, along the optical axis) and
     the rig at the origin (``T_W_L`` = identity)."""
     import yaml
 

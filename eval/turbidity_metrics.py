@@ -3,7 +3,7 @@ against the water's attenuation, and a single-scattering model to compare with.
 
 Everything here is analysis (numpy, matplotlib) and the study's definition
 (:func:`study_cells`, :func:`run_study`); the rendering that feeds it is
-:mod:`renderer.turbidity`, handed to :func:`run_study` by ``bsl study
+:mod:`renderer.turbidity_cells`, handed to :func:`run_study` by ``bsl study
 turbidity`` (a peer package: eval does not import the renderer). Frames and units: the camera frame ``L``
 (OpenCV), metres, pixels at the rendered resolution, radiance in
 W m^-2 sr^-1, attenuation ``c = a + b`` in 1/m; ``c_range`` = ``c`` times the
@@ -586,7 +586,7 @@ def study_cells(quick: bool = False, seed: int = 0) -> tuple[list[dict], dict]:
 
 
 def analyse_rendered(rendered, cell: dict) -> dict:
-    """The table row of one rendered cell (:class:`renderer.turbidity.RenderedCell`: ``scene``, ``rig``,
+    """The table row of one rendered cell (:class:`renderer.turbidity_cells.RenderedCell`: ``scene``, ``rig``,
     ``integrator``, ``black_level_dn``, ``frames`` with ``radiance`` / ``dn`` / ``uv_true`` per camera,
     ``seconds``): both centreline methods on both images of every frame, the refractive reconstruction,
     :func:`analyse_cell`, the single-scattering model, :func:`flatten`; ``seconds``: render and analysis."""
@@ -631,7 +631,7 @@ def run_study(out, run_cells, quick: bool = False, workers: int = 0, seed: int =
     only when complete.
 
     ``run_cells(cells, analyse, workers=, progress=)`` renders the cells and returns ``analyse(rendered,
-    cell)`` of each, in order: :func:`renderer.turbidity.run_cells` (passed in by the caller: eval does not
+    cell)`` of each, in order: :func:`renderer.turbidity_cells.run_cells` (passed in by the caller: eval does not
     import its peer ``renderer``). Returns the path of ``report.md``."""
     import time
 

@@ -6,8 +6,8 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from calib.errors import CalibrationError
-from calib.export import (export_kalibr_camchain, export_kalibr_imu, export_opencv_stereo, export_rig_yaml,
-                          read_opencv_stereo)
+from calib.rig_files import (export_kalibr_camchain, export_kalibr_imu, export_opencv_stereo, export_rig_yaml,
+                             read_opencv_stereo)
 from calib.stereo import StereoCalibration
 from recon.refraction import FlatPort
 from recon.rig import rig_from_spec

@@ -1,4 +1,4 @@
-"""Rendering with lens distortion (renderer.distortion): ideal film choice and resampling; no Mitsuba.
+"""Rendering with lens distortion (renderer.distorted_film): ideal film choice and resampling; no Mitsuba.
 
 Ground truth: an "ideal" pinhole image synthesised analytically (pixel-integrated
 Gaussian dots at the ideal projections of known 3-D points, or a smooth field
@@ -13,7 +13,7 @@ from scipy.special import ndtr
 
 from recon.camera import PinholeCamera, intrinsic_matrix
 from recon.distortion import undistort
-from renderer.distortion import DistortionResampler, distort_image, ideal_film
+from renderer.distorted_film import DistortionResampler, distort_image, ideal_film
 
 W, H = 640, 512
 K = intrinsic_matrix(625.0, 625.0, 319.5, 255.5)  # the bundled rig's camera at half resolution
