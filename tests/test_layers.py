@@ -82,6 +82,27 @@ def test_checker_catches_an_upward_import(tmp_path):
     assert any("no package imports bsl" in b for b in bad)
 
 
+def test_the_real_table_refuses_upward_and_sideways_imports(tmp_path):
+    """The table of docs/architecture.md itself: peers of one layer (bsl_dataset / bsl_sensors, renderer /
+    calib) may not import each other, and no package imports a higher one (bsl_sensors -> renderer,
+    nav -> bsl_export, bsl_studies -> bsl); imports down the table pass."""
+    layers = read_layers()
+    bodies = {"bsl_dataset": "import bsl_sensors.imu\nimport recon.tum\n",
+              "bsl_sensors": "from renderer.groundtruth import SceneRaycaster\nfrom bsl_base.rng import as_generator\n",
+              "calib": "import renderer.sequence\nfrom bsl_dataset.reader import open_dataset\n",
+              "nav": "import bsl_export.rosbag\n", "bsl_studies": "import bsl.cli\nimport nav.closed_loop\n"}
+    for pkg, body in bodies.items():
+        (tmp_path / pkg).mkdir()
+        (tmp_path / pkg / "__init__.py").write_text(body)
+    bad = violations(layers, tmp_path)
+    assert sorted(bad) == sorted([
+        "bsl_dataset/__init__.py:1: imports bsl_sensors.imu (layer 3 from layer 3)",
+        "bsl_sensors/__init__.py:1: imports renderer.groundtruth (layer 4 from layer 3)",
+        "calib/__init__.py:1: imports renderer.sequence (layer 4 from layer 4)",
+        "nav/__init__.py:1: imports bsl_export.rosbag (layer 6 from layer 5)",
+        "bsl_studies/__init__.py:1: imports bsl.cli (no package imports bsl)"]), bad
+
+
 def test_base_utilities_have_one_door():
     """``atomic_write_bytes``, ``as_generator`` and ``BslError`` are imported from ``base`` only (no re-export
     elsewhere serves as a second door)."""

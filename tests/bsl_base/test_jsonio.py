@@ -41,7 +41,7 @@ def test_every_json_writer_in_the_project_is_strict():
     root = Path(__file__).resolve().parents[2]
     loose = []
     for pkg in ("bsl_base", "scenes", "recon", "bsl_dataset", "bsl_sensors", "renderer", "calib", "eval", "nav",
-                "bsl_export", "bsl"):
+                "bsl_export", "bsl_studies", "bsl"):
         for path in sorted((root / pkg).rglob("*.py")):
             tree = ast.parse(path.read_text(), str(path))
             exempt = {id(a) for node in ast.walk(tree) if isinstance(node, ast.Call)
