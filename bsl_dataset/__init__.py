@@ -1,1 +1,1 @@
-"""The dataset format: codecs, manifest and journal, writer, reader, verify, the render self-check, the moving-rig folder (docs/dataset.md)."""
+"""The dataset format (docs/dataset.md): codecs, manifest and journal, writer, reader, verify, moving-rig folder."""

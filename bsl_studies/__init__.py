@@ -1,1 +1,1 @@
-"""Whole experiments (demo, plane report, calibration study, paper experiments, turbidity study, error budget): each returns what the CLI prints."""
+"""Whole experiments (demo, plane report, calibration study, paper experiments, turbidity study, error budget)."""
