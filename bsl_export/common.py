@@ -21,9 +21,8 @@ from scipy.spatial.transform import Rotation
 
 from bsl_base.errors import BslError
 from recon.se3 import invert_transform
-from recon.tum import DEFAULT_EPOCH_NS
 
-__all__ = ["DEFAULT_EPOCH_NS", "ExportError", "FRAME", "R_BASE_OPTICAL", "T_W_base", "T_base_L", "quat_xyzw",
+__all__ = ["ExportError", "FRAME", "R_BASE_OPTICAL", "T_W_base", "T_base_L", "quat_xyzw",
            "rendered_stereo", "rig_yaml_text",
            "scene_trajectory", "stamps_ns", "static_frames"]
 

@@ -42,8 +42,9 @@ import yaml
 
 from bsl_base.atomic import replace_outputs
 from bsl_dataset.reader import open_dataset, require_all_frames
-from bsl_export.common import DEFAULT_EPOCH_NS, ExportError, quat_xyzw, rig_yaml_text, scene_trajectory, stamps_ns
+from bsl_export.common import ExportError, quat_xyzw, rig_yaml_text, scene_trajectory, stamps_ns
 from recon.se3 import invert_transform
+from recon.tum import DEFAULT_EPOCH_NS
 
 __all__ = ["CAM_HEADER", "GT_HEADER", "IMU_HEADER", "EurocSummary", "export_euroc", "to_8bit"]
 

@@ -35,8 +35,9 @@ import yaml
 
 from bsl_base.atomic import replace_outputs
 from bsl_dataset.reader import open_dataset
-from bsl_export.common import DEFAULT_EPOCH_NS, ExportError, stamps_ns
+from bsl_export.common import ExportError, stamps_ns
 from bsl_export.euroc import to_8bit
+from recon.tum import DEFAULT_EPOCH_NS
 from scenes.schema import BoardTarget
 
 __all__ = ["KALIBR_OUTPUTS", "KALIBR_TOPICS", "export_kalibr", "kalibr_target_dict"]

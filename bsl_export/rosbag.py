@@ -54,8 +54,9 @@ import numpy as np
 
 from bsl_base.atomic import replace_outputs
 from bsl_dataset.reader import open_dataset, require_all_frames
-from bsl_export.common import (DEFAULT_EPOCH_NS, FRAME, R_BASE_OPTICAL, ExportError, T_W_base, quat_xyzw, rig_yaml_text,
+from bsl_export.common import (FRAME, R_BASE_OPTICAL, ExportError, T_W_base, quat_xyzw, rig_yaml_text,
                                scene_trajectory, stamps_ns, static_frames)
+from recon.tum import DEFAULT_EPOCH_NS
 
 __all__ = ["RosbagSummary", "STORAGES", "TOPICS", "export_rosbag"]
 

@@ -1,7 +1,7 @@
 """Camera-DVL extrinsic calibration ``T_L_D`` from matched relative motions (paper Sec. III-B).
 
 The motion pairs themselves (:class:`RelativeMotions`, local maps, GICP and
-dead-reckoning motions) are :mod:`calib.dvl_motions`, re-exported here.
+dead-reckoning motions) are :mod:`calib.dvl_motions`.
 
 The BSL measures its own relative motion between two moments by registering
 local scan maps (GICP, :mod:`recon.registration`): ``A_i = T_{L_{i-1}}_{L_i}``.
@@ -67,8 +67,7 @@ from scipy.optimize import least_squares
 
 from bsl_base.fmt import fmt_num
 from bsl_base.rng import as_generator
-from calib.dvl_motions import (LocalMap, RelativeMotions, _DrInterpolator, _transforms,  # noqa: F401 (re-exported)
-                               bsl_motions_from_maps, dvl_relative_motions, local_maps)
+from calib.dvl_motions import RelativeMotions, _DrInterpolator, _transforms, dvl_relative_motions
 from calib.errors import CalibrationError
 from recon.navdata import DvlDeadReckoning
 from recon.se3 import check_transform, exp_so3, invert_transform, log_so3, rotation_about_axis, skew
@@ -80,17 +79,12 @@ __all__ = [
     "DEFAULT_DVL_SIGMA_TRANSLATION_M",
     "DvlCalibration",
     "ExtrinsicEvaluation",
-    "LocalMap",
     "MAX_MEDIAN_ANGLE_MISMATCH_RAD",
     "MIN_PAIRS",
     "MIN_SECOND_AXIS_ROTATION_RAD",
-    "RelativeMotions",
-    "bsl_motions_from_maps",
     "calibrate_camera_dvl",
-    "dvl_relative_motions",
     "evaluate_extrinsic",
     "hand_eye",
-    "local_maps",
     "perturbed_extrinsic",
 ]
 

@@ -37,8 +37,8 @@ import numpy as np
 
 from bsl_base.atomic import atomic_write_bytes
 from bsl_dataset.moving_rig import DVL_DR_FILE, DVL_FILE, SCANS_DIR, SCENE_FILE, find_stream
-from calib.dvl import DvlCalibration, RelativeMotions, bsl_motions_from_maps, calibrate_camera_dvl, \
-    dvl_relative_motions, local_maps
+from calib.dvl import DvlCalibration, calibrate_camera_dvl
+from calib.dvl_motions import RelativeMotions, bsl_motions_from_maps, dvl_relative_motions, local_maps
 from calib.errors import CalibrationError
 from recon.navdata import DvlDeadReckoning, DvlStream, read_dvl_csv
 from recon.registration import GicpParams

@@ -2,7 +2,7 @@
 
 This module: one camera's fit (:func:`calibrate_port`, :func:`calibrate_port_robust`),
 its errors and the shared Jacobian. The view planner is :mod:`calib.port_views`, the joint
-and stereo bundles :mod:`calib.port_bundles` (their names stay importable from here).
+and stereo bundles :mod:`calib.port_bundles`.
 
 With the air intrinsics ``K`` (and distortion) fixed from the air stage and
 the glass known (thickness ``h``, index ``n_glass``), one camera's port is
@@ -510,19 +510,3 @@ def board_pose_errors(est: PortCalibration, T_C_B_true) -> dict:
     rot = [rotation_angle_deg(a[:3, :3].T @ b[:3, :3]) for a, b in zip(est.board_poses, T)]
     tr = [1e3 * np.linalg.norm(a[:3, 3] - b[:3, 3]) for a, b in zip(est.board_poses, T)]
     return {"rotation_deg": float(max(rot)), "translation_mm": float(max(tr))}
-
-
-# ----------------------------------------------------------------------------- moved: views and bundles
-_MOVED = {"port_board_poses": "calib.port_views", "INTRINSIC_NAMES": "calib.port_bundles",
-          "JointPortCalibration": "calib.port_bundles", "StereoPortCalibration": "calib.port_bundles",
-          "calibrate_port_joint": "calib.port_bundles", "calibrate_port_stereo": "calib.port_bundles"}
-
-
-def __getattr__(name):
-    """The view planner is :mod:`calib.port_views`, the bundles :mod:`calib.port_bundles`;
-    ``calib.port.<name>`` stays importable."""
-    if name in _MOVED:
-        import importlib
-
-        return getattr(importlib.import_module(_MOVED[name]), name)
-    raise AttributeError(f"module 'calib.port' has no attribute {name!r}")

@@ -1,9 +1,9 @@
 """The underwater stage's procedure for a stereo rig: per camera the port with the air
 intrinsics fixed (fit from a neutral start, outlier corners dropped, refit:
 :func:`calib.port.calibrate_port_robust`), then optionally the port jointly with the
-lens from the air and water views (:func:`calib.port.calibrate_port_joint`), then
+lens from the air and water views (:func:`calib.port_bundles.calibrate_port_joint`), then
 optionally both ports, both lenses and ``T_L_R`` in one stereo bundle
-(:func:`calib.port.calibrate_port_stereo`).
+(:func:`calib.port_bundles.calibrate_port_stereo`).
 
 Inputs are detections (per camera, per view: (N_board, 2) corner pixels, NaN where
 unseen, or :class:`calib.detect.Detection`), boards and the air stage's intrinsics;
@@ -27,8 +27,8 @@ class PortStages:
 
     fits : camera -> :class:`calib.port.PortCalibration` (air intrinsics fixed).
     kept : camera -> the water-view corner pixels used (outliers NaN); n_outliers : camera -> corners dropped.
-    joint : camera -> :class:`calib.port.JointPortCalibration`, or None without air views.
-    stereo : :class:`calib.port.StereoPortCalibration`, or None without air views or ``T_L_R``.
+    joint : camera -> :class:`calib.port_bundles.JointPortCalibration`, or None without air views.
+    stereo : :class:`calib.port_bundles.StereoPortCalibration`, or None without air views or ``T_L_R``.
     """
 
     fits: dict

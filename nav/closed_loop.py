@@ -19,7 +19,7 @@ One loop, on one clock (``t = ticks / 400 Hz``, the IMU rate), every
    with ``noise_px``, matched and triangulated by
    :func:`recon.reconstruct.scan_from_centrelines`: the same path as
    :func:`renderer.sequence.scan_sequence`);
-3. ``estimate``: the estimator (:class:`recon.fusion.StreamingFusion`: the paper's
+3. ``estimate``: the estimator (:class:`recon.streaming_fusion.StreamingFusion`: the paper's
    EKF + HF/MF mapping, epoch by epoch, bounded cost) takes the new data;
    each scan is placed in W with the *estimated* pose at its time
    (``collided`` checks the true hull);

@@ -17,7 +17,7 @@ A closed loop calls, at fixed rates::
     PositionController / VelocityController -> Vehicle.command, Vehicle.advance (nav.vehicle)
 
 Mission files (``*.mission.yaml``, beside the scene): :mod:`scenes.mission`
-(schema) and :func:`scenes.loader.load_mission`, re-exported here;
+(schema) and :func:`scenes.loader.load_mission` (the reader);
 :func:`mission_cruise` turns one into a :class:`TargetCruise`.
 """
 from __future__ import annotations
@@ -29,7 +29,6 @@ import numpy as np
 
 from bsl_base.errors import BslError
 from nav.obstacle import Decision
-from scenes.loader import load_mission  # noqa: F401  (re-exported: the mission file's reader)
 from scenes.mission import MissionSpec
 
 __all__ = [
@@ -39,7 +38,6 @@ __all__ = [
     "MissionSpec",
     "TargetArea",
     "TargetCruise",
-    "load_mission",
     "mission_cruise",
     "target_areas",
     "true_arrivals",

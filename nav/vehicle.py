@@ -32,10 +32,10 @@ Hull 0.457 x 0.575 x 0.254 m (Blue Robotics BlueROV2 Heavy dimensions).
 Thrusters respond instantly (no motor lag); that and the 4-DOF reduction are
 the model's simplifications.
 
-Control (paper Sec. V-C: classical PID) is :mod:`nav.control` (its names stay
-importable from here): ``VelocityController`` on the body velocity the DVL
-measures and the gyroscope's yaw rate, ``PositionController`` on a pose
-*estimate* (the fused state), so the loop suffers the estimator's errors.
+Control (paper Sec. V-C: classical PID) is :mod:`nav.control`: ``VelocityController``
+on the body velocity the DVL measures and the gyroscope's yaw rate,
+``PositionController`` on a pose *estimate* (the fused state), so the loop
+suffers the estimator's errors.
 """
 from __future__ import annotations
 
@@ -524,16 +524,3 @@ class VehicleTrajectory(Trajectory):
         t_arr, scalar = self._times(t)
         T = self.state(t_arr).T_W_L @ np.linalg.inv(self.T_V_L)
         return T[0] if scalar else T
-
-
-# ----------------------------------------------------------------------------- controllers: nav.control
-_CONTROL = ("PID", "PositionController", "VelocityController", "body_velocity_from_dvl", "yaw_rate_from_gyro")
-
-
-def __getattr__(name):
-    """The controllers moved to :mod:`nav.control`; ``nav.vehicle.<name>`` stays importable."""
-    if name in _CONTROL:
-        import nav.control
-
-        return getattr(nav.control, name)
-    raise AttributeError(f"module 'nav.vehicle' has no attribute {name!r}")

@@ -105,8 +105,8 @@ import numpy as np
 from bsl_base.errors import BslError
 from recon.navdata import (STANDARD_ATMOSPHERE_PA, WATER_DENSITY_KG_M3, DvlStream, ImuStream, NavStreams,
                            PressureStream, depth_from_pressure)
-from recon.se3 import check_transform, exp_so3, invert_transform, skew  # exp_so3: public here too
-from recon.strapdown import _cross, _mm, interval_weights, strapdown  # the last two: public here too
+from recon.se3 import check_transform, exp_so3, invert_transform, skew
+from recon.strapdown import _cross, _mm, interval_weights, strapdown
 
 __all__ = [
     "ERROR_STATE",
@@ -116,11 +116,7 @@ __all__ = [
     "InitialState",
     "MODES",
     "NavExtrinsics",
-    "StreamingFusion",
-    "exp_so3",
     "fuse",
-    "interval_weights",
-    "strapdown",
 ]
 
 MODES = ("fusion", "fusion_no_pressure", "imu_only", "dead_reckoning")
@@ -726,12 +722,3 @@ def _phi(dt, Dv, DDv, J, Kk, IJ, IK) -> np.ndarray:
     Phi[:, _V, _BA] = -J
     Phi[:, _TH, _BG] = -J
     return Phi
-
-
-def __getattr__(name):
-    """:class:`StreamingFusion` lives in :mod:`recon.streaming_fusion`; ``recon.fusion.StreamingFusion`` stays."""
-    if name == "StreamingFusion":
-        from recon.streaming_fusion import StreamingFusion
-
-        return StreamingFusion
-    raise AttributeError(f"module 'recon.fusion' has no attribute {name!r}")

@@ -116,3 +116,175 @@ def test_base_utilities_have_one_door():
                         if alias.name in homes and node.module != homes[alias.name]:
                             bad.append(f"{f.relative_to(ROOT)}:{node.lineno}: {alias.name} from {node.module}")
     assert not bad, "\n".join(bad)
+
+
+# ----------------------------------------------------------------------------- circles and second doors
+KNOWN_CIRCLES: set[frozenset] = {
+    # issue 24: frame_results / _frame_setup / _frame_task belong beside render_frame in render_dataset.py
+    # (its owner moves them); remove this entry then.
+    frozenset({"renderer.parallel", "renderer.render_dataset"}),
+}
+"""Circles between files tolerated for now; the test fails on any other one."""
+
+
+def module_files(packages, root: Path = ROOT) -> dict[str, Path]:
+    """``{dotted module name: file}`` of every module of ``packages``."""
+    out = {}
+    for pkg in packages:
+        for f in sorted((root / pkg).rglob("*.py")):
+            parts = list(f.relative_to(root).with_suffix("").parts)
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = f
+    return out
+
+
+def import_graph(files: dict[str, Path]) -> dict[str, set[str]]:
+    """``{module: modules it imports}`` among ``files`` (imports inside functions too).
+
+    ``from a.b import c`` is an edge to ``a.b.c`` when that is a module, else to ``a.b``."""
+    graph = {m: set() for m in files}
+    for m, f in files.items():
+        for node in ast.walk(ast.parse(f.read_text(), filename=str(f))):
+            if isinstance(node, ast.Import):
+                graph[m].update(a.name for a in node.names if a.name in files)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module in files:
+                for a in node.names:
+                    graph[m].add(f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in files else node.module)
+    graph = {m: deps - {m} for m, deps in graph.items()}
+    return graph
+
+
+def circles(graph: dict[str, set[str]]) -> list[frozenset]:
+    """The strongly connected components of more than one module (Tarjan, iterative)."""
+    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
+    for start in sorted(graph):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = counter[0]
+        counter[0] += 1
+        stack.append(start)
+        on.add(start)
+        while work:
+            v, it = work[-1]
+            w = next(it, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = counter[0]
+                    counter[0] += 1
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                elif w in on:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = set()
+                while True:
+                    w = stack.pop()
+                    on.discard(w)
+                    comp.add(w)
+                    if w == v:
+                        break
+                if len(comp) > 1:
+                    out.append(frozenset(comp))
+    return out
+
+
+def _top_level_bindings(tree: ast.Module) -> tuple[set[str], dict[str, str]]:
+    """(names a module defines, ``{name: module}`` of the names it imports) at module level."""
+    defined, imported = set(), {}
+    for stmt in tree.body:
+        for node in ast.walk(stmt) if isinstance(stmt, (ast.If, ast.Try)) else [stmt]:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                defined.add(node.name)
+            elif isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
+                for target in node.targets if isinstance(node, ast.Assign) else [node.target]:
+                    defined.update(n.id for n in ast.walk(target) if isinstance(n, ast.Name))
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    imported[(a.asname or a.name).split(".")[0]] = a.name
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                for a in node.names:
+                    imported[a.asname or a.name] = node.module
+    return defined, imported
+
+
+def second_doors(files: dict[str, Path], importers: list[Path], root: Path = ROOT) -> list[str]:
+    """One line per ``from M import n`` (in ``importers``) where ``M`` does not define ``n``: ``n`` is a
+    project name ``M`` only imports (a re-export), or one ``M`` does not bind at all (a ``__getattr__`` door)."""
+    bindings = {m: _top_level_bindings(ast.parse(f.read_text())) for m, f in files.items()}
+    projects = {m.split(".")[0] for m in files}
+    bad = []
+    for f in importers:
+        for node in ast.walk(ast.parse(f.read_text(), filename=str(f))):
+            if not (isinstance(node, ast.ImportFrom) and node.level == 0 and node.module in files):
+                continue
+            defined, imported = bindings[node.module]
+            for a in node.names:
+                if a.name == "*" or f"{node.module}.{a.name}" in files or a.name in defined:
+                    continue
+                where = f"{f.relative_to(root)}:{node.lineno}: {a.name} from {node.module}"
+                if a.name not in imported:
+                    bad.append(f"{where} (not bound there: only a module __getattr__ could serve it)")
+                elif imported[a.name].split(".")[0] in projects:
+                    bad.append(f"{where} (re-exported: import it from {imported[a.name]})")
+    return bad
+
+
+def module_getattrs(files: dict[str, Path], root: Path = ROOT) -> list[str]:
+    """Modules with a module-level ``__getattr__`` (names reachable only through it)."""
+    return [f"{f.relative_to(root)}:{node.lineno}: module-level __getattr__" for f in files.values()
+            for node in ast.parse(f.read_text()).body
+            if isinstance(node, ast.FunctionDef) and node.name == "__getattr__"]
+
+
+KNOWN_SECOND_DOORS = {
+    # bsl/ is being emptied into bsl_studies/ (issue 24 item 2); these go with it.
+    "bsl/calibrate.py: evaluate_planes from bsl.pipeline",
+    "bsl/experiments.py: MobileMap from bsl.mapping",
+    "bsl/experiments.py: map_sequence from bsl.mapping",
+    "bsl/experiments.py: scan_sequence from bsl.sequence",
+}
+
+
+def test_no_circles_between_files():
+    found = set(circles(import_graph(module_files(read_layers()))))
+    new = [sorted(c) for c in found - KNOWN_CIRCLES]
+    assert not new, f"files that import each other (directly or round a loop): {new}"
+
+
+def test_no_module_getattr():
+    bad = module_getattrs(module_files(read_layers()))
+    assert not bad, "names reachable only through __getattr__ (import them from where they are defined):\n" + \
+        "\n".join(bad)
+
+
+def test_one_import_path_per_name():
+    """Library code, tests and benchmarks import each project name from the module that defines it."""
+    files = module_files(read_layers())
+    importers = list(files.values()) + sorted((ROOT / "tests").rglob("*.py"))
+    bad = [b for b in second_doors(files, importers)
+           if re.sub(r":\d+:", ":", b.split(" (")[0]) not in KNOWN_SECOND_DOORS]
+    assert not bad, "second import paths:\n" + "\n".join(bad)
+
+
+def test_checkers_catch_circles_and_second_doors(tmp_path):
+    """A planted circle (a -> b -> c -> a, one edge inside a function), a module ``__getattr__`` shim and a
+    re-export are each found; a plain import down a chain is not."""
+    bodies = {"p/__init__.py": "", "p/a.py": "from p.b import f\ndef g():\n    return f()\n",
+              "p/b.py": "import p.c\ndef f():\n    return p.c.h()\n",
+              "p/c.py": "def h():\n    from p.a import g\n    return g\n",
+              "p/d.py": "from p.a import g\ndef __getattr__(name):\n    import p.a\n    return getattr(p.a, name)\n",
+              "p/e.py": "from p.d import g, missing\nfrom p.a import g as g2\n"}
+    for rel, body in bodies.items():
+        (tmp_path / rel).parent.mkdir(exist_ok=True)
+        (tmp_path / rel).write_text(body)
+    files = module_files(["p"], tmp_path)
+    assert circles(import_graph(files)) == [frozenset({"p.a", "p.b", "p.c"})]
+    assert module_getattrs(files, tmp_path) == ["p/d.py:2: module-level __getattr__"]
+    assert second_doors(files, [tmp_path / "p/e.py"], tmp_path) == [
+        "p/e.py:1: g from p.d (re-exported: import it from p.a)",
+        "p/e.py:1: missing from p.d (not bound there: only a module __getattr__ could serve it)"]

@@ -31,8 +31,8 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 import small_gicp  # noqa: E402
 
-from calib.dvl import (RelativeMotions, bsl_motions_from_maps, calibrate_camera_dvl, dvl_relative_motions,  # noqa: E402
-                       evaluate_extrinsic, perturbed_extrinsic)
+from calib.dvl import calibrate_camera_dvl, evaluate_extrinsic, perturbed_extrinsic  # noqa: E402
+from calib.dvl_motions import RelativeMotions, bsl_motions_from_maps, dvl_relative_motions  # noqa: E402
 from recon.registration import GicpParams, prepare_cloud, register, register_prepared  # noqa: E402
 from recon.se3 import invert_transform, rotation_about_axis, transform_from  # noqa: E402
 from scenes.loader import PACKAGE_DIR, scene_from_dict  # noqa: E402

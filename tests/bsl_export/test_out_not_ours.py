@@ -82,7 +82,8 @@ def test_kalibr_outputs_not_ours_are_refused(tmp_path):
     from rosbags.typesys import Stores, get_typestore
 
     from bsl_dataset.reader import open_dataset
-    from bsl_export.common import DEFAULT_EPOCH_NS, ExportError
+    from bsl_export.common import ExportError
+    from recon.tum import DEFAULT_EPOCH_NS
     from bsl_export.kalibr import _bag_is_ours, _refuse_foreign_outputs, _write_bag
     from tests.bsl_dataset.fake_dataset import write_fake_dataset
 

@@ -10,7 +10,8 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from bsl_export.common import DEFAULT_EPOCH_NS, ExportError
+from bsl_export.common import ExportError
+from recon.tum import DEFAULT_EPOCH_NS
 from bsl_export.rosbag import export_rosbag
 from recon.navdata import read_imu_csv, read_pressure_csv, read_dvl_csv
 from recon.scan import write_ply

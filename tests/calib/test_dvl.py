@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib.dvl import (MIN_PAIRS, DvlCalibration, RelativeMotions, calibrate_camera_dvl, dvl_relative_motions,
-                       evaluate_extrinsic, hand_eye, local_maps, perturbed_extrinsic)
+from calib.dvl import (MIN_PAIRS, DvlCalibration, calibrate_camera_dvl, evaluate_extrinsic, hand_eye,
+                       perturbed_extrinsic)
+from calib.dvl_motions import RelativeMotions, dvl_relative_motions, local_maps
 from calib.errors import CalibrationError
 from recon.navdata import DvlDeadReckoning
 from recon.scan import Scan
@@ -226,7 +227,7 @@ def _plane_grid(normal, offset, rng, size=0.4, spacing=0.005):
 def test_gicp_motions_between_maps_and_failures():
     """Three maps of a three-plane corner seen from known poses (GICP recovers the motions);
     a fourth map of one plane only fails GICP: raised with the pair named, or skipped."""
-    from calib.dvl import LocalMap, bsl_motions_from_maps
+    from calib.dvl_motions import LocalMap, bsl_motions_from_maps
 
     rng = np.random.default_rng(0)
     corner_W = np.concatenate([_plane_grid(n, 0.3, rng) for n in ((0, 0, 1), (1, 0, 0), (0, 1, 0))])
@@ -385,7 +386,7 @@ def test_end_to_end_fast_scans_and_dead_reckoning():
     """End-to-end inputs (:func:`end_to_end_inputs`); GICP between maps 1 and 2 apart, initialised
     from the DR through a 'physical measurement' (this seed draws a DVL scale error of about 1 %).
     T_L_D within <= 5 mm and <= 0.2 deg."""
-    from calib.dvl import bsl_motions_from_maps
+    from calib.dvl_motions import bsl_motions_from_maps
 
     e = end_to_end_inputs()
     X, traj, maps, dr, n_maps = e["X"], e["traj"], e["maps"], e["dr"], e["n_maps"]

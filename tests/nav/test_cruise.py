@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from nav.cruise import CruiseError, Guidance, TargetArea, TargetCruise, load_mission, mission_cruise, true_arrivals
+from nav.cruise import CruiseError, Guidance, TargetArea, TargetCruise, mission_cruise, true_arrivals
+from scenes.loader import load_mission
 from scenes.loader import SceneError
 from nav.obstacle import decide
 from nav.control import PositionController, VelocityController

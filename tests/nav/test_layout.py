@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nav.cruise import load_mission
+from scenes.loader import load_mission
 from nav.layout import (LayoutError, hull_clearance, mission_scene, pool_geometry, random_box_layout,
                         scene_with_boxes)
 from nav.vehicle import DEFAULT_T_V_L, VehicleParams, pose_from_state

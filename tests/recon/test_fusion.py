@@ -14,9 +14,10 @@ from scipy.spatial.transform import Rotation
 from bsl_sensors.dvl import DvlNoise, synthesize_dvl
 from bsl_sensors.imu import ImuNoise, imu_timestamps, synthesize_imu
 from bsl_sensors.pressure import PressureNoise, synthesize_pressure
-from recon.fusion import (MODES, FusionConfig, FusionError, InitialState, NavExtrinsics, exp_so3, fuse,
-                          interval_weights, strapdown)
+from recon.fusion import MODES, FusionConfig, FusionError, InitialState, NavExtrinsics, fuse
 from recon.navdata import DvlStream, ImuStream, NavStreams, PressureStream
+from recon.se3 import exp_so3
+from recon.strapdown import interval_weights, strapdown
 from tests.recon.fusion_cases import EXT, T_L_D, T_L_I, nav_streams, rov_trajectory, true_initial
 
 

@@ -1,4 +1,4 @@
-"""recon.fusion.StreamingFusion (the closed loop's estimator) against the batch recon.fusion.fuse.
+"""recon.streaming_fusion.StreamingFusion (the closed loop's estimator) against the batch recon.fusion.fuse.
 
 Ground truth for the comparison: the batch estimator on the same streams
 (itself tested against the exact trajectory in tests/recon/test_fusion.py)
