@@ -439,8 +439,45 @@ def render_images(stereo, prep: Prepared, i: int) -> tuple[dict, float]:
         radiance = radiances[name]
         if name in prep.resamplers:
             radiance = prep.resamplers[name](radiance)
+        if rs.laser and rs.speckle:
+            radiance = speckled(prep, i, name, radiance)
         out[name] = (prep.sensors[name].expose(radiance, noise_rng(scene.seed, i, c), noise=rs.noise), radiance)
     return out, t_render
+
+
+def speckled(prep: Prepared, i: int, camera: str, radiance: np.ndarray) -> np.ndarray:
+    """Camera ``camera``'s radiance at frame ``i`` with the laser's speckle on the surface-reflected
+    stripe (:func:`renderer.speckle_stripe.speckle_stripe`): the laser's line (``linewidth_nm``,
+    ``render.speckle_wavelengths`` samples), the camera's working f-number and pixel pitch at the
+    rendered resolution, the targets' ``roughness_um`` (their mean: one value per frame), surface
+    cells in each target's frame (a moving board carries its speckle along), the scene seed
+    mixed in (a new rough surface per seed, the same one in every frame)."""
+    from renderer.speckle import SpeckleOptics
+    from renderer.speckle_stripe import speckle_stripe
+
+    scene, rig = prep.scene, prep.rig
+    sensor = prep.sensors[camera]
+    laser = scene.rig.laser
+    optics = SpeckleOptics(rig.laser.wavelength_m, sensor.f_number, sensor.pixel_pitch_m,
+                           linewidth_m=laser.linewidth_nm * 1e-9,
+                           n_wavelengths=scene.render.speckle_wavelengths if laser.linewidth_nm > 0 else 1)
+    angle = float(prep.angles[i])
+    T_W_L = prep.pose(i)
+    local_of = None
+    if prep.board is not None:
+        T_B_W = invert_transform(prep.T_W_B[i])
+
+        def local_of(P_W, target, board=prep.board, T_B_W=T_B_W):
+            return np.where((target == board)[:, None], transform_points(T_B_W, P_W), P_W)
+
+    roughness = float(np.mean([t.roughness_um for t in scene.targets])) * 1e-6 if scene.targets else 0.0
+    cam = rig.camera(camera)
+    water = scene.water
+    n_water = cam.port.n_water if water is not None else 1.0
+    return speckle_stripe(radiance, cam, T_W_L @ rig.T_L_C(camera), prep.caster_at(i),
+                          T_W_L @ rig.laser.T_L_sheet(angle), rig.laser.sheet_sigma_rad, rig.laser.fan_angle_rad,
+                          getattr(prep.stripe_at(i), f"uv_{camera}"), optics, CAMERAS.index(camera),
+                          roughness_m=roughness, local_of=local_of, n_water=n_water, frame_key=int(scene.seed))
 
 
 def stripe_sampling_applies(prep: Prepared, variant: str | None) -> bool:

@@ -7,14 +7,16 @@ and frame, in a band of columns around the true stripe (row blocks, each with a 
 grains so that the fields join):
 
 1. **Fine geometry.** Each pixel of the band is split into ``k x k`` samples
-   (:attr:`renderer.speckle.SpeckleOptics.k`); each sample's ray is traced through the flat port
+   (:attr:`renderer.speckle.SpeckleOptics.k`); each sample within three stripe widths and a pixel
+   of the true line is traced through the flat port
    (:meth:`recon.refraction.RefractiveCamera.backproject`) to the first surface
    (:class:`renderer.groundtruth.SceneRaycaster`).
 2. **Incoherent irradiance of the sheet** at each sample's surface point: the Gaussian profile
    ``exp(-a^2 / 2 sigma^2)`` of the angle ``a`` of the point from the sheet plane seen from the
    mirror, inside the fan. Slow factors (cosines, range, albedo, attenuation) are left out: they
    cancel in the ratio of step 4.
-3. **Speckle.** :func:`renderer.speckle.coherent_intensity` with keys of the surface cells
+3. **Speckle.** :func:`renderer.speckle.coherent_intensity` (one wavelength where the line's
+   phase spread over a resolution cell's path spread is below 0.3 rad, :func:`optics_for_band`) with keys of the surface cells
    (:func:`renderer.speckle.surface_keys`, a cell half a sample's footprint, in the frame
    ``local_of`` gives: the target's own) and the optical path mirror -> point -> port (times the
    water's index) for the line spectrum.
@@ -29,6 +31,7 @@ Pixel coordinates ``(u, v)``, centre of the top-left pixel (0, 0); frames ``T_A_
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -58,10 +61,29 @@ def _fine_irradiance(P_W: np.ndarray, T_sheet_W: np.ndarray, sheet_sigma_rad: fl
     return np.where(np.isfinite(irr), irr, 0.0)
 
 
+def optics_for_band(optics: SpeckleOptics, path_m: np.ndarray, irradiance: np.ndarray) -> SpeckleOptics:
+    """``optics`` with one wavelength where the line spectrum cannot matter: the phase spread
+    ``2 pi linewidth / lambda^2`` times the optical path spread across one resolution cell
+    (``lambda N`` on the sensor, the 90th percentile of the lit samples' path gradient) below
+    0.3 rad."""
+    if optics.n_wavelengths == 1 or optics.linewidth_m == 0:
+        return optics
+    lit = irradiance > 1e-3 * float(irradiance.max())
+    gy, gx = np.gradient(path_m)
+    g = np.hypot(gx, gy)[lit]
+    if g.size == 0:
+        return optics
+    cell_samples = optics.wavelength_m * optics.f_number / optics.dx_m
+    spread = float(np.percentile(g, 90)) * cell_samples
+    if 2.0 * math.pi * optics.linewidth_m / optics.wavelength_m ** 2 * spread < 0.3:
+        return dataclasses.replace(optics, n_wavelengths=1)
+    return optics
+
+
 def speckle_stripe(radiance: np.ndarray, cam, T_W_C: np.ndarray, caster, T_W_sheet: np.ndarray,
                    sheet_sigma_rad: float, fan_angle_rad: float, uv_true: np.ndarray, optics: SpeckleOptics,
                    camera: int, roughness_m: float = 0.0, local_of=None, n_water: float = 1.337,
-                   block_rows: int = 32) -> np.ndarray:
+                   frame_key: int = 0, block_rows: int = 64) -> np.ndarray:
     """The radiance image with the surface-reflected laser light speckled.
 
     Parameters
@@ -81,6 +103,7 @@ def speckle_stripe(radiance: np.ndarray, cam, T_W_C: np.ndarray, caster, T_W_she
     local_of : ``f(P_W (N, 3), target (N,)) -> (N, 3)`` the points in their target's own frame
         (a moving target keeps its speckle); None: world coordinates (static targets).
     n_water : the water's index (optical path of the line spectrum's phases).
+    frame_key : mixed into every surface key (e.g. the scene seed: another rough surface).
     block_rows : rows per block.
 
     Returns
@@ -95,7 +118,8 @@ def speckle_stripe(radiance: np.ndarray, cam, T_W_C: np.ndarray, caster, T_W_she
         return out.astype(np.float32)
     k = optics.k
     grain_px = optics.grain_m / optics.pixel_pitch_m
-    half = int(math.ceil(max(6.0, 3.0 * grain_px + 4.0)))
+    stripe_px = sheet_sigma_rad * float(cam.K[0, 0]) * n_water  # the stripe's rms width, about
+    half = int(math.ceil(max(4.0, 4.0 * stripe_px + 2.0 * grain_px + 2.0)))
     margin = int(math.ceil(2.0 * grain_px)) + 2
     focal_m = float(cam.K[0, 0]) * optics.pixel_pitch_m
     T_sheet_W = invert_transform(T_W_sheet)
@@ -111,8 +135,13 @@ def speckle_stripe(radiance: np.ndarray, cam, T_W_C: np.ndarray, caster, T_W_she
         vs = e0 + (np.arange((e1 - e0) * k) + 0.5) / k - 0.5
         us = c0 + (np.arange((c1 - c0) * k) + 0.5) / k - 0.5
         UU, VV = np.meshgrid(us, vs)
-        o_C, d_C = cam.backproject(np.stack([UU.ravel(), VV.ravel()], axis=1))
-        t, P_W, tgt = caster.cast(transform_points(T_W_C, o_C), transform_directions(T_W_C, d_C))
+        # rays only where the sheet can light the surface: +-(3 stripe widths + 1 px) of the true line
+        near = np.abs(UU - np.interp(VV, rows, u_true)) <= 3.0 * stripe_px + 1.0
+        n_fine = UU.size
+        t, P_W, tgt = np.full(n_fine, np.nan), np.full((n_fine, 3), np.nan), np.full(n_fine, -1)
+        idx = np.flatnonzero(near.ravel())
+        o_C, d_C = cam.backproject(np.stack([UU.ravel()[idx], VV.ravel()[idx]], axis=1))
+        t[idx], P_W[idx], tgt[idx] = caster.cast(transform_points(T_W_C, o_C), transform_directions(T_W_C, d_C))
         irr = _fine_irradiance(P_W, T_sheet_W, sheet_sigma_rad, fan_angle_rad)
         hit = np.isfinite(t)
         if not np.any(irr > 0):
@@ -124,7 +153,8 @@ def speckle_stripe(radiance: np.ndarray, cam, T_W_C: np.ndarray, caster, T_W_she
         path = n_water * (np.linalg.norm(P_W - mirror_W, axis=1) + t)
         shape = UU.shape
         irr, keys, path = irr.reshape(shape), keys.reshape(shape), np.where(hit, path, 0.0).reshape(shape)
-        coh = bin_pixels(coherent_intensity(irr, keys, optics, camera, path, roughness_m), k)
+        coh = bin_pixels(coherent_intensity(irr, keys, optics_for_band(optics, path, irr), camera, path,
+                                            roughness_m, frame_key), k)
         inc = bin_pixels(incoherent_intensity(irr, optics), k)
         lit = inc > 1e-3 * inc.max()
         m = np.where(lit, coh / np.where(lit, inc, 1.0), 1.0)
@@ -134,6 +164,6 @@ def speckle_stripe(radiance: np.ndarray, cam, T_W_C: np.ndarray, caster, T_W_she
         x = np.arange(c1 - c0, dtype=np.float64)
         bg = bl[:, None] + (br - bl)[:, None] * (x[None, :] - 0.5 * (fl - 1)) / max(1.0, (c1 - c0) - fl)
         D = np.clip(block - bg, 0.0, None)
-        new = block + D * (m - 1.0)
+        new = np.clip(block + D * (m - 1.0), 0.0, None)  # >= min(T, background) but for rounding
         out[r0:r1, c0:c1] = new[r0 - e0:r1 - e0]
     return out.astype(np.float32)

@@ -218,6 +218,10 @@ class LaserSpec(Strict):
     power_mw: Range(gt=0, le=1e5) = 400.0
     fan_angle_deg: Range(0.1, lt=120) = 35.0
     sheet_sigma_mrad: Range(gt=0.01, le=20) = 0.7
+    linewidth_nm: Range(0, 20) = 1.0
+    """FWHM of the laser's spectral line, nm: sets its coherence length ``lambda^2 / linewidth``
+    (0.2 mm at 450 nm) against the path spread inside a resolution cell (speckle contrast).
+    1 nm: a multimode blue laser diode (../shared/notes/speckle.md; Goodman 2007, ch. 5)."""
     mount: Literal["water"] = "water"
     pose: Pose = Pose(position_m=(0.0687, 0.0, 0.05))
     galvo: GalvoSpec = GalvoSpec()
@@ -288,6 +292,10 @@ class WaterSpec(Strict):
 class _Target(Strict):
     name: str | None = None
     albedo: Range(0, 1) = 0.5
+    roughness_um: Range(0, 1000) = 5.0
+    """rms surface height, um (speckle: the line spectrum's path spread). Any surface rougher than
+    ~0.1 um (a quarter wavelength) gives fully developed speckle in monochromatic light; 5 um: a
+    matt painted or bead-blasted surface (an assumption: the paper gives no figure)."""
     pose: Pose = IDENTITY
 
 
@@ -589,6 +597,11 @@ class RenderSpec(Strict):
     sampler: Literal["auto", "independent", "multijitter", "stratified", "ldsampler", "orthogonal"] = "auto"
     integrator: Literal["sheet_volpath", "volpath"] = "sheet_volpath"
     stripe_connection: bool = False
+    speckle: bool = True
+    """Laser speckle on the surface-reflected stripe (:mod:`renderer.speckle_stripe`): every real
+    laser speckles; false gives the ideal, incoherent image."""
+    speckle_wavelengths: Annotated[int, Field(ge=1, le=16)] = 4
+    """Samples of the laser's line in the speckle model (1: monochromatic)."""
 
     @model_validator(mode="after")
     def _spp_fits_sampler(self) -> "RenderSpec":
