@@ -72,9 +72,10 @@ import numpy as np
 
 from calib.detect import Detection
 from calib.errors import CalibrationError
-from calib.stereo import T_from_opencv_rt, corners_collinear, rotation_angle_deg
+from calib.stereo import T_from_opencv_rt, corners_collinear
 from recon.camera import check_intrinsic_matrix
 from recon.refraction import FlatPort, RefractiveCamera
+from recon.se3 import rotation_angle
 from scenes.boards import Board
 
 MIN_CORNERS = 6
@@ -507,6 +508,6 @@ def calibrate_port_robust(K, dist, dets, board: Board, thickness_m: float, n_gla
 def board_pose_errors(est: PortCalibration, T_C_B_true) -> dict:
     """Max rotation (deg) and translation (mm) error of the estimated board poses."""
     T = np.asarray(T_C_B_true, dtype=np.float64)
-    rot = [rotation_angle_deg(a[:3, :3].T @ b[:3, :3]) for a, b in zip(est.board_poses, T)]
+    rot = [float(np.degrees(rotation_angle(a[:3, :3].T @ b[:3, :3]))) for a, b in zip(est.board_poses, T)]
     tr = [1e3 * np.linalg.norm(a[:3, 3] - b[:3, 3]) for a, b in zip(est.board_poses, T)]
     return {"rotation_deg": float(max(rot)), "translation_mm": float(max(tr))}

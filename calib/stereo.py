@@ -22,7 +22,7 @@ import numpy as np
 
 from calib.detect import Detection
 from calib.errors import CalibrationError
-from recon.se3 import check_transform, invert_transform, transform_from
+from recon.se3 import check_transform, invert_transform, rotation_angle, transform_from
 from scenes.boards import Board
 
 MIN_VIEWS = 4
@@ -80,11 +80,8 @@ def opencv_rt_from_T(T_A_B, rodrigues: bool = False) -> tuple[np.ndarray, np.nda
 
 
 def rotation_angle_deg(R) -> float:
-    """Angle of a rotation matrix, degrees (robust near 0)."""
-    R = np.asarray(R, dtype=np.float64)
-    s = np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-    c = (np.trace(R) - 1.0) / 2.0
-    return float(np.degrees(np.arctan2(s, c)))
+    """:func:`recon.se3.rotation_angle` of one rotation matrix, in degrees (for the reports)."""
+    return float(np.degrees(rotation_angle(R)))
 
 
 # ----------------------------------------------------------- flags

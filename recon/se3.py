@@ -239,6 +239,15 @@ def log_so3(R) -> np.ndarray:
     return Rotation.from_matrix(R).as_rotvec()
 
 
+def rotation_angle(R):
+    """Angle (rad, in [0, pi]) of rotations (..., 3, 3): ``atan2(sin, cos)`` with ``sin = |vee(R - R^T)| / 2``
+    and ``cos = (tr R - 1) / 2``, accurate near 0 and near pi (unlike ``arccos``). A float for one (3, 3)."""
+    R = np.asarray(R, dtype=np.float64)
+    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    angle = np.arctan2(np.linalg.norm(v, axis=-1) / 2.0, (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0)
+    return float(angle) if angle.ndim == 0 else angle
+
+
 def invert_transforms(T_A_B) -> np.ndarray:
     """Closed-form inverses of a batch of rigid transforms (..., 4, 4) -> ``T_B_A`` (..., 4, 4), unchecked."""
     T_A_B = np.asarray(T_A_B, dtype=np.float64)

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from recon.se3 import check_transform, orthonormalize_rotation, skew  # skew: public here too
+from recon.se3 import check_transform, orthonormalize_rotation, rotation_angle, skew  # skew: public here too
 
 __all__ = [
     "MAX_ROTATION_FROM_REFERENCE_DEG",
@@ -83,7 +83,7 @@ def rotation_to_cayley(R) -> np.ndarray:
     tr = np.trace(R, axis1=-2, axis2=-1)
     limit = 1.0 + 2.0 * math.cos(math.radians(MAX_ROTATION_FROM_REFERENCE_DEG))
     if np.any(tr < limit):
-        worst = math.degrees(math.acos(np.clip((tr.min() - 1.0) / 2.0, -1.0, 1.0)))
+        worst = math.degrees(float(np.max(rotation_angle(R))))
         raise ValueError(
             f"rotation of {worst:.1f} deg from the reference exceeds {MAX_ROTATION_FROM_REFERENCE_DEG:g} deg "
             "(Cayley parameterisation): split the trajectory into shorter pieces"

@@ -14,10 +14,10 @@ from bsl_base.errors import BslError
 from calib.detect import Detection
 from calib.errors import CalibrationError
 from calib.stereo import (StereoCalibration, T_from_opencv_rt, calibrate_stereo, corners_collinear, opencv_rt_from_T,
-                          rotation_angle_deg, stereo_errors)
+                          stereo_errors)
 from recon.camera import PinholeCamera
 from recon.rig import rig_from_spec
-from recon.se3 import invert_transform, transform_points
+from recon.se3 import invert_transform, rotation_angle, transform_points
 from scenes.boards import Board, random_board_poses
 from scenes.loader import RIGS_DIR, load_rig
 
@@ -171,7 +171,7 @@ def test_per_view_errors_and_poses(calib_pinhole, poses):
     T_est = c.diagnostics.T_L_B
     assert T_est.shape == (20, 4, 4)
     for Te, Tt in zip(T_est, poses):
-        assert rotation_angle_deg(Te[:3, :3].T @ Tt[:3, :3]) < 0.1
+        assert np.degrees(rotation_angle(Te[:3, :3].T @ Tt[:3, :3])) < 0.1
         assert np.linalg.norm(Te[:3, 3] - Tt[:3, 3]) < 1e-3
     assert c.diagnostics.tilt_deg_left.min() > 5.0
 

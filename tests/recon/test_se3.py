@@ -175,3 +175,19 @@ class TestRotationAboutAxis:
             rotation_about_axis([0, 1], 1.0)
         with pytest.raises(ValueError, match="angle_rad"):
             rotation_about_axis([0, 0, 1], np.inf)
+
+
+def test_rotation_angle_is_the_angle_the_rotation_was_built_with():
+    """Rotations made from known axis-angles (scipy), near 0, mid-range and near pi; one or a batch."""
+    from scipy.spatial.transform import Rotation
+
+    from recon.se3 import rotation_angle
+
+    rng = np.random.default_rng(3)
+    angles = np.concatenate([[1e-9, 1e-6, 1e-3], rng.uniform(0.0, np.pi, 50), [np.pi - 1e-6]])
+    axes = rng.normal(size=(angles.size, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    R = Rotation.from_rotvec(axes * angles[:, None]).as_matrix()
+    np.testing.assert_allclose(rotation_angle(R), angles, rtol=1e-9, atol=1e-12)
+    assert isinstance(rotation_angle(R[5]), float) and abs(rotation_angle(R[5]) - angles[5]) < 1e-12
+    assert rotation_angle(np.eye(3)) == 0.0
