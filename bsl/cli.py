@@ -7,10 +7,10 @@ one line on stderr and exit code 1; ``--debug`` shows the traceback.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 from pathlib import Path
 
+from bsl.named import named_after as _named_after
 from bsl_base.errors import BslError
 
 DEFAULT_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "tank_planes.yaml"
@@ -43,18 +43,6 @@ def _add_render_flags(p):
     p.add_argument("--no-noise", action="store_true", help="sensor without shot/read noise (mean signal)")
 
 
-@contextlib.contextmanager
-def _named_after(scene_path):
-    """Geometry errors (which know nothing of files) get the scene file's name."""
-    from recon.rig import RigGeometryError
-    from renderer.groundtruth import HousingError
-
-    try:
-        yield
-    except (RigGeometryError, HousingError) as e:
-        raise type(e)(f"{scene_path}: {e}") from None
-
-
 def cmd_render(args) -> int:
     from renderer.render_dataset import render_dataset
 
@@ -68,7 +56,7 @@ def cmd_render(args) -> int:
 
 
 def _print_eval(ev) -> None:
-    """One line per camera model, each figure named as in the report (bsl.report.FIGURE_DEFINITIONS)."""
+    """One line per camera model, each figure named as in the report (eval.plane_report.FIGURE_DEFINITIONS)."""
     from bsl_base.fmt import fmt_num
 
     e = ev.errors
@@ -85,20 +73,20 @@ def _print_eval(ev) -> None:
 
 
 def cmd_demo(args) -> int:
-    from bsl.demo import run_demo
+    from bsl_studies.demo import run_demo
 
     scene = _scene_with_overrides(args.scene, args)
     with _named_after(args.scene):
-        report, evals, settings = run_demo(scene, args.out)
-    print("demo: " + ", ".join(f"{k} {v}" for k, v in settings.items()))
-    for ev in evals.values():
+        r = run_demo(scene, args.out)
+    print("demo: " + ", ".join(f"{k} {v}" for k, v in r.settings.items()))
+    for ev in r.evals.values():
         _print_eval(ev)
-    print(f"report: {report.resolve()}")
+    print(f"report: {r.report.resolve()}")
     return 0
 
 
 def cmd_reconstruct(args) -> int:
-    from bsl.pipeline import reconstruct_to_folder
+    from bsl_studies.reconstruction import reconstruct_to_folder
     from recon.reconstruct import ReconstructionParams
 
     with _named_after(args.rig or args.dataset):  # a rig that does not fit the images names the rig file
@@ -129,76 +117,16 @@ def cmd_verify(args) -> int:
 
 
 def cmd_eval_planes(args) -> int:
-    from bsl.demo import eval_planes
-    from bsl.pipeline import check_dataset_frames, check_outputs_replaceable
+    from bsl_studies.plane_report import eval_planes
 
-    partial = check_dataset_frames(args.dataset, args.partial)
-    check_outputs_replaceable(args.out, "planes", args.force)
-    report, evals, tables = eval_planes(args.dataset, args.out, method=args.method, progress=not args.quiet)
-    if partial:
-        print(partial)
-    print(tables)
-    for ev in evals.values():
+    r = eval_planes(args.dataset, args.out, method=args.method, progress=not args.quiet, partial=args.partial,
+                    force=args.force)
+    if r.partial:
+        print(r.partial)
+    print(r.tables)
+    for ev in r.evals.values():
         _print_eval(ev)
-    print(f"report: {report.resolve()}")
-    return 0
-
-
-def cmd_calibrate(args) -> int:
-    from bsl import calibrate as cal
-
-    if args.what == "dvl":
-        from calib.dvl_dataset import run_dvl_calibration
-
-        if args.dataset is None:
-            raise cal.CalibrationError("bsl calibrate dvl needs a DATASET folder (a moving-rig dataset with holds)")
-        r = run_dvl_calibration(args.dataset, args.out, scans_dir=args.scans, init_rig=args.init, holds=args.holds,
-                                estimate_time_offset=args.time_offset, estimate_scale=not args.no_scale)
-        print(r.table())
-        print(f"calibration: {r.files['calibration'].resolve()}"
-              + (f" (+ {r.files['rig'].name})" if "rig" in r.files else ""))
-        return 0
-    if args.what == "study":
-        path = cal.run_study(args.out, views_air=args.views_air, views_water=args.views_water,
-                             tangential=args.tangential)
-        print(path.read_text())
-        print(f"study: {path.resolve()}")
-        return 0
-    if args.what == "imu":
-        with _named_after(args.air or cal.PACKAGE_RIG):
-            r, files = cal.calibrate_imu_command(args.out, args.air)
-        print(cal.imu_table(r))
-        print(f"calibration: {files['rig'].resolve()} (T_L_I; + {files['camchain'].name} with T_cam_imu and "
-              f"timeshift_cam_imu, {files['imu'].name})")
-        return 0
-    if args.left or args.right or args.board:  # a real rig: plain image folders and a board YAML
-        from calib import folders
-
-        if args.what not in ("stereo", "port"):
-            raise cal.CalibrationError("--left/--right/--board are for 'bsl calibrate stereo' and 'bsl calibrate port'")
-        if not (args.left and args.right and args.board):
-            raise cal.CalibrationError("calibration from image folders needs --left, --right and --board")
-        if args.dataset is not None or args.air_dataset is not None:
-            raise cal.CalibrationError("give a DATASET or --left/--right/--board image folders, not both")
-        if args.what == "stereo":
-            r = folders.run_stereo_folders(args.left, args.right, args.board, args.out, template_rig=args.template,
-                                           black_level=args.black_level, zero_tangent=not args.tangential)
-        else:
-            with _named_after(args.air or "--air"):
-                r = folders.run_port_folders(args.left, args.right, args.board, args.air, args.out,
-                                             black_level=args.black_level)
-        print(r.table())
-        print(f"calibration: {r.files['rig'].resolve()}")
-        return 0
-    if args.dataset is None:
-        raise cal.CalibrationError(f"bsl calibrate {args.what} needs a DATASET folder")
-    with _named_after(args.air) if args.air else contextlib.nullcontext():  # a rig that does not fit names the file
-        r = cal.calibrate_dataset_command(args.what, args.dataset, args.out, air=args.air,
-                                          air_dataset=args.air_dataset, tangential=args.tangential)
-    for table in r.tables:
-        print(table)
-    if r.rig is not None:
-        print(f"{r.heading}: {r.rig.resolve()}{r.also}")
+    print(f"report: {r.report.resolve()}")
     return 0
 
 
@@ -238,7 +166,7 @@ def cmd_eval_map(args) -> int:
 
 
 def cmd_map(args) -> int:
-    from bsl.mapping import run_mobile_mapping
+    from bsl_studies.mapping import run_mobile_mapping
 
     with _named_after(args.scene):
         s = run_mobile_mapping(args.scene, args.out, mode=args.mode, estimators=tuple(args.estimators),
@@ -255,7 +183,7 @@ def cmd_map(args) -> int:
 
 
 def cmd_experiment(args) -> int:
-    from bsl.experiments import run_experiments
+    from bsl_studies.experiments import run_experiments
 
     for name, res in run_experiments(args.name, args.out, seeds=args.seeds, seed=args.seed, noise_px=args.noise_px,
                                      duration_s=args.duration, progress=not args.quiet):
@@ -285,8 +213,8 @@ def cmd_export(args) -> int:
         print("\n".join(f"{name:30s} {n:7d}" for name, n in r.items()))
         print(f"written: {r.path.resolve()}")
     else:
-        from bsl.pipeline import check_dataset_frames
         from bsl_export.kalibr import export_kalibr
+        from bsl_studies.reconstruction import check_dataset_frames
 
         partial = check_dataset_frames(args.dataset, args.partial)
         r = export_kalibr(args.dataset, args.out, epoch_ns=args.epoch_ns, progress=progress, force=args.force)
@@ -351,36 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
                                        "(one line per problem, exit 1 if any)")
     vf.add_argument("dataset")
     vf.set_defaults(func=cmd_verify)
-    ca = sub.add_parser("calibrate", help="calibrate from rendered data and report every error against the truth")
-    ca.add_argument("what", choices=["stereo", "port", "imu", "study", "dvl"],
-                    help="stereo: air stage on a board dataset; port: underwater stage on a board dataset "
-                         "(--air: the calibrated rig's intrinsics); imu: renders a board sequence along a trajectory "
-                         "and calibrates T_L_I; study: the whole air-water pipeline plus error propagation; "
-                         "dvl: T_L_D from the holds of a moving-rig dataset (bsl map --save-scans, or a rendered one)")
-    ca.add_argument("dataset", nargs="?", help="board dataset (stereo, port); moving-rig dataset (dvl)")
-    ca.add_argument("--out", required=True)
-    ca.add_argument("--air", help="rig YAML from the air stage (port, imu); default: the rendering rig")
-    ca.add_argument("--air-dataset", help="port: the air-stage board dataset; re-runs the air stage on it and fits "
-                                          "both ports, lenses and T_L_R in one stereo bundle over the air and water "
-                                          "views (written as the calibrated rig)")
-    ca.add_argument("--tangential", action="store_true",
-                    help="stereo/port/study: also estimate tangential distortion p1, p2 (default: radial k1, k2)")
-    ca.add_argument("--views-air", type=int, help="study: board views in air (default: the scene's)")
-    ca.add_argument("--views-water", type=int, help="study: board views in water (default: the scene's)")
-    ca.add_argument("--left", help="stereo/port on a real rig: left images, a folder or a glob pattern ('cam0/*.png')")
-    ca.add_argument("--right", help="stereo/port on a real rig: right images (paired by file name, else in order)")
-    ca.add_argument("--board", help="stereo/port with --left/--right: board YAML (pattern, squares, square_m, "
-                                    "marker_m, dictionary: the scene schema's board fields)")
-    ca.add_argument("--template", help="stereo with --left/--right: rig YAML whose laser, sensors, ports and "
-                                       "extrinsics complete rig_calibrated.yaml (default: the bundled rov_scanner)")
-    ca.add_argument("--black-level", type=float, default=0.0, help="with --left/--right: sensor offset, DN")
-    ca.add_argument("--scans", help="dvl: folder of scan PLY files (default DATASET/scans)")
-    ca.add_argument("--init", help="dvl: rig YAML whose T_L_D seeds the registration (default: the dataset's rig)")
-    ca.add_argument("--holds", choices=["auto", "dvl", "scene"], default="auto",
-                    help="dvl: find the holds in dvl.csv (auto, when present) or take the scene's stop-and-go holds")
-    ca.add_argument("--time-offset", action="store_true", help="dvl: also estimate the DVL clock offset")
-    ca.add_argument("--no-scale", action="store_true", help="dvl: do not estimate the DVL velocity scale error")
-    ca.set_defaults(func=cmd_calibrate)
+    from bsl.calibrate import add_parser as add_calibrate_parser  # light: heavy imports happen in its handlers
+
+    add_calibrate_parser(sub)
     ev = sub.add_parser("eval", help="evaluate against the ground truth: a dataset (planes), TUM trajectories, "
                                      "a mapped cloud in its scene")
     evsub = ev.add_subparsers(dest="what", required=True)

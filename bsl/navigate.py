@@ -1,21 +1,15 @@
-"""``bsl navigate``: the command line of the closed navigation loop.
+"""``bsl navigate``: the parser and the printing of the closed navigation loop.
 
 The loop is :mod:`nav.closed_loop`, its outputs and the avoidance study
-:mod:`nav.run_report`; their public names stay importable from here.
+:mod:`nav.run_report` (:func:`nav.run_report.navigate`: the one call).
 """
 from __future__ import annotations
 
 import math
 
-from nav.closed_loop import (MAX_DURATION_S, MAX_SCAN_RATE_HZ, TICK_HZ, ClosedLoop,  # noqa: F401
-                             NavigateError, NavigateSettings, NavigationRun, clock_times, mission_path_for,
-                             run_navigation)
-from nav.run_report import (avoidance_study, navigate, render_stretch, study_table, summary,  # noqa: F401
-                            topdown_figure, trajectory_comparison, true_miss_m, write_outputs)
+from nav.closed_loop import MAX_DURATION_S, MAX_SCAN_RATE_HZ, NavigateError, NavigateSettings
 
-__all__ = ["NavigateError", "NavigateSettings", "NavigationRun", "add_parser", "avoidance_study", "cmd_navigate",
-           "mission_path_for", "render_stretch", "run_navigation", "study_table", "summary", "topdown_figure",
-           "trajectory_comparison", "write_outputs"]
+__all__ = ["add_parser", "cmd_navigate"]
 
 
 def cmd_navigate(args) -> int:
@@ -33,6 +27,8 @@ def cmd_navigate(args) -> int:
     if (args.render_from is None) != (args.render_to is None):
         raise NavigateError("--render-from and --render-to go together")
     span = None if args.render_from is None else (args.render_from, args.render_to)
+    from nav.run_report import navigate
+
     run = navigate(args.scene, args.out, settings, span, progress=not args.quiet)
     for a, ta in zip(run.arrivals, run.true_arrival_s):
         print(f"target {a.index + 1}: {'reached' if a.reached else 'given up'} at {a.t_s:.1f} s"

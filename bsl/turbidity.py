@@ -1,8 +1,5 @@
-"""``bsl study turbidity``: the water ladder against range on a plane target.
-
-The study (cells, measures, outputs) is :func:`eval.turbidity_metrics.run_study`; the
-rendering of its cells is :func:`renderer.turbidity_cells.run_cells`, which this
-command hands to it (eval and renderer are peers: neither imports the other).
+"""``bsl study turbidity``: the parser and the printing; the study is
+:func:`bsl_studies.turbidity.run_turbidity_study`.
 """
 from __future__ import annotations
 
@@ -11,19 +8,12 @@ from __future__ import annotations
 
 def cmd_study(args) -> int:
     """``bsl study turbidity``: run the study, print the headline table."""
-    if args.workers < 0:
-        from bsl_base.errors import BslError
+    from bsl_studies.turbidity import run_turbidity_study
 
-        raise BslError(f"--workers: expected 0 (this process) or more, got {args.workers}")
-    from eval.turbidity_metrics import run_study
-    from renderer.turbidity_cells import run_cells
-
-    report = run_study(args.out, run_cells, quick=args.quick, workers=args.workers, seed=args.seed,
-                       progress=not args.quiet)
-    text = report.read_text()
-    start = text.find("| water")
-    print(text[start:text.find("\n\n", start)])
-    print(f"written: {report.parent.resolve()}")
+    r = run_turbidity_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed,
+                            progress=not args.quiet)
+    print(r.table)
+    print(f"written: {r.report.parent.resolve()}")
     return 0
 
 

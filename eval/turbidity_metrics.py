@@ -2,9 +2,8 @@
 against the water's attenuation, and a single-scattering model to compare with.
 
 Everything here is analysis (numpy, matplotlib) and the study's definition
-(:func:`study_cells`, :func:`run_study`); the rendering that feeds it is
-:mod:`renderer.turbidity_cells`, handed to :func:`run_study` by ``bsl study
-turbidity`` (a peer package: eval does not import the renderer). Frames and units: the camera frame ``L``
+(:func:`study_cells`); the rendering that feeds it is :mod:`renderer.turbidity_cells`,
+and :mod:`bsl_studies.turbidity` runs both (a peer package: eval does not import the renderer). Frames and units: the camera frame ``L``
 (OpenCV), metres, pixels at the rendered resolution, radiance in
 W m^-2 sr^-1, attenuation ``c = a + b`` in 1/m; ``c_range`` = ``c`` times the
 range (camera to target along the optical axis), dimensionless.
@@ -76,7 +75,7 @@ from bsl_base.jsonio import dumps_strict
 
 __all__ = ["Water", "SheetSetup", "hg_phase", "single_scatter_model", "stripe_contrast", "centreline_errors",
            "plane_errors", "analyse_cell", "analyse_rendered", "model_comparison", "write_outputs", "GLOW_OFFSETS_PX",
-           "water_ladder", "study_cells", "run_study"]
+           "water_ladder", "study_cells", "headline_table", "OUTPUTS"]
 
 GLOW_OFFSETS_PX = (6, 16)
 """Background window beside the stripe, px at the rendered resolution (inclusive)."""
@@ -492,17 +491,11 @@ def table_csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def report_markdown(rows: list[dict], settings: dict) -> str:
-    """``report.md``: settings, the headline table, the model comparison."""
+def headline_table(rows: list[dict]) -> str:
+    """The headline table of ``report.md`` (markdown): per cell contrast, SNR, both centreline methods' errors
+    and the grey-centroid plane figures."""
     f = fmt_num
-    lines = ["# Turbidity study", "",
-             f"Plane target (albedo {settings.get('albedo')}), rig {settings.get('rig')}, "
-             f"{settings.get('width')}x{settings.get('height')} px, {settings.get('spp')} spp, integrator "
-             f"`{settings.get('integrator')}`, galvo {settings.get('angles_deg')} deg, sensor noise "
-             f"{'on (the rig sensor)' if settings.get('noise') else 'off'}, seed {settings.get('seed')}. "
-             f"Errors are against the true stripe of the measurement model (renderer.groundtruth), "
-             f"plane figures against the true plane.", "",
-             "| water | c [1/m] | range [m] | c x range | contrast | model | SNR | grey RMS / p99 [px] | kept | "
+    lines = ["| water | c [1/m] | range [m] | c x range | contrast | model | SNR | grey RMS / p99 [px] | kept | "
              "Steger RMS / p99 [px] | kept | plane RMS [mm] | bias [mm] | to truth [mm] |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -514,6 +507,18 @@ def report_markdown(rows: list[dict], settings: dict) -> str:
             f"{f(r[s + '_rms_px'], '.3f')} / {f(r[s + '_p99_px'], '.2f')} | {f(r[s + '_kept_fraction'], '.0%')} | "
             f"{f(r[m + '_plane_rms_mm'], '.3f')} | {f(r[m + '_bias_mm'], '+.3f')} | "
             f"{f(r[m + '_rms_to_truth_mm'], '.3f')} |")
+    return "\n".join(lines)
+
+
+def report_markdown(rows: list[dict], settings: dict) -> str:
+    """``report.md``: settings, the headline table (:func:`headline_table`), the model comparison."""
+    lines = ["# Turbidity study", "",
+             f"Plane target (albedo {settings.get('albedo')}), rig {settings.get('rig')}, "
+             f"{settings.get('width')}x{settings.get('height')} px, {settings.get('spp')} spp, integrator "
+             f"`{settings.get('integrator')}`, galvo {settings.get('angles_deg')} deg, sensor noise "
+             f"{'on (the rig sensor)' if settings.get('noise') else 'off'}, seed {settings.get('seed')}. "
+             f"Errors are against the true stripe of the measurement model (renderer.groundtruth), "
+             f"plane figures against the true plane.", "", headline_table(rows)]
     lines += ["", "Plane RMS (about the plane fitted to the points of all galvo angles; `-` unless two frames give "
               "a stripe of points: one stripe is a curve, and a plane turned about it hides the error), bias and "
               "RMS to the true plane are those of the grey-centroid reconstruction (the JSON table has both "
@@ -625,26 +630,3 @@ def analyse_rendered(rendered, cell: dict) -> dict:
     row["seconds"] = rendered.seconds + time.perf_counter() - t0
     return row
 
-
-def run_study(out, run_cells, quick: bool = False, workers: int = 0, seed: int = 0, progress: bool = True) -> Path:
-    """Run the turbidity study and write its outputs (:data:`OUTPUTS`) into ``out``, replaced as a whole,
-    only when complete.
-
-    ``run_cells(cells, analyse, workers=, progress=)`` renders the cells and returns ``analyse(rendered,
-    cell)`` of each, in order: :func:`renderer.turbidity_cells.run_cells` (passed in by the caller: eval does not
-    import its peer ``renderer``). Returns the path of ``report.md``."""
-    import time
-
-    from bsl_base.atomic import replace_outputs
-
-    cells, cfg = study_cells(quick, seed)
-    t0 = time.perf_counter()
-    rows = run_cells(cells, analyse_rendered, workers=workers, progress=progress)
-    first = rows[0]
-    settings = {"rig": "rov_scanner", "albedo": 0.5, "width": first["width"], "height": first["height"],
-                "spp": first["spp"], "integrator": first["integrator"], "angles_deg": list(cfg["angles_deg"]),
-                "noise": True, "seed": seed, "quick": quick, "ranges_m": list(cfg["ranges_m"]),
-                "wall_s": time.perf_counter() - t0, "workers": workers}
-    with replace_outputs(out, OUTPUTS) as stage:
-        write_outputs(rows, settings, stage)
-    return Path(out) / "report.md"

@@ -3,10 +3,9 @@
 Per cell one stereo pair per galvo angle is rendered with the scene's default
 integrator (:mod:`renderer.scene_builder`) and exposed through the rig's
 sensor model (:func:`render_cell`); the analysis (centrelines, reconstruction,
-measures) is :mod:`eval.turbidity_metrics`, which defines the study and runs it through
-:func:`run_cells`. Cells are independent: they run on
-:func:`renderer.parallel.run_tasks` (``workers``: local processes; 0 runs them
-in this process).
+measures) is :mod:`eval.turbidity_metrics`, which defines the study's cells;
+:mod:`bsl_studies.turbidity` renders and analyses each cell in one task on
+:func:`renderer.parallel.run_tasks`.
 
 Only a band of columns around the true stripe (``CROP_MARGIN_PX`` each side) is
 rendered (Mitsuba film crop); outside it each row continues the band's edge
@@ -20,7 +19,6 @@ extractor's windows 26 px.
 from __future__ import annotations
 
 import copy
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["CROP_MARGIN_PX", "PLANE_SCENE", "RenderedCell", "RenderedFrame", "cell_scene", "crop_columns", "extend_band",
-           "render_cell", "run_cells"]
+           "render_cell"]
 
 PLANE_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "plane_1m.yaml"
 CAMERAS = ("left", "right")
@@ -144,33 +142,3 @@ def extend_band(band: np.ndarray, lo: int, width: int, edge_px: int = EDGE_PX) -
     full[:, lo + w:] = np.median(band[:, w - k:], axis=1, keepdims=True)
     return full
 
-
-def _analysis(analyse):
-    return analyse
-
-
-def _cell_task(analyse, cell: dict):
-    """Render one cell and hand it to ``analyse`` (a module-level task for renderer.parallel.run_tasks)."""
-    from renderer.parallel import worker_threads
-
-    rendered = render_cell(cell["water"], cell["range_m"], cell["scale"], cell["spp"], cell["angles_deg"],
-                           cell["seed"], threads=worker_threads())
-    return analyse(rendered, cell)
-
-
-def run_cells(cells: list, analyse, workers: int = 0, progress: bool = True, desc: str = "turbidity cells") -> list:
-    """``analyse(render_cell(...), cell)`` for every cell (dicts with ``water``, ``range_m``, ``scale``,
-    ``spp``, ``angles_deg``, ``seed``), in the cells' order. ``analyse`` is a module-level function (it is
-    sent to the worker processes) returning something picklable; ``workers``: local processes (0: this
-    process); ``progress``: a progress bar on stderr."""
-    from bsl_base.progress import tqdm  # tqdm on a terminal, a few plain lines in a log
-
-    from renderer.parallel import run_tasks
-
-    out: list = [None] * len(cells)
-    bar = tqdm(total=len(cells), desc=desc, unit="cell", disable=not progress, file=sys.stderr)
-    for i, result in run_tasks(_cell_task, cells, setup=_analysis, setup_args=(analyse,), workers=workers):
-        out[i] = result
-        bar.update(1)
-    bar.close()
-    return out

@@ -11,14 +11,14 @@ from pathlib import Path
 
 
 def run() -> dict:
-    from bsl.calibrate import run_study
+    from bsl_studies.calibration_study import run_study
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        path = run_study(Path(tmp) / "study", progress=False)
+        study = run_study(Path(tmp) / "study", progress=False)
         total = time.perf_counter() - t0
         summary = json.loads((Path(tmp) / "study" / "study.json").read_text())
-        print(path.read_text())
+        print(study.markdown)
     t = summary["times"]
     print(f"calibration wall time (detection + estimation, rendering excluded): stereo {t['stereo_s']:.1f} s, "
           f"port {t['port_s']:.1f} s (both cameras), camera-IMU {t['imu_s']:.1f} s (incl. rendering its "

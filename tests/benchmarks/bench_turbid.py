@@ -333,7 +333,7 @@ def run_recon(waters=("turbid", "very_turbid"), spp: int = 16, z_m: float = 0.85
     same renders): plane RMS / bias vs the true plane."""
     import tempfile
 
-    from bsl.pipeline import reconstruct_dataset
+    from bsl_studies.reconstruction import reconstruct_dataset
     from eval.plane_eval import surface_errors
     from bsl_dataset.reader import open_dataset
     from recon.reconstruct import ReconstructionParams

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import bsl.pipeline as pipeline
+import bsl_studies.reconstruction as pipeline
 from bsl.cli import main
 from bsl_dataset.reader import open_dataset
 from recon.scan import Scan, read_ply

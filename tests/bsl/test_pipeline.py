@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bsl.cli import main
-from bsl.pipeline import reconstruct_dataset
+from bsl_studies.reconstruction import reconstruct_dataset
 from bsl_dataset.errors import DatasetError
 from bsl_dataset.reader import open_dataset
 from eval.plane_eval import evaluate_planes, surface_errors

@@ -14,7 +14,7 @@ import pytest
 
 from bsl.cli import _print_eval
 from eval.plane_eval import evaluate_planes, true_planes_L
-from bsl.report import FIGURE_DEFINITIONS, model_comparison
+from eval.plane_report import FIGURE_DEFINITIONS, model_comparison
 from eval.tables import plane_fit_table
 from scenes.loader import PACKAGE_DIR, load_scene
 from tests.textnum import cells, line_with, numbers

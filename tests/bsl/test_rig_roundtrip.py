@@ -91,7 +91,7 @@ def test_a_rig_that_does_not_fit_the_images_is_one_line(small_dataset, tmp_path,
 
 def test_imu_outputs_are_written(tmp_path):
     """rig YAML with T_L_I, Kalibr camchain with T_cam_imu and timeshift_cam_imu, Kalibr IMU YAML."""
-    from bsl.calibrate import ImuStudyResult, write_imu_outputs
+    from calib.imu_dataset import ImuStudyResult, write_imu_outputs
 
     T_L_I = np.eye(4)
     T_L_I[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
@@ -111,7 +111,7 @@ def test_imu_outputs_are_written(tmp_path):
 def test_air_intrinsics_of_a_half_scale_rig_map_onto_full_resolution():
     """``bsl calibrate imu --air`` / ``calibrate port --air`` with a rig calibrated on 640x512 images: the
     intrinsics the stage gets are those of the images it runs on (imu_study: full resolution)."""
-    from bsl.calibrate import air_intrinsics_from_rig
+    from calib.board_dataset import air_intrinsics_from_rig
 
     half = _rig_at(FULL, 0.5)
     full_sizes = {n: (1280, 1024) for n in ("left", "right")}

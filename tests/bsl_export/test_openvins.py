@@ -149,7 +149,7 @@ def test_no_imu_is_one_line(tmp_path):
 def test_calibrate_imu_camchain_at_the_rendered_images(tmp_path):
     """`bsl calibrate imu` renders calib_air.yaml's 1280x1024 rig at scale 0.5: its camchain_kalibr.yaml
     says 640x512 and K of those images (fx/2, (cx + 0.5)/2 - 0.5), not the rig's 1280x1024."""
-    from bsl.calibrate import ImuStudyResult, write_imu_outputs
+    from calib.imu_dataset import ImuStudyResult, write_imu_outputs
     from recon.rig import rig_from_spec
     from scenes.loader import PACKAGE_DIR, load_scene
 

@@ -156,7 +156,7 @@ def test_holds_from_the_scene_give_the_same_answer_within_tolerance(short_datase
 
 @pytest.mark.slow
 def test_bsl_map_save_scans_writes_what_calibrate_dvl_reads(tmp_path):
-    from bsl.mapping import run_mobile_mapping
+    from bsl_studies.mapping import run_mobile_mapping
     from recon.tum import read_tum
     from scenes.loader import load_scene
 
@@ -174,7 +174,7 @@ def test_bsl_map_save_scans_writes_what_calibrate_dvl_reads(tmp_path):
 
 def test_scans_of_bsl_reconstruct_read_with_their_times(tmp_path):
     """A rendered moving dataset goes through 'bsl reconstruct' first; its scans/ carry each frame's time."""
-    from bsl.pipeline import save_reconstruction
+    from bsl_studies.reconstruction import save_reconstruction
     from recon.scan import Scan
 
     rng = np.random.default_rng(2)

@@ -120,7 +120,7 @@ def rendered(tmp_path_factory):
 @pytest.mark.render
 @pytest.mark.slow  # ~25 s on 2 busy cores (8 air views at 640x512, 4 spp)
 def test_stereo_from_plain_folders(rendered, tmp_path, capsys):
-    from bsl.calibrate import calibrate_stereo_dataset
+    from calib.board_dataset import calibrate_stereo_dataset
     from bsl_dataset.reader import open_dataset
     from recon.rig import rig_from_spec
     from scenes.loader import load_rig
@@ -153,7 +153,7 @@ def test_stereo_from_plain_folders(rendered, tmp_path, capsys):
 @pytest.mark.render
 @pytest.mark.slow  # ~50 s on 2 busy cores (8 views through the ports at 640x512, 4 spp)
 def test_port_from_plain_folders_with_the_air_rig(tmp_path, capsys):
-    from bsl.calibrate import calibrate_port_dataset
+    from calib.board_dataset import calibrate_port_dataset
     from bsl_dataset.reader import open_dataset
     from calib.rig_files import rig_yaml_text
     from renderer.render_dataset import render_dataset

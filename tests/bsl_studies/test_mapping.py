@@ -1,7 +1,7 @@
-"""bsl map (bsl.mapping.run_mobile_mapping): needs motion, writes its files (the estimators: tests/recon/test_mapping.py)."""
+"""bsl map (bsl_studies.mapping.run_mobile_mapping): needs motion, writes its files (the estimators: tests/recon/test_mapping.py)."""
 import pytest
 
-from bsl.mapping import run_mobile_mapping
+from bsl_studies.mapping import run_mobile_mapping
 from recon.mapping import MappingError
 from scenes.loader import PACKAGE_DIR
 

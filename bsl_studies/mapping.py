@@ -1,18 +1,16 @@
 """``bsl map``: scan a scene along its motion and map it with each estimator.
 
-The estimators and the map placement are :mod:`recon.mapping` (re-exported
-here: ``bsl.mapping.map_sequence`` etc. stay importable).
+The estimators and the map placement are :mod:`recon.mapping`; the scans
+:func:`renderer.sequence.scan_sequence`; the folder's layout :mod:`bsl_dataset.moving_rig`.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from bsl_base.jsonio import dumps_strict
-from recon.mapping import (ESTIMATORS, MappingError, MobileMap, fusion_config, map_sequence,  # noqa: F401
-                           nav_extrinsics)
+from recon.mapping import ESTIMATORS, MappingError, map_sequence
 
-__all__ = ["ESTIMATORS", "MappingError", "MobileMap", "fusion_config", "map_sequence", "nav_extrinsics",
-           "run_mobile_mapping"]
+__all__ = ["run_mobile_mapping"]
 
 
 def run_mobile_mapping(scene_path, out_dir, mode: str = "fast", estimators=("fusion", "dead_reckoning", "imu_only"),

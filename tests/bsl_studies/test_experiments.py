@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from bsl import experiments as E
+from bsl_studies import experiments as E
 
 
 @pytest.mark.slow

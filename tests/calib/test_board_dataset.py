@@ -1,5 +1,5 @@
-"""Outlier corners (a sub-pixel refinement that slid to the next edge) are
-dropped before the final port fit."""
+"""Port calibration of board datasets: outlier corners (a sub-pixel refinement that slid to the next
+edge) are dropped before the final port fit; the port table shows every fit."""
 from __future__ import annotations
 
 import numpy as np
@@ -40,23 +40,9 @@ def test_a_corner_6px_off_is_dropped_and_the_port_recovers():
     assert abs(e2["n_water"]) <= abs(e1["n_water"]) + 1e-5 and abs(e2["n_water"]) < 1e-3
 
 
-def test_study_view_count_takes_the_first_listed_poses():
-    """calib_water.yaml and calib_air.yaml list their poses: ``--views-water N`` keeps the first N of them."""
-    from bsl.calibrate import _scene_with
-    from scenes.loader import PACKAGE_DIR, load_scene
-
-    full = load_scene(PACKAGE_DIR / "calib_water.yaml")
-    assert full.sequence.board_poses.poses is not None and full.sequence.n_frames() >= 30
-    few = _scene_with(PACKAGE_DIR / "calib_water.yaml", views=5)
-    assert few.sequence.n_frames() == 5
-    np.testing.assert_array_equal(few.board_poses_L(), full.board_poses_L()[:5])
-    air = _scene_with(PACKAGE_DIR / "calib_air.yaml", views=3)  # listed too: its first 3
-    assert air.sequence.n_frames() == 3
-
-
 @pytest.mark.slow  # ~28 s on 2 busy cores (joint port fit)
 def test_port_table_shows_the_fixed_and_the_joint_fit():
-    from bsl.calibrate import PortResult, _intrinsic_errors, port_table
+    from calib.board_dataset import PortResult, _intrinsic_errors, port_table
     from calib.port import calibrate_port
     from calib.port_bundles import calibrate_port_joint
     from tests.calib.port_cases import AIR_BOARD, DENSE, INIT, K, TILTED, joint_data
@@ -82,7 +68,7 @@ def test_port_table_shows_the_fixed_and_the_joint_fit():
 
 
 def test_port_table_shows_the_stereo_bundle():
-    from bsl.calibrate import PortResult, _intrinsic_errors, port_table
+    from calib.board_dataset import PortResult, _intrinsic_errors, port_table
     from calib.port import calibrate_port
     from calib.port_bundles import calibrate_port_stereo
     from tests.calib.port_cases import AIR_BOARD, DENSE, DIST, INIT, K, RIG, STEREO_START, TILTED, stereo_data

@@ -1,6 +1,6 @@
-"""Stages chained for the commands: reconstruct a dataset and save its scans. The plane
-evaluation is :mod:`eval.plane_eval` (its names stay importable from here); the report
-:mod:`bsl.report`. Library functions return result objects; the CLI prints."""
+"""A dataset reconstructed into a folder (``bsl reconstruct``): one scan per frame
+(:func:`recon.reconstruct.reconstruct_frame`), saved as PLY files, replacing only outputs an
+earlier run wrote; the reconstruction step of the plane report and the calibration study."""
 from __future__ import annotations
 
 import os
@@ -12,13 +12,12 @@ import numpy as np
 
 from bsl_base.atomic import replace_outputs
 from bsl_base.errors import BslError
-from eval.plane_eval import (LABELLED_MAX_DIST_M, RANSAC_THRESHOLD_M, MovingRigError,  # noqa: F401 (moved; re-exported)
-                             PlaneEvaluation, evaluate_planes, gt_labelled_plane_fits, surface_errors, true_planes_L)
 from recon.reconstruct import ReconstructionParams, reconstruct_frame
-from recon.scan import Scan, merge_scans, merge_scans_with_frames, write_ply  # noqa: F401 (merge_scans re-exported)
+from recon.scan import Scan, merge_scans_with_frames, write_ply
 from bsl_dataset.reader import Dataset
 
 MODELS = ("refractive", "pinhole_water", "pinhole_air")
+"""The camera models the plane report reconstructs with (``bsl eval planes``, ``bsl demo``)."""
 
 
 class OutputExistsError(BslError):

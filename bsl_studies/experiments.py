@@ -1,10 +1,10 @@
 """Experiment commands: the paper's mobile-mapping set-ups in simulation, our figures next to the paper's.
 
 Each experiment loads a bundled scene (``scenes/experiments/``), scans it
-along its motion in the fast geometric mode (:func:`bsl.sequence.scan_sequence`;
+along its motion in the fast geometric mode (:func:`renderer.sequence.scan_sequence`;
 the same matching and triangulation as rendered frames), synthesises the
 IMU / DVL / pressure streams on one clock, runs the estimators
-(:mod:`bsl.mapping`) and evaluates maps and trajectories against the truth:
+(:mod:`recon.mapping`) and evaluates maps and trajectories against the truth:
 
 - :func:`plane_linear` (Table V): a plane mapped in linear motion by IMU only,
   fusion with a 'physical measurement' ``T_L_D`` (truth perturbed by 1 cm /
@@ -39,12 +39,12 @@ import numpy as np
 from bsl_base.atomic import atomic_write_bytes
 from bsl_base.errors import BslError
 from bsl_base.jsonio import dumps_strict
-from bsl.mapping import MobileMap, map_sequence
-from bsl.sequence import scan_sequence
 from eval.paper_results import (PAPER_FIG8_MEAN_POSITION_ERROR_M, PAPER_TABLE_V, PAPER_TABLE_VI,
                                 PAPER_TABLE_VII_RMSE_M, PAPER_TABLE_VIII_MAE_M)
 from eval.tables import render_table
+from recon.mapping import MobileMap, map_sequence
 from recon.se3 import invert_transform, transform_points
+from renderer.sequence import scan_sequence
 from scenes.loader import PACKAGE_DIR, load_scene
 
 __all__ = ["EXPERIMENTS", "ExperimentError", "ExperimentResult", "curved_rotary", "dvl_calibration",

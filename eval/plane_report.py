@@ -1,18 +1,21 @@
-"""The plane-accuracy report: tables (text + markdown), figures, summary.json."""
+"""The plane-accuracy report of a static scene's reconstructions (one per camera model) and their
+:class:`eval.plane_eval.PlaneEvaluation`: Tables III / IV, the camera models against the true surfaces,
+the error by range and image position (text + markdown), figures, summary.json."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from bsl_base.atomic import atomic_write_bytes
+from bsl_base.fmt import fmt_num
+from bsl_base.jsonio import dumps_strict
 from bsl_dataset.reader import Dataset
 from eval.plane_eval import LABELLED_MAX_DIST_M
 from eval.planes import pairwise_angles_deg
 from eval.report_plots import plot_error_histograms, plot_stripe_pair, render_cloud
 from eval.tables import plane_angle_table, plane_fit_table
-from bsl_base.atomic import atomic_write_bytes
-from bsl_base.fmt import fmt_num
-from bsl_base.jsonio import dumps_strict
 
 
 def model_comparison(ds: Dataset, clouds: dict, evals: dict) -> tuple[str, dict]:
@@ -90,7 +93,15 @@ FIGURE_DEFINITIONS = {
 """One definition per reported figure, written into the report and summary.json."""
 
 
-def write_report(ds: Dataset, out, clouds: dict, evals: dict, scans_by_model: dict, settings: dict) -> Path:
+@dataclass
+class PlaneReport:
+    """What :func:`write_report` wrote: ``path`` (``report.md``) and ``tables`` (the text of ``tables.txt``)."""
+
+    path: Path
+    tables: str
+
+
+def write_report(ds: Dataset, out, clouds: dict, evals: dict, scans_by_model: dict, settings: dict) -> PlaneReport:
     """Write report.md, tables.txt, figures and summary.json into ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -142,6 +153,7 @@ def write_report(ds: Dataset, out, clouds: dict, evals: dict, scans_by_model: di
     if cloud_png:
         md += ["![cloud](cloud_error.png)", ""]
     atomic_write_bytes(out / "report.md", "\n".join(md).encode())
-    atomic_write_bytes(out / "tables.txt", (t3_txt + "\n\n" + t4_txt + "\n\n" + cmp_md + "\n\n" + pos_md + "\n").encode())
+    tables = t3_txt + "\n\n" + t4_txt + "\n\n" + cmp_md + "\n\n" + pos_md + "\n"
+    atomic_write_bytes(out / "tables.txt", tables.encode())
     atomic_write_bytes(out / "summary.json", dumps_strict(summary, indent=1).encode())
-    return out / "report.md"
+    return PlaneReport(out / "report.md", tables)

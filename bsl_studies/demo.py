@@ -1,0 +1,39 @@
+"""``bsl demo``: render the tank-planes scene (resuming), reconstruct it with the refractive model and
+two pinhole baselines, evaluate the planes, write the report (:mod:`bsl_studies.plane_report`)."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from bsl_dataset.reader import open_dataset
+from bsl_studies.plane_report import reconstruct_and_report
+from renderer.render_dataset import render_dataset
+
+DEMO_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "tank_planes.yaml"
+
+
+@dataclass
+class DemoRun:
+    """What :func:`run_demo` did: ``report`` (``report.md``), ``evals`` ({model: PlaneEvaluation}),
+    ``settings`` (resolution, spp, frames, water, variant, render_s, total_s)."""
+
+    report: Path
+    evals: dict
+    settings: dict
+
+
+def run_demo(scene, out, progress: bool = True) -> DemoRun:
+    """Render ``scene`` into ``out/dataset`` (resuming), reconstruct, evaluate, report into ``out``."""
+    out = Path(out)
+    t0 = time.perf_counter()
+    stats = render_dataset(scene, out / "dataset", progress=progress)
+    t1 = time.perf_counter()
+    ds = open_dataset(out / "dataset")
+    cam = ds.rig.left
+    settings = {"resolution": f"{cam.width}x{cam.height}", "spp": scene.render.spp, "frames": ds.n_frames,
+                "water": scene.water.preset if scene.water else "none", "variant": stats.variant,
+                "render_s": round(t1 - t0, 1)}
+    run = reconstruct_and_report(ds, out, settings, progress=progress)
+    settings["total_s"] = round(time.perf_counter() - t0, 1)
+    return DemoRun(run.report, run.evals, settings)
