@@ -34,13 +34,13 @@ is on. The files appear together or not at all.
 """
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import numpy as np
 
 from bsl_base.atomic import replace_outputs
+from bsl_base.jsonio import dumps_strict
 from bsl_dataset.reader import open_dataset
 from bsl_export.common import ExportError, quat_xyzw, rendered_stereo
 from bsl_export.rosbag import TOPICS
@@ -74,7 +74,7 @@ def _val(v) -> str:
     if isinstance(v, (float, np.floating)):
         return _num(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        return dumps_strict(v)  # a quoted YAML string
     if isinstance(v, (list, tuple)) and all(not isinstance(x, (list, tuple, dict)) for x in v):
         return "[" + ", ".join(_val(x) for x in v) + "]"
     raise TypeError(f"not a scalar or flat list: {v!r}")
@@ -191,7 +191,7 @@ def openvins_files(ds) -> dict[str, str]:
     return {"estimator_config.yaml": _yaml(est, head),
             "kalibr_imucam_chain.yaml": _yaml(imucam, "camera-IMU chain (TRUE rendered cameras and extrinsics)"),
             "kalibr_imu_chain.yaml": _yaml(imu_doc, "IMU noise model (TRUE values of the dataset's IMU)"),
-            "T_imu_cam0_evo.json": json.dumps(evo, indent=1) + "\n"}
+            "T_imu_cam0_evo.json": dumps_strict(evo, indent=1) + "\n"}
 
 
 def _refuse_existing(out: Path) -> None:
