@@ -42,6 +42,7 @@ import io
 import json
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -392,8 +393,6 @@ def render_dataset(scene: SceneSpec, out, progress: bool = True, trajectory=None
             writer.write_static(static)
         parallel = ray is not None or workers > 1
         if todo and parallel:
-            from renderer.parallel import frame_results
-
             results = frame_results(scene, todo, trajectory=trajectory, base_dir=base_dir, sampling=prep.sampling,
                                     variant=variant, workers=workers, ray=ray)
         elif todo:
@@ -439,10 +438,47 @@ def render_images(stereo, prep: Prepared, i: int) -> tuple[dict, float]:
         radiance = radiances[name]
         if name in prep.resamplers:
             radiance = prep.resamplers[name](radiance)
+        if rs.optics:
+            radiance = through_lens(prep, i, name, radiance)
         if rs.laser and rs.speckle:
             radiance = speckled(prep, i, name, radiance)
         out[name] = (prep.sensors[name].expose(radiance, noise_rng(scene.seed, i, c), noise=rs.noise), radiance)
     return out, t_render
+
+
+def through_lens(prep: Prepared, i: int, camera: str, radiance: np.ndarray, tile_px: int = 64) -> np.ndarray:
+    """Camera ``camera``'s radiance at frame ``i`` blurred by its lens (:func:`renderer.optics.apply_lens`):
+    the Airy pattern of its working f-number at the laser's wavelength, and per ``tile_px`` tile the
+    thin-lens defocus of the median surface depth of 3 x 3 rays traced through the port (apparent
+    distances in the water; the focus ``focus_distance_m`` made apparent the same way)."""
+    from renderer.optics import apparent_distance_m, apply_lens, defocus_diameter_m
+    from recon.se3 import transform_directions
+
+    rig, sensor = prep.rig, prep.sensors[camera]
+    cam = rig.camera(camera)
+    H, W = radiance.shape
+    nty, ntx = (H + tile_px - 1) // tile_px, (W + tile_px - 1) // tile_px
+    f = (np.arange(3) + 0.5) / 3
+    ty, tx, sy, sx = np.meshgrid(np.arange(nty), np.arange(ntx), f, f, indexing="ij")
+    uv = np.stack([np.minimum((tx + sx) * tile_px, W - 1).ravel(), np.minimum((ty + sy) * tile_px, H - 1).ravel()], 1)
+    T_W_C = prep.pose(i) @ rig.T_L_C(camera)
+    o_C, d_C = cam.backproject(uv)
+    _, P_W, _ = prep.caster_at(i).cast(transform_points(T_W_C, o_C), transform_directions(T_W_C, d_C))
+    z = transform_points(invert_transform(T_W_C), P_W)[:, 2].reshape(nty, ntx, 9)
+    n_water = cam.port.n_water if prep.scene.water is not None else 1.0
+    port_d = cam.port.distance_m
+    spec = getattr(prep.scene.rig, camera)
+    focal_m = float(cam.K[0, 0]) * sensor.pixel_pitch_m
+    s_app = float(apparent_distance_m(spec.focus_distance_m, port_d, n_water))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a tile that sees no surface
+        d_app = apparent_distance_m(np.nanmedian(z, axis=2), port_d, n_water)
+    b = np.zeros((nty, ntx))
+    ok = np.isfinite(d_app) & (d_app > focal_m)
+    b[ok] = [defocus_diameter_m(focal_m, s_app, float(d), sensor.f_number) for d in d_app[ok]]
+    return apply_lens(radiance, sensor.pixel_pitch_m, rig.laser.wavelength_m, sensor.f_number, b, tile_px)
 
 
 def speckled(prep: Prepared, i: int, camera: str, radiance: np.ndarray) -> np.ndarray:
@@ -547,3 +583,36 @@ def frame_truth(prep: Prepared, i: int) -> dict:
         gt.update(T_W_L=np.array(T_W_L))
     gt.update(mirror_angle_rad=np.array(angle), time_s=np.array(prep.times[i]))
     return gt
+
+
+# ----------------------------------------------------------------------------- frames on workers
+def _frame_setup(scene, trajectory, base_dir, sampling, variant: str):
+    from renderer.mitsuba_scene import MitsubaStereo
+    from renderer.parallel import worker_threads
+
+    prep = prepare(scene, trajectory, base_dir)
+    prep.sampling = sampling
+    stereo = MitsubaStereo(prep.scene_dict, variant, worker_threads(scene.render.threads))
+    return prep, stereo
+
+
+def _frame_task(state, i: int):
+    prep, stereo = state
+    return render_frame(stereo, prep, int(i))
+
+
+def frame_results(scene, frames: list[int], *, trajectory=None, base_dir=None, sampling=None, variant: str = "auto",
+                  workers: int = 0, ray: str | None = None) -> Iterator[tuple[int, tuple[dict, float, float]]]:
+    """Render ``frames`` of ``scene`` on workers (:func:`renderer.parallel.run_tasks`): yields
+    ``(frame, (files {relpath: bytes}, render s, other s))`` in completion order (:func:`render_frame` on
+    each worker).
+
+    ``variant`` should be the one the caller's dataset header names (the
+    driver's choice), so every worker renders the same bytes."""
+    from renderer.parallel import run_tasks
+
+    frames = [int(i) for i in frames]
+    for k, result in run_tasks(_frame_task, frames, setup=_frame_setup,
+                               setup_args=(scene, trajectory, base_dir, sampling, variant),
+                               workers=workers, ray=ray):
+        yield frames[k], result

@@ -182,6 +182,10 @@ class CameraSpec(Strict):
     distortion: tuple[Range(-1e4, 1e4), ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
     port: PortSpec = PortSpec()
     sensor: SensorSpec = SensorSpec()
+    focus_distance_m: Range(0.05, 1e4) = 0.85
+    """Where the lens is focused: the distance from the camera to the in-focus plane in the water,
+    m (``render.optics``: thin-lens defocus). 0.85 m: the middle of the tank experiments' planes
+    (an assumption: the paper gives no focus setting)."""
 
     @field_validator("distortion")
     @classmethod
@@ -602,6 +606,9 @@ class RenderSpec(Strict):
     laser speckles; false gives the ideal, incoherent image."""
     speckle_wavelengths: Annotated[int, Field(ge=1, le=16)] = 4
     """Samples of the laser's line in the speckle model (1: monochromatic)."""
+    optics: bool = True
+    """The lens (:mod:`renderer.optics`): diffraction of the working f-number and thin-lens defocus
+    about each camera's ``focus_distance_m``; false gives the ideal pinhole image."""
 
     @model_validator(mode="after")
     def _spp_fits_sampler(self) -> "RenderSpec":

@@ -70,3 +70,30 @@ def test_static_frame_same_speckle_each_camera_its_own(frames):
     r = np.corrcoef(prof["left"] - prof["left"].mean(), prof["right"] - prof["right"].mean())[0, 1]
     print(f"row-energy modulation, left vs right: r = {r:+.3f}")
     assert abs(r) < 0.2
+
+
+def test_the_lens_blurs_without_moving_the_stripe():
+    """``render.optics``: the Airy pattern at f/8 (first zero 4.4 um, 0.45 px at 9.6 um) and the plane
+    0.85 m away in focus: the stripe widens (its rows' second moment grows by about the Airy's) and its
+    centre stays on the truth (|mean| < 0.02 px)."""
+    out = {}
+    for optics in (False, True):
+        prep = prepare(plane_scene(0.85, water=None, scale=0.5, spp=4, angles=(5.0,), noise=False, optics=optics))
+        out[optics] = (prep, render_images(MitsubaStereo(prep.scene_dict), prep, 0)[0])
+    prep = out[True][0]
+    uv = prep.stripe_at(0).uv_left
+    e0 = row_centroid_errors(out[False][1]["left"][1], uv)
+    e1 = row_centroid_errors(out[True][1]["left"][1], uv)
+    print(f"pinhole {e0.summary()}; lens {e1.summary()}")
+    assert abs(e1.mean_px) < 0.02 and len(e1.rows) > 400
+
+    def width(img):
+        rows = np.arange(100, 400)
+        u = np.arange(img.shape[1], dtype=float)
+        w = img[rows].astype(float)
+        c = (w * u).sum(1) / w.sum(1)
+        return np.sqrt(np.median((w * (u[None] - c[:, None]) ** 2).sum(1) / w.sum(1)))
+
+    w0, w1 = width(out[False][1]["left"][1]), width(out[True][1]["left"][1])
+    print(f"stripe rms width {w0:.3f} -> {w1:.3f} px")
+    assert w1 > w0 + 0.05
