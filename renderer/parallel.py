@@ -1,7 +1,7 @@
 """Independent tasks (frames, sweep points) across local processes or a Ray cluster.
 
 :func:`run_tasks` is the one engine: ``bsl render --workers N / --ray`` runs
-frames on it (:func:`frame_results`), and sweeps (the turbidity study,
+frames on it (:func:`renderer.render_dataset.frame_results`), and sweeps (the turbidity study,
 calibration Monte Carlo over render seeds) can run their points on it too::
 
     from renderer.parallel import run_tasks
@@ -204,34 +204,3 @@ def _run_ray(task, items, setup, setup_args, workers: int, address: str, cpus_pe
         for a in actors:
             ray.kill(a)
 
-
-# ----------------------------------------------------------------------------- frames of a dataset
-def _frame_setup(scene, trajectory, base_dir, sampling, variant: str):
-    from renderer.mitsuba_scene import MitsubaStereo
-    from renderer.render_dataset import prepare
-
-    prep = prepare(scene, trajectory, base_dir)
-    prep.sampling = sampling
-    stereo = MitsubaStereo(prep.scene_dict, variant, worker_threads(scene.render.threads))
-    return prep, stereo
-
-
-def _frame_task(state, i: int):
-    from renderer.render_dataset import render_frame
-
-    prep, stereo = state
-    return render_frame(stereo, prep, int(i))
-
-
-def frame_results(scene, frames: list[int], *, trajectory=None, base_dir=None, sampling=None, variant: str = "auto",
-                  workers: int = 0, ray: str | None = None) -> Iterator[tuple[int, tuple[dict, float, float]]]:
-    """Render ``frames`` of ``scene`` on workers: yields ``(frame, (files {relpath: bytes}, render s, other s))``
-    in completion order (:func:`renderer.render_dataset.render_frame` on each worker).
-
-    ``variant`` should be the one the caller's dataset header names (the
-    driver's choice), so every worker renders the same bytes."""
-    frames = [int(i) for i in frames]
-    for k, result in run_tasks(_frame_task, frames, setup=_frame_setup,
-                               setup_args=(scene, trajectory, base_dir, sampling, variant),
-                               workers=workers, ray=ray):
-        yield frames[k], result

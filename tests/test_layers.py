@@ -119,11 +119,7 @@ def test_base_utilities_have_one_door():
 
 
 # ----------------------------------------------------------------------------- circles and second doors
-KNOWN_CIRCLES: set[frozenset] = {
-    # issue 24: frame_results / _frame_setup / _frame_task belong beside render_frame in render_dataset.py
-    # (its owner moves them); remove this entry then.
-    frozenset({"renderer.parallel", "renderer.render_dataset"}),
-}
+KNOWN_CIRCLES: set[frozenset] = set()
 """Circles between files tolerated for now; the test fails on any other one."""
 
 
@@ -241,13 +237,8 @@ def module_getattrs(files: dict[str, Path], root: Path = ROOT) -> list[str]:
             if isinstance(node, ast.FunctionDef) and node.name == "__getattr__"]
 
 
-KNOWN_SECOND_DOORS = {
-    # bsl/ is being emptied into bsl_studies/ (issue 24 item 2); these go with it.
-    "bsl/calibrate.py: evaluate_planes from bsl.pipeline",
-    "bsl/experiments.py: MobileMap from bsl.mapping",
-    "bsl/experiments.py: map_sequence from bsl.mapping",
-    "bsl/experiments.py: scan_sequence from bsl.sequence",
-}
+KNOWN_SECOND_DOORS: set[str] = set()
+"""Second import paths tolerated for now ('FILE: NAME from MODULE'); the test fails on any other one."""
 
 
 def test_no_circles_between_files():
