@@ -170,7 +170,7 @@ class SensorModel:
         L = _check_radiance(radiance)
         return L * self.electrons_per_radiance + self.dark_electrons
 
-    def expose(self, radiance, rng, noise: bool = True) -> np.ndarray:
+    def expose(self, radiance, rng, noise: bool = True, pattern=None) -> np.ndarray:
         """Simulate one exposure: radiance -> DN.
 
         Poisson shot noise on the mean electrons (photo + dark), clip at the
@@ -187,13 +187,19 @@ class SensorModel:
             Generator or seed; the same seed gives identical output.
         noise : bool
             Apply shot and read noise.
+        pattern : :class:`renderer.fixed_pattern.FixedPattern` or None
+            The sensor's fixed pattern (PRNU, DSNU, hot pixels), applied to the mean electrons
+            before the shot noise.
 
         Returns
         -------
         numpy.ndarray, shape (H, W), uint16
             Digital numbers [DN].
         """
-        mean_e = self.mean_electrons(radiance)
+        if pattern is None:
+            mean_e = self.mean_electrons(radiance)
+        else:
+            mean_e = pattern.apply(_check_radiance(radiance) * self.electrons_per_radiance, self.dark_electrons)
         if noise:
             gen = _as_rng(rng)
             # Any mean far above the full well saturates anyway; capping keeps
@@ -205,6 +211,8 @@ class SensorModel:
                 e += gen.normal(0.0, self.read_noise_e, size=e.shape)
         else:
             e = np.minimum(mean_e, self.full_well_e)
+        if pattern is not None:
+            e = e + pattern.offset_e  # DSNU: after the shot noise, kept by a black level above 0
         dn = np.rint(self.gain * e) + self.black_level_dn
         return np.clip(dn, 0, self.max_dn).astype(np.uint16)
 

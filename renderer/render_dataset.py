@@ -141,6 +141,7 @@ class Prepared:
     _frame_caster: tuple = field(default=(None, None), init=False, repr=False)
     _nav: dict | None = field(default=None, init=False, repr=False)
     _stripe: tuple = field(default=(None, None), init=False, repr=False)
+    _patterns: dict = field(default_factory=dict, init=False, repr=False)
 
     def stripe_at(self, i: int):
         """:class:`renderer.groundtruth.TrueStripe` of frame ``i`` (the last one is kept: the render's
@@ -442,8 +443,28 @@ def render_images(stereo, prep: Prepared, i: int) -> tuple[dict, float]:
             radiance = through_lens(prep, i, name, radiance)
         if rs.laser and rs.speckle:
             radiance = speckled(prep, i, name, radiance)
-        out[name] = (prep.sensors[name].expose(radiance, noise_rng(scene.seed, i, c), noise=rs.noise), radiance)
+        out[name] = (prep.sensors[name].expose(radiance, noise_rng(scene.seed, i, c), noise=rs.noise,
+                                               pattern=fixed_pattern(prep, name, radiance.shape)), radiance)
     return out, t_render
+
+
+def fixed_pattern(prep: Prepared, camera: str, shape: tuple[int, int]):
+    """Camera ``camera``'s fixed pattern (:func:`renderer.fixed_pattern.draw_fixed_pattern`) from its
+    ``sensor`` settings, seeded by the scene seed and the camera (the same in every frame; cached), or
+    None with ``render.fixed_pattern`` off."""
+    if not prep.scene.render.fixed_pattern:
+        return None
+    key = (camera, tuple(shape))
+    if key not in prep._patterns:
+        from renderer.fixed_pattern import draw_fixed_pattern
+
+        spec = getattr(prep.scene.rig, camera).sensor
+        s = prep.scene.render.resolution_scale
+        # a binned (scaled) pixel averages 1/s^2 sensor pixels: PRNU / s, DSNU / s (as the read noise)
+        prep._patterns[key] = draw_fixed_pattern(shape, spec.prnu_percent * s, spec.dsnu_e * s,
+                                                 spec.hot_pixel_fraction, spec.hot_dark_factor,
+                                                 [int(prep.scene.seed), CAMERAS.index(camera), 0x5EED])
+    return prep._patterns[key]
 
 
 def through_lens(prep: Prepared, i: int, camera: str, radiance: np.ndarray, tile_px: int = 64) -> np.ndarray:

@@ -166,6 +166,15 @@ class SensorSpec(Strict):
     bit_depth: Annotated[int, Field(ge=8, le=16)] = 12
     gain_dn_per_e: Range(1e-6, 1e4) | None = None
     black_level_dn: Annotated[int, Field(ge=0, le=4096)] = 0
+    prnu_percent: Range(0, 20) = 1.0
+    """Photo-response nonuniformity (EMVA 1288), % rms: the fixed pattern of pixel gains."""
+    dsnu_e: Range(0, 1e4) = 5.0
+    """Dark-signal nonuniformity (EMVA 1288), e- rms."""
+    hot_pixel_fraction: Range(0, 0.1) = 1e-4
+    """Fraction of hot pixels, each with ``hot_dark_factor`` times the dark current."""
+    hot_dark_factor: Range(1, 1e6) = 100.0
+    """The fixed-pattern defaults are magnitudes typical of EMVA 1288 datasheets of 1.3 MP global-shutter
+    CMOS cameras (an assumption: the paper names no camera and no datasheet was checked)."""
 
 
 class CameraSpec(Strict):
@@ -606,6 +615,9 @@ class RenderSpec(Strict):
     laser speckles; false gives the ideal, incoherent image."""
     speckle_wavelengths: Annotated[int, Field(ge=1, le=16)] = 4
     """Samples of the laser's line in the speckle model (1: monochromatic)."""
+    fixed_pattern: bool = True
+    """The sensors' fixed pattern (:mod:`renderer.fixed_pattern`: PRNU, DSNU, hot pixels), the same in
+    every frame, seeded by the scene seed and the camera; false gives a uniform sensor."""
     optics: bool = True
     """The lens (:mod:`renderer.optics`): diffraction of the working f-number and thin-lens defocus
     about each camera's ``focus_distance_m``; false gives the ideal pinhole image."""

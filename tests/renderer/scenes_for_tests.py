@@ -16,13 +16,13 @@ def plane_scene(z_m: float = 1.0, water="clear", scale: float = 0.5, spp: int = 
                 indices: tuple | None = None, principal_point=None, power_mw: float | None = None,
                 ambient: float = 0.0, albedo: float = 0.5, seed: int = 0, noise: bool = True,
                 sheet_sigma_mrad: float | None = None, sampler: str | None = None, speckle: bool = False,
-                optics: bool = False):
+                optics: bool = False, fixed_pattern: bool = False):
     """The bundled plane scene with the plane at ``z_m`` and the given changes.
 
     indices: (n_glass, n_water) for both ports; principal_point: (cx, cy) at full resolution;
     sheet_sigma_mrad: the laser sheet's thickness (a thick sheet lets volpath converge);
-    sampler: ``render.sampler`` (None: the schema's default); speckle, optics: ``render.speckle`` and
-    ``render.optics`` (off here: the renderer's own accuracy is what most render tests check, and speckle
+    sampler: ``render.sampler`` (None: the schema's default); speckle, optics, fixed_pattern:
+    ``render.speckle``, ``render.optics`` and ``render.fixed_pattern`` (off here: the renderer's own accuracy is what most render tests check, and speckle
     at their small sizes is costly)."""
     raw = yaml.safe_load(PLANE.read_text())
     raw["rig"] = yaml.safe_load((ROOT / "scenes" / "rigs" / "rov_scanner.yaml").read_text())
@@ -43,7 +43,8 @@ def plane_scene(z_m: float = 1.0, water="clear", scale: float = 0.5, spp: int = 
     raw["targets"][0]["albedo"] = albedo
     raw["sequence"] = {"galvo_angles_deg": list(angles)}
     raw["render"] = {"spp": spp, "resolution_scale": scale, "ambient_radiance": ambient, "noise": noise,
-                     "speckle": speckle, "optics": optics}
+                     "speckle": speckle, "optics": optics,
+                     "fixed_pattern": fixed_pattern}
     if sampler is not None:
         raw["render"]["sampler"] = sampler
     return scene_from_dict(raw, PLANE)
