@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bsl_base.checks import strictly_increasing
 from bsl_base.rng import as_generator
 from recon.navdata import DvlDeadReckoning, DvlStream
 from recon.se3 import check_transform, invert_transform
@@ -133,7 +134,7 @@ def _times(t_s) -> np.ndarray:
     t = np.asarray(t_s, dtype=np.float64)
     if t.ndim != 1 or t.size < 1:
         raise ValueError(f"t_s: expected shape (N,) with N >= 1, got {t.shape}")
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+    if not strictly_increasing(t):
         raise ValueError("t_s: must be finite and strictly increasing")
     return t
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bsl_base.checks import strictly_increasing
 from bsl_base.rng import as_generator as _rng
 
 from recon.navdata import ImuStream
@@ -204,7 +205,7 @@ def synthesize_imu(
     t = np.asarray(t_s, dtype=np.float64)
     if t.ndim != 1 or t.size < 2:
         raise ValueError(f"t_s: expected shape (N,) with N >= 2, got {t.shape}")
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+    if not strictly_increasing(t):
         raise ValueError("t_s: must be finite and strictly increasing")
     if not math.isfinite(time_offset_s):
         raise ValueError(f"time_offset_s: must be finite, got {time_offset_s!r}")

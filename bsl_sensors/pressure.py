@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bsl_base.checks import strictly_increasing
 from bsl_base.rng import as_generator
 from bsl_sensors.imu import GRAVITY_M_S2
 from recon.navdata import STANDARD_ATMOSPHERE_PA, PressureStream, pressure_from_depth
@@ -54,7 +55,7 @@ def sensor_depth(trajectory: Trajectory, t_s, T_L_P, surface_z_m: float) -> np.n
     t = np.asarray(t_s, dtype=np.float64)
     if t.ndim != 1 or t.size < 1:
         raise ValueError(f"t_s: expected shape (N,) with N >= 1, got {t.shape}")
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+    if not strictly_increasing(t):
         raise ValueError("t_s: must be finite and strictly increasing")
     T_W_L = trajectory.pose(t)
     z = T_W_L[:, 2, :3] @ T_L_P[:3, 3] + T_W_L[:, 2, 3]

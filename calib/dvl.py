@@ -65,6 +65,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from bsl_base.checks import require_positive_finite
 from bsl_base.fmt import fmt_num
 from bsl_base.rng import as_generator
 from calib.dvl_motions import RelativeMotions, _DrInterpolator, _transforms, dvl_relative_motions
@@ -322,9 +323,8 @@ def _excitation(A: np.ndarray) -> float:
 
 
 def _diag_cov(m: int, sigma_rot: float, sigma_t: float, name: str) -> np.ndarray:
-    for n, v in ((f"{name}_sigma_rotation_rad", sigma_rot), (f"{name}_sigma_translation_m", sigma_t)):
-        if not (math.isfinite(v) and v > 0):
-            raise CalibrationError(f"{n}: expected a finite value > 0, got {v!r}")
+    require_positive_finite(CalibrationError, ((f"{name}_sigma_rotation_rad", sigma_rot),
+                                               (f"{name}_sigma_translation_m", sigma_t)))
     return np.broadcast_to(np.diag([sigma_rot**2] * 3 + [sigma_t**2] * 3), (m, 6, 6)).copy()
 
 

@@ -53,6 +53,7 @@ from scipy.sparse import coo_matrix, diags
 from scipy.sparse.linalg import spsolve
 from scipy.spatial.transform import Rotation
 
+from bsl_base.checks import is_positive_finite, strictly_increasing
 from calib.errors import CalibrationError
 from recon.se3 import check_transform, orthonormalize_rotation, transform_from
 from recon.trajectory import cayley_to_rotation, rotation_to_cayley
@@ -123,7 +124,7 @@ class ImuCalibration:
 
 
 def _positive(name: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+    if not is_positive_finite(v):
         raise CalibrationError(f"{name}={v!r}: expected a finite number > 0")
     return float(v)
 
@@ -132,7 +133,7 @@ def _times(name: str, t) -> np.ndarray:
     t = np.asarray(t, dtype=np.float64)
     if t.ndim != 1:
         raise CalibrationError(f"{name}: expected shape (N,), got {t.shape}")
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+    if not strictly_increasing(t):
         raise CalibrationError(f"{name}: timestamps must be finite and strictly increasing")
     return t
 

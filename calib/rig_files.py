@@ -30,6 +30,7 @@ import numpy as np
 import yaml
 
 from bsl_base.atomic import atomic_write_bytes
+from bsl_base.checks import is_positive_finite
 from calib.errors import CalibrationError
 from calib.stereo import StereoCalibration
 from recon.refraction import FlatPort
@@ -348,7 +349,7 @@ def kalibr_imu_dict(*, accelerometer_noise_density: float, accelerometer_random_
               "update_rate": update_rate_hz}
     for key, v in values.items():
         try:
-            ok = math.isfinite(float(v)) and float(v) > 0
+            ok = is_positive_finite(float(v))
         except (TypeError, ValueError):
             ok = False
         if not ok:

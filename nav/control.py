@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bsl_base.checks import require_positive_finite
 from nav.vehicle import VehicleError, VehicleParams, _vec, axis_force_range, wrap_angle
 from recon.se3 import check_transform
 
@@ -133,10 +134,8 @@ class PositionController:
 
     def __init__(self, k_pos: float = 0.5, k_yaw: float = 0.8, max_speed_m_s: float = 0.1,
                  max_heave_m_s: float = 0.1, max_yaw_rate: float = 0.3):
-        for name, v in (("k_pos", k_pos), ("k_yaw", k_yaw), ("max_speed_m_s", max_speed_m_s),
-                        ("max_heave_m_s", max_heave_m_s), ("max_yaw_rate", max_yaw_rate)):
-            if not (math.isfinite(v) and v > 0):
-                raise VehicleError(f"{name}: expected a finite value > 0, got {v!r}")
+        require_positive_finite(VehicleError, (("k_pos", k_pos), ("k_yaw", k_yaw), ("max_speed_m_s", max_speed_m_s),
+                                               ("max_heave_m_s", max_heave_m_s), ("max_yaw_rate", max_yaw_rate)))
         self.k_pos, self.k_yaw = k_pos, k_yaw
         self.max_speed_m_s, self.max_heave_m_s, self.max_yaw_rate = max_speed_m_s, max_heave_m_s, max_yaw_rate
 

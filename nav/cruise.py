@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bsl_base.checks import require_positive_finite
 from bsl_base.errors import BslError
 from nav.obstacle import Decision
 from scenes.mission import MissionSpec
@@ -118,9 +119,9 @@ class TargetCruise:
             raise CruiseError("targets: expected at least one target area")
         if not all(isinstance(t, TargetArea) for t in self.targets):
             raise CruiseError("targets: expected TargetArea objects")
-        for name, v in (("target_timeout_s", target_timeout_s), ("timeout_s", timeout_s)):
-            if v is not None and not (math.isfinite(v) and v > 0):
-                raise CruiseError(f"{name}: expected a finite value > 0 or None, got {v!r}")
+        require_positive_finite(CruiseError, ((name, v) for name, v in (("target_timeout_s", target_timeout_s),
+                                                                         ("timeout_s", timeout_s)) if v is not None),
+                                "a finite value > 0 or None")
         if not math.isfinite(z_m):
             raise CruiseError(f"z_m: expected a finite depth set point, got {z_m!r}")
         self.z_m = float(z_m)

@@ -49,6 +49,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from bsl_base.checks import require_positive_finite
 from bsl_base.errors import BslError
 from recon.se3 import check_transform, invert_transform, transform_points
 
@@ -124,10 +125,7 @@ class AvoidanceParams:
     def __post_init__(self):
         positive = ("xi_m", "r_m", "epsilon_rad", "delta_theta_rad", "delta_r_m", "voxel_m",
                     "obstacle_range_m")
-        for name in positive:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ObstacleError(f"AvoidanceParams.{name}: expected a finite value > 0, got {v!r}")
+        require_positive_finite(ObstacleError, ((f"AvoidanceParams.{name}", getattr(self, name)) for name in positive))
         if not (0 <= self.theta_rad <= math.pi / 2):
             raise ObstacleError(f"AvoidanceParams.theta_rad: expected [0, pi/2] (Eq. 22), got {self.theta_rad!r}")
         for name in ("alpha", "beta"):

@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from bsl_base.checks import require_positive_finite
 from bsl_base.errors import BslError
 
 __all__ = ["Plan", "SafetyError", "SafetyMap", "SafetyParams"]
@@ -111,11 +112,9 @@ class SafetyParams:
     veto_plans: int = 80
 
     def __post_init__(self):
-        for name in ("cell_m", "extent_m", "hull_radius_m", "lookahead_m", "align_rad",
-                     "slow_range_m", "min_speed_fraction"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise SafetyError(f"SafetyParams.{name}: expected a finite value > 0, got {v!r}")
+        require_positive_finite(SafetyError, ((f"SafetyParams.{name}", getattr(self, name))
+                                              for name in ("cell_m", "extent_m", "hull_radius_m", "lookahead_m",
+                                                           "align_rad", "slow_range_m", "min_speed_fraction")))
         for name in ("band_margin_m", "margin_m", "blind_m", "hysteresis", "start_free_m",
                      "min_step_m", "short_penalty", "sheet_range_m", "lateral_from_m"):
             v = getattr(self, name)

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bsl_base.checks import require_positive_finite, strictly_increasing
 from bsl_base.errors import BslError
 from recon.navdata import WATER_DENSITY_KG_M3
 from recon.se3 import check_transform, transform_from
@@ -122,11 +123,10 @@ class VehicleParams:
     hull_size_m: tuple = (0.457, 0.575, 0.254)
 
     def __post_init__(self):
-        for name in ("mass_kg", "volume_m3", "inertia_z_kg_m2", "water_density_kg_m3",
-                     "thruster_forward_n", "thruster_reverse_n"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise VehicleError(f"VehicleParams.{name}: expected a finite value > 0, got {v!r}")
+        require_positive_finite(VehicleError, ((f"VehicleParams.{name}", getattr(self, name))
+                                               for name in ("mass_kg", "volume_m3", "inertia_z_kg_m2",
+                                                            "water_density_kg_m3", "thruster_forward_n",
+                                                            "thruster_reverse_n")))
         for name in ("added_mass", "linear_damping", "quadratic_damping"):
             a = np.asarray(getattr(self, name), dtype=np.float64)
             if a.shape != (4,) or not np.all(np.isfinite(a)) or np.any(a < 0):
@@ -438,7 +438,7 @@ class VehicleTrajectory(Trajectory):
     def __init__(self, t_s, position_W, yaw_rad, velocity_W, yaw_rate, accel_plus_W, accel_minus_W,
                  yaw_acc_plus, yaw_acc_minus, T_V_L=DEFAULT_T_V_L):
         t = np.asarray(t_s, dtype=np.float64)
-        if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t)):
+        if t.ndim != 1 or t.size < 2 or not strictly_increasing(t):
             raise VehicleError("t_s: expected at least 2 finite, strictly increasing times (advance the vehicle first)")
         n = t.size
         self._t = t

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bsl_base.checks import is_positive_finite
 from bsl_base.errors import BslError
 from bsl_base.rng import as_generator
 from recon.se3 import check_transform, log_so3, skew
@@ -96,7 +97,7 @@ def _vec3(v, name: str) -> np.ndarray:
 
 def _positive(x, name: str, allow_zero: bool = False) -> float:
     x = float(x)
-    if not math.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
+    if not (is_positive_finite(x) or (allow_zero and x == 0)):
         raise ValueError(f"{name}: expected a finite value {'>=' if allow_zero else '>'} 0, got {x!r}")
     return x
 

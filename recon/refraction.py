@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bsl_base.checks import is_positive_finite
 from recon.camera import (
     PinholeCamera,
     as_array_last,
@@ -47,7 +48,7 @@ def _positive(value, field: str, meaning: str) -> float:
         x = float(value)
     except (TypeError, ValueError):
         x = float("nan")
-    if not (np.isfinite(x) and x > 0.0):
+    if not is_positive_finite(x):
         raise ValueError(f"FlatPort.{field}: expected a finite number > 0 ({meaning}), got {value!r}")
     return x
 

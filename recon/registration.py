@@ -65,6 +65,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import small_gicp
 
+from bsl_base.checks import require_positive_finite
 from bsl_base.errors import BslError
 from recon.se3 import check_transform
 
@@ -122,10 +123,9 @@ class GicpParams:
     num_threads: int = 1
 
     def __post_init__(self):
-        for name in ("downsampling_resolution_m", "max_correspondence_distance_m", "coarse_correspondence_distance_m"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise RegistrationError(f"GicpParams.{name}: expected a finite value > 0 m, got {v!r}")
+        require_positive_finite(RegistrationError, ((f"GicpParams.{name}", getattr(self, name)) for name in (
+            "downsampling_resolution_m", "max_correspondence_distance_m", "coarse_correspondence_distance_m")),
+            "a finite value > 0 m")
         if self.coarse_resolution_m is not None and not (math.isfinite(self.coarse_resolution_m)
                                                          and self.coarse_resolution_m > 0):
             raise RegistrationError(f"GicpParams.coarse_resolution_m: expected > 0 m or None, "

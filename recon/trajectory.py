@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
+from bsl_base.checks import strictly_increasing
 from recon.se3 import check_transform, orthonormalize_rotation, rotation_angle, skew  # skew: public here too
 
 __all__ = [
@@ -283,7 +284,7 @@ class SplineTrajectory(Trajectory):
             raise ValueError(f"t_s (N,) and T_W_L (N, 4, 4) expected, got {t_s.shape} and {T_W_L.shape}")
         if t_s.size < degree + 1:
             raise ValueError(f"need at least {degree + 1} poses for a degree-{degree} spline, got {t_s.size}")
-        if not np.all(np.isfinite(t_s)) or np.any(np.diff(t_s) <= 0):
+        if not strictly_increasing(t_s):
             raise ValueError("t_s: must be finite and strictly increasing")
         for i, T in enumerate(T_W_L):
             check_transform(T, f"T_W_L[{i}]")

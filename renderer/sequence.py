@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bsl_base.checks import strictly_increasing
 from bsl_base.errors import BslError
 from recon.reconstruct import ReconstructionParams, reconstruct_frame, scan_from_centrelines, stripe_axis
 from recon.scan import Scan
@@ -191,7 +192,7 @@ def scan_sequence(scene_spec: SceneSpec, base_dir=None, mode: str = "fast", t_st
         times = scan_times(float(t_start_s), float(t_end_s), rate)
     else:
         times = np.asarray(times_s, dtype=np.float64).reshape(-1)
-        if times.size == 0 or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        if times.size == 0 or not strictly_increasing(times):
             raise SequenceError("times_s: expected finite, strictly increasing scan times")
     angles = galvo_angles_rad(scene_spec.sequence, times)
     T, _ = frame_poses(scene_spec, times, traj, base_dir)
