@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import PurePath
+from pathlib import Path, PurePath
 
 import numpy as np
 
-__all__ = ["jsonable", "dumps_strict"]
+from bsl_base.atomic import atomic_write_bytes
+
+__all__ = ["jsonable", "dumps_strict", "write_json_strict"]
 
 
 def jsonable(obj):
@@ -36,3 +38,13 @@ def jsonable(obj):
 def dumps_strict(obj, **kwargs) -> str:
     """``json.dumps`` of :func:`jsonable` ``(obj)`` with ``allow_nan=False`` (kwargs: indent, sort_keys, ...)."""
     return json.dumps(jsonable(obj), allow_nan=False, **kwargs)
+
+
+def write_json_strict(path, obj, *, indent: int | None = None, sort_keys: bool = False,
+                      newline: bool = True) -> Path:
+    """Write :func:`dumps_strict` ``(obj)`` (and a final newline unless ``newline=False``) to ``path``
+    atomically (:func:`bsl_base.atomic.atomic_write_bytes`); returns ``path`` as a Path."""
+    path = Path(path)
+    text = dumps_strict(obj, indent=indent, sort_keys=sort_keys) + ("\n" if newline else "")
+    atomic_write_bytes(path, text.encode())
+    return path

@@ -13,7 +13,7 @@ import numpy as np
 
 from bsl_base.atomic import atomic_write_bytes
 from bsl_base.fmt import fmt_num
-from bsl_base.jsonio import dumps_strict
+from bsl_base.jsonio import write_json_strict
 from bsl_dataset.reader import Dataset, open_dataset
 from calib.board_dataset import (bundle_calibration, calibrate_port_dataset, calibrate_stereo_dataset,
                                  air_intrinsics_from_rig, port_table, stereo_table, write_stereo_outputs)
@@ -23,10 +23,6 @@ from scenes.schema import BoardTarget
 
 PACKAGE_RIG = RIGS_DIR / "rov_scanner.yaml"
 """The rendering rig of the bundled calibration scenes (``bsl calibrate imu`` without ``--air``)."""
-
-
-def _json(path, obj) -> None:
-    atomic_write_bytes(Path(path), dumps_strict(obj, indent=1).encode())
 
 
 def board_sequence_scene(base_scene_path, traj, t_cam, T_W_B, scale: float, spp: int):
@@ -225,10 +221,10 @@ def run_study(out, views_air: int | None = None, views_water: int | None = None,
           f"Calibrated rig: {written['rig']}; OpenCV: stereo_opencv.yaml; Kalibr: camchain_kalibr.yaml, imu_kalibr.yaml."]
     text = "\n".join(md)
     atomic_write_bytes(out / "study.md", text.encode())
-    _json(out / "study.json", {"stereo": stereo.errors, "stereo_rms_px": stereo.calibration.rms_px,
-                               "detection": stereo.detection, "port": port.errors, "port_joint": port.joint_errors,
-                               "port_stereo_bundle": port.stereo_errors,
-                               "port_detection": port.detection, "imu": imu.errors,
-                               "imu_summary": imu.summary, "pnp": imu.pnp_errors, "propagation": prop,
-                               "times": times})
+    write_json_strict(out / "study.json", {"stereo": stereo.errors, "stereo_rms_px": stereo.calibration.rms_px,
+                                           "detection": stereo.detection, "port": port.errors,
+                                           "port_joint": port.joint_errors, "port_stereo_bundle": port.stereo_errors,
+                                           "port_detection": port.detection, "imu": imu.errors,
+                                           "imu_summary": imu.summary, "pnp": imu.pnp_errors, "propagation": prop,
+                                           "times": times}, indent=1, newline=False)
     return CalibrationStudy(out / "study.md", text)

@@ -38,7 +38,7 @@ import numpy as np
 
 from bsl_base.atomic import atomic_write_bytes
 from bsl_base.errors import BslError
-from bsl_base.jsonio import dumps_strict
+from bsl_base.jsonio import write_json_strict
 from eval.paper_results import (PAPER_FIG8_MEAN_POSITION_ERROR_M, PAPER_TABLE_V, PAPER_TABLE_VI,
                                 PAPER_TABLE_VII_RMSE_M, PAPER_TABLE_VIII_MAE_M)
 from eval.tables import render_table
@@ -117,7 +117,7 @@ def _out(out_dir) -> Path:
 
 
 def _write_result(out: Path, result: ExperimentResult) -> ExperimentResult:
-    atomic_write_bytes(out / "results.json", (dumps_strict(result.figures, indent=2) + "\n").encode())
+    write_json_strict(out / "results.json", result.figures, indent=2)
     atomic_write_bytes(out / "table.md", result.table.encode())
     result.files.update(results=out / "results.json", table=out / "table.md")
     return result
@@ -239,7 +239,7 @@ def dvl_calibration(out_dir, seeds: int = 5, noise_px: float = DEFAULT_NOISE_PX,
               f"(paper Fig. 8: {1e3 * PAPER_FIG8_MEAN_POSITION_ERROR_M['physical_measurement']:.0f} mm and "
               f"{1e3 * PAPER_FIG8_MEAN_POSITION_ERROR_M['calibrated']:.0f} mm)\n")
     best = per_seed[0]["T_L_D"]
-    atomic_write_bytes(out / "T_L_D_calibrated.json", (dumps_strict({"T_L_D": best}, indent=2) + "\n").encode())
+    write_json_strict(out / "T_L_D_calibrated.json", {"T_L_D": best}, indent=2)
     res = ExperimentResult("dvl_calibration", table, figures, {"T_L_D": out / "T_L_D_calibrated.json"})
     return _write_result(out, res)
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bsl_base.jsonio import dumps_strict
+from bsl_base.jsonio import write_json_strict
 from recon.mapping import ESTIMATORS, MappingError, map_sequence
 
 __all__ = ["run_mobile_mapping"]
@@ -73,5 +73,5 @@ def run_mobile_mapping(scene_path, out_dir, mode: str = "fast", estimators=("fus
                                       "rotation_rmse_deg": e.rotation_rmse_deg,
                                       "map_mean_distance_m": float(d.mean()) if d.size else None,
                                       "map_max_distance_m": float(d.max()) if d.size else None}
-    atomic_write_bytes(out / SUMMARY_FILE, (dumps_strict(summary, indent=2) + "\n").encode())
+    write_json_strict(out / SUMMARY_FILE, summary, indent=2)
     return summary

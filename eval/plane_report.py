@@ -10,7 +10,7 @@ import numpy as np
 
 from bsl_base.atomic import atomic_write_bytes
 from bsl_base.fmt import fmt_num
-from bsl_base.jsonio import dumps_strict
+from bsl_base.jsonio import write_json_strict
 from bsl_dataset.reader import Dataset
 from eval.plane_eval import LABELLED_MAX_DIST_M
 from eval.planes import pairwise_angles_deg
@@ -155,5 +155,5 @@ def write_report(ds: Dataset, out, clouds: dict, evals: dict, scans_by_model: di
     atomic_write_bytes(out / "report.md", "\n".join(md).encode())
     tables = t3_txt + "\n\n" + t4_txt + "\n\n" + cmp_md + "\n\n" + pos_md + "\n"
     atomic_write_bytes(out / "tables.txt", tables.encode())
-    atomic_write_bytes(out / "summary.json", dumps_strict(summary, indent=1).encode())
+    write_json_strict(out / "summary.json", summary, indent=1, newline=False)
     return PlaneReport(out / "report.md", tables)

@@ -10,18 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from bsl_base.atomic import atomic_write_bytes
-from bsl_base.jsonio import dumps_strict
+from bsl_base.jsonio import write_json_strict
 from eval.trajectory import MIN_MATCHED_POSES, TrajectoryEvalError, evaluate_tum_files, relative_pose_error
 
-__all__ = ["MapFileEvaluation", "TrajectoryFilesEvaluation", "evaluate_map_file", "evaluate_trajectory_files",
-           "write_json"]
-
-
-def write_json(path: Path, data) -> Path:
-    """Strict JSON (non-finite -> null), indented, written atomically."""
-    atomic_write_bytes(path, (dumps_strict(data, indent=2) + "\n").encode())
-    return path
+__all__ = ["MapFileEvaluation", "TrajectoryFilesEvaluation", "evaluate_map_file", "evaluate_trajectory_files"]
 
 
 @dataclass(eq=False)
@@ -90,7 +82,7 @@ def evaluate_trajectory_files(files, align: str = "none", match: str = "interpol
             write_tum(out / f"{tag}_truth.tum", e.t_s, e.T_W_true, frames=f"T_W_B, {truth.name} at {path.name}'s times")
             report["estimates"][name] = {"file": str(path), "tum_prefix": tag, **e.as_dict(),
                                          **({"rpe": rpes[name].as_dict()} if name in rpes else {})}
-        ev.written["json"] = write_json(out / "trajectory_errors.json", report)
+        ev.written["json"] = write_json_strict(out / "trajectory_errors.json", report, indent=2)
         ev.written.update(write_trajectory_plots(out, results))
     return ev
 
@@ -124,8 +116,8 @@ def evaluate_map_file(map_path, scene_path, target=None, reference=None, icp_met
     if out_dir:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        res.json_path = write_json(out / "map_metrics.json", {"map": str(map_path), "scene": str(scene_path),
-                                                             "reference": reference,
-                                                             "map_vertices_dropped_nonfinite": dropped,
-                                                             **ev.as_dict()})
+        res.json_path = write_json_strict(out / "map_metrics.json", {"map": str(map_path),
+                                                                    "scene": str(scene_path), "reference": reference,
+                                                                    "map_vertices_dropped_nonfinite": dropped,
+                                                                    **ev.as_dict()}, indent=2)
     return res

@@ -71,7 +71,7 @@ import numpy as np
 
 from bsl_base.atomic import atomic_write_bytes
 from bsl_base.fmt import fmt_num
-from bsl_base.jsonio import dumps_strict
+from bsl_base.jsonio import write_json_strict
 
 __all__ = ["Water", "SheetSetup", "hg_phase", "single_scatter_model", "stripe_contrast", "centreline_errors",
            "plane_errors", "analyse_cell", "analyse_rendered", "model_comparison", "write_outputs", "GLOW_OFFSETS_PX",
@@ -543,7 +543,7 @@ def write_outputs(rows: list[dict], settings: dict, out_dir) -> dict:
     atomic_write_bytes(p, table_csv(rows).encode())
     paths[p.name] = p
     p = out_dir / "table.json"
-    atomic_write_bytes(p, (dumps_strict({"settings": settings, "rows": rows}, indent=1) + "\n").encode())
+    write_json_strict(p, {"settings": settings, "rows": rows}, indent=1)
     paths[p.name] = p
     p = out_dir / "report.md"
     atomic_write_bytes(p, report_markdown(rows, settings).encode())

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bsl_base.jsonio import dumps_strict
+from bsl_base.jsonio import dumps_strict, write_json_strict
 from nav.closed_loop import NavigateError, NavigateSettings, NavigationRun, run_navigation
 
 __all__ = ["avoidance_study", "navigate", "render_stretch", "study_table", "summary", "topdown_figure",
@@ -142,7 +142,7 @@ def write_outputs(run: NavigationRun, out_dir) -> dict[str, Path]:
     summ = summary(run)
     summ["trajectory_rmse_xyz_m"] = {k: [float(x) for x in e.rmse_xyz_m] for k, e in errs.items()}
     summ["trajectory_mae_xyz_m"] = {k: [float(x) for x in e.mae_xyz_m] for k, e in errs.items()}
-    atomic_write_bytes(out / "summary.json", (dumps_strict(summ, indent=2) + "\n").encode())
+    write_json_strict(out / "summary.json", summ, indent=2)
     files["summary.json"] = out / "summary.json"
     import matplotlib.pyplot as plt
 

@@ -55,3 +55,14 @@ def test_every_json_writer_in_the_project_is_strict():
                     if not strict:
                         loose.append(f"{path.relative_to(root)}:{node.lineno}")
     assert not loose, "json.dump(s) without allow_nan=False: " + ", ".join(loose)
+
+
+def test_write_json_strict_is_dumps_strict_written_atomically(tmp_path):
+    from bsl_base.jsonio import dumps_strict, write_json_strict
+
+    obj = {"b": float("nan"), "a": np.float32(0.5), "c": (1, 2)}
+    p = write_json_strict(str(tmp_path / "x.json"), obj, indent=2)
+    assert p == tmp_path / "x.json" and p.read_bytes() == (dumps_strict(obj, indent=2) + "\n").encode()
+    write_json_strict(p, obj, indent=1, sort_keys=True, newline=False)
+    assert p.read_bytes() == dumps_strict(obj, indent=1, sort_keys=True).encode()
+    assert [q.name for q in tmp_path.iterdir()] == ["x.json"]  # no temporary file left
