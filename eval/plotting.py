@@ -1,7 +1,12 @@
-"""matplotlib for figures written to files: the Agg backend, chosen in one place."""
+"""matplotlib for figures written to files: the Agg backend, chosen in one place; a figure saved as PNG."""
 from __future__ import annotations
 
-__all__ = ["pyplot"]
+import io
+from pathlib import Path
+
+from bsl_base.atomic import atomic_write_bytes
+
+__all__ = ["pyplot", "save_figure"]
 
 
 def pyplot():
@@ -12,3 +17,16 @@ def pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_figure(fig, path, dpi: int = 110) -> Path:
+    """Render ``fig`` to PNG and write it to ``path`` atomically; the figure is closed."""
+    plt = pyplot()
+    path = Path(path)
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, format="png", dpi=dpi)
+    finally:
+        plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return path

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from bsl_base.fmt import fmt_num
-from eval.plotting import pyplot as _plt
+from eval.plotting import pyplot as _plt, save_figure
 
 
 def plot_stripe_pair(img_left: np.ndarray, img_right: np.ndarray, uv_left: np.ndarray, uv_right: np.ndarray,
@@ -25,9 +25,7 @@ def plot_stripe_pair(img_left: np.ndarray, img_right: np.ndarray, uv_left: np.nd
         ax.set_ylabel("v [px]")
     if title:
         fig.suptitle(title)
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = save_figure(fig, path)
     return path
 
 
@@ -49,9 +47,7 @@ def plot_error_histograms(errors_mm: dict, path, title: str = "point error again
         ax.set_xlabel("error [mm]")
         ax.set_ylabel("points")
     fig.suptitle(title)
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = save_figure(fig, path)
     return path
 
 

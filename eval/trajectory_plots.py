@@ -10,16 +10,14 @@ Positions are in W (metres), times in seconds.
 """
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Mapping
 
 import numpy as np
 
-from bsl_base.atomic import atomic_write_bytes
-from eval.plotting import pyplot as _plt
+from eval.plotting import pyplot as _plt, save_figure
 
-__all__ = ["figure_paths_xy", "figure_axis_errors", "save_figure", "write_trajectory_plots"]
+__all__ = ["figure_paths_xy", "figure_axis_errors", "write_trajectory_plots"]
 
 TRUTH_STYLE = {"color": "black", "linewidth": 2.0, "linestyle": "--"}
 _COLOURS = ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b")
@@ -80,19 +78,6 @@ def figure_axis_errors(errors: Mapping[str, object], title: str = ""):
     axes[-1].set_xlabel(f"time [s] (from {t0:.3f} s)")
     fig.suptitle(title or "position error per axis (estimate - truth)")
     return fig
-
-
-def save_figure(fig, path, dpi: int = 110) -> Path:
-    """Render ``fig`` to PNG and write it to ``path`` atomically; the figure is closed."""
-    plt = _plt()
-    path = Path(path)
-    buf = io.BytesIO()
-    try:
-        fig.savefig(buf, format="png", dpi=dpi)
-    finally:
-        plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-    return path
 
 
 def write_trajectory_plots(out_dir, errors: Mapping[str, object], prefix: str = "trajectory") -> dict[str, Path]:

@@ -72,6 +72,7 @@ import numpy as np
 from bsl_base.atomic import atomic_write_bytes
 from bsl_base.fmt import fmt_num
 from bsl_base.jsonio import write_json_strict
+from eval.plotting import save_figure
 
 __all__ = ["Water", "SheetSetup", "hg_phase", "single_scatter_model", "stripe_contrast", "centreline_errors",
            "plane_errors", "analyse_cell", "analyse_rendered", "model_comparison", "write_outputs", "GLOW_OFFSETS_PX",
@@ -430,15 +431,8 @@ def _finish_loglog(plt, fig, ax, ylabel: str, title: str, path):
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    _write_png(fig, path)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
-
-
-def _write_png(fig, path: Path) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    atomic_write_bytes(path, buf.getvalue())
 
 
 def plot_rows(rows: list[dict], out_dir) -> list[Path]:

@@ -4,7 +4,6 @@ navigate`` writes, a rendered stretch, and the seeded-layout avoidance study.
 """
 from __future__ import annotations
 
-import io
 import math
 from dataclasses import asdict
 from pathlib import Path
@@ -144,13 +143,9 @@ def write_outputs(run: NavigationRun, out_dir) -> dict[str, Path]:
     summ["trajectory_mae_xyz_m"] = {k: [float(x) for x in e.mae_xyz_m] for k, e in errs.items()}
     write_json_strict(out / "summary.json", summ, indent=2)
     files["summary.json"] = out / "summary.json"
-    import matplotlib.pyplot as plt
+    from eval.plotting import save_figure
 
-    fig = topdown_figure(run)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write_bytes(out / "topdown.png", buf.getvalue())
+    save_figure(topdown_figure(run), out / "topdown.png")
     files["topdown.png"] = out / "topdown.png"
     key = "target_cruising" if len(run.mission.targets.centres_m) > 1 else "obstacle_avoid"
     pr, pm = PAPER_TABLE_VII_RMSE_M[key], PAPER_TABLE_VIII_MAE_M[key]

@@ -250,7 +250,8 @@ def test_bad_input_errors():
 def test_plots_show_the_data_and_are_png(tmp_path):
     import matplotlib.image
 
-    from eval.trajectory_plots import figure_axis_errors, figure_paths_xy, save_figure, write_trajectory_plots
+    from eval.plotting import save_figure
+    from eval.trajectory_plots import figure_axis_errors, figure_paths_xy, write_trajectory_plots
 
     t = np.arange(0, 10, 0.1)
     errs = {"a": trajectory_errors(t, noisy_estimate(t, 1), t, wavy(t)),
