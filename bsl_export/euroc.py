@@ -43,6 +43,7 @@ import yaml
 from bsl_base.atomic import replace_outputs
 from bsl_dataset.reader import open_dataset, require_all_frames
 from bsl_export.common import ExportError, quat_xyzw, rig_yaml_text, scene_trajectory, stamps_ns
+from recon.distortion import radtan_coefficients
 from recon.se3 import invert_transform
 from recon.tum import DEFAULT_EPOCH_NS
 
@@ -78,10 +79,11 @@ def _dump(d: dict, comment: str) -> bytes:
 
 def _radtan(cam, name: str) -> list:
     d = np.zeros(5) if getattr(cam, "dist", None) is None else np.asarray(cam.dist, float).ravel()
-    if np.any(d[4:] != 0):
+    k = radtan_coefficients(d)
+    if k is None:
         raise ExportError(f"EuRoC export: the {name} camera has distortion beyond k1 k2 p1 p2 ({d.tolist()}); "
                           "the layout's radial-tangential model has no k3")
-    return [float(v) for v in np.pad(d, (0, max(0, 4 - d.size)))[:4]]
+    return k
 
 
 def _rows(stamps, values, fmt="{:.17g}") -> str:

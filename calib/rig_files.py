@@ -33,6 +33,7 @@ from bsl_base.atomic import atomic_write_bytes
 from bsl_base.checks import is_positive_finite
 from calib.errors import CalibrationError
 from calib.stereo import StereoCalibration
+from recon.distortion import radtan_coefficients
 from recon.refraction import FlatPort
 from recon.se3 import check_transform, invert_transform
 from scenes.schema import RigSpec
@@ -236,12 +237,13 @@ def read_opencv_stereo(path) -> dict:
 
 # ----------------------------------------------------------------- Kalibr
 def _radtan(D, side: str) -> list:
-    D = np.asarray(D, dtype=np.float64).reshape(-1)
-    if np.any(D[4:] != 0):
+    k = radtan_coefficients(D)
+    if k is None:
         raise CalibrationError(
-            f"Kalibr export: {side} camera has distortion beyond k1 k2 p1 p2 ({D.tolist()}); Kalibr's radtan model "
+            f"Kalibr export: {side} camera has distortion beyond k1 k2 p1 p2 "
+            f"({np.asarray(D, dtype=np.float64).reshape(-1).tolist()}); Kalibr's radtan model "
             "has no k3..k6: calibrate with fix_k3=True and without the rational model")
-    return [float(v) for v in np.pad(D, (0, max(0, 4 - len(D))))[:4]]
+    return k
 
 
 def _camchain(K_L, D_L, K_R, D_R, T_L_R, size, T_L_I, timeshift_cam_imu_s, rostopics) -> dict:

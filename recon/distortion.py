@@ -72,6 +72,16 @@ def check_distortion(dist, name: str = "dist") -> tuple[float, ...] | None:
     return tuple(float(x) for x in d)
 
 
+def radtan_coefficients(dist) -> list[float] | None:
+    """``[k1, k2, p1, p2]`` of OpenCV coefficients ``dist`` (any shape, read flat; fewer than four padded
+    with zeros): the radial-tangential model of Kalibr, EuRoC and OpenVINS, which has no k3..k6. None if one
+    of k3..k6 is non-zero (the model cannot hold them)."""
+    d = np.asarray(dist, dtype=np.float64).reshape(-1)
+    if np.any(d[4:] != 0):
+        return None
+    return [float(v) for v in np.pad(d, (0, max(0, 4 - d.size)))[:4]]
+
+
 @dataclass(frozen=True)
 class _Lens:
     k1: float

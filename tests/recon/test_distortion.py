@@ -362,3 +362,13 @@ class TestRigSpec:
         o, d = full.backproject(uv)
         P = o + rng.uniform(0.1, 3.0, (len(uv), 1)) * d
         np.testing.assert_allclose(small.project(P), s * (uv + 0.5) - 0.5, rtol=0, atol=1e-9)
+
+
+def test_radtan_coefficients():
+    from recon.distortion import radtan_coefficients
+
+    assert radtan_coefficients([0.1, -0.2, 1e-3, -2e-3, 0.0]) == [0.1, -0.2, 1e-3, -2e-3]
+    assert radtan_coefficients(np.array([[0.1, 0.2]])) == [0.1, 0.2, 0.0, 0.0]
+    assert radtan_coefficients([0.1, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]) == [0.1, 0.2, 0.0, 0.0]
+    assert radtan_coefficients([0.1, 0.2, 0.0, 0.0, 1e-6]) is None
+    assert all(type(v) is float for v in radtan_coefficients(np.zeros(5, np.float32)))
