@@ -80,18 +80,17 @@ def T_W_base(T_W_L: np.ndarray) -> np.ndarray:
 
 
 def rendered_stereo(ds):
-    """The rendered cameras of an open dataset as the camera fields of a
-    :class:`calib.stereo.StereoCalibration` (``K_L``, ``dist_L``, ``K_R``, ``dist_R``, ``T_L_R``,
+    """The rendered cameras of an open dataset as a :class:`calib.stereo.StereoCameras` (``K_L``, ``dist_L``, ``K_R``, ``dist_R``, ``T_L_R``,
     ``T_R_L``, ``image_size`` = (width, height) of the images), what
     :func:`calib.rig_files.kalibr_camchain_dict` reads."""
-    from types import SimpleNamespace
+    from calib.stereo import StereoCameras
 
     L, R = ds.rig.left, ds.rig.right
     zero = np.zeros(5)
-    return SimpleNamespace(
+    return StereoCameras(
         K_L=np.asarray(L.K), dist_L=zero if L.dist is None else np.asarray(L.dist), K_R=np.asarray(R.K),
         dist_R=zero if R.dist is None else np.asarray(R.dist), T_L_R=np.asarray(ds.rig.T_L_R),
-        T_R_L=invert_transform(np.asarray(ds.rig.T_L_R)), image_size=(int(L.width), int(L.height)))
+        image_size=(int(L.width), int(L.height)))
 
 
 def rig_yaml_text(ds) -> str:

@@ -28,14 +28,13 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import yaml
 
 from bsl_base.atomic import replace_outputs
 from bsl_dataset.reader import open_dataset
-from bsl_export.common import ExportError, stamps_ns
+from bsl_export.common import ExportError, rendered_stereo, stamps_ns
 from bsl_export.euroc import to_8bit
 from recon.tum import DEFAULT_EPOCH_NS
 from scenes.schema import BoardTarget
@@ -74,13 +73,7 @@ def _board(ds) -> BoardTarget:
 def _camchain(ds) -> dict:
     from calib.rig_files import kalibr_camchain_dict
 
-    L, R = ds.rig.left, ds.rig.right
-    zero = np.zeros(5)
-    truth = SimpleNamespace(  # the camera fields of a StereoCalibration, which kalibr_camchain_dict reads
-        K_L=np.asarray(L.K), dist_L=zero if L.dist is None else np.asarray(L.dist), K_R=np.asarray(R.K),
-        dist_R=zero if R.dist is None else np.asarray(R.dist), T_L_R=np.asarray(ds.rig.T_L_R),
-        T_R_L=np.linalg.inv(ds.rig.T_L_R), image_size=(int(L.width), int(L.height)))
-    return kalibr_camchain_dict(truth, ds.T_L_I, rostopics=(KALIBR_TOPICS["left"], KALIBR_TOPICS["right"]))
+    return kalibr_camchain_dict(rendered_stereo(ds), ds.T_L_I, rostopics=(KALIBR_TOPICS["left"], KALIBR_TOPICS["right"]))
 
 
 def _imu_yaml(ds) -> dict:

@@ -186,17 +186,16 @@ def bundle_calibration(air, bundle):
 
 def air_intrinsics_from_rig(rig_spec, resolution_scale: float = 1.0, image_sizes: dict | None = None):
     """K and distortion of both cameras of a (calibrated) rig, as the port
-    stage wants them (attributes K_L, dist_L, K_R, dist_R): at
+    stage wants them (a :class:`calib.stereo.StereoCameras`: K_L, dist_L, K_R, dist_R): at
     ``resolution_scale``, or mapped onto images of ``image_sizes``
     (``{"left": (w, h), "right": (w, h)}``, :func:`recon.rig.rig_for_images`;
     a rig calibrated on a 0.5-scale dataset is 640x512 already)."""
-    from types import SimpleNamespace
-
+    from calib.stereo import StereoCameras
     from recon.rig import rig_for_images, rig_from_spec
 
     r = rig_from_spec(rig_spec, resolution_scale) if image_sizes is None else rig_for_images(rig_spec, image_sizes)
-    return SimpleNamespace(K_L=r.left.K, dist_L=getattr(r.left, "dist", None),
-                           K_R=r.right.K, dist_R=getattr(r.right, "dist", None))
+    return StereoCameras(K_L=r.left.K, dist_L=getattr(r.left, "dist", None),
+                         K_R=r.right.K, dist_R=getattr(r.right, "dist", None))
 
 
 def write_stereo_outputs(out, stereo, template_rig, ports=None, T_L_I=None, timeshift_cam_imu_s=None) -> dict:

@@ -183,6 +183,25 @@ class PolishDiagnostics:
 
 
 @dataclass(frozen=True, eq=False)
+class StereoCameras:
+    """The camera fields of a :class:`StereoCalibration` without its estimation results, for cameras known
+    otherwise (a rig file, a rendered dataset): what :func:`calib.rig_files.kalibr_camchain_dict` reads (all
+    of them) and what the port stage reads (``K_L``, ``dist_L``, ``K_R``, ``dist_R``; ``T_L_R`` and
+    ``image_size`` may then be None). Arrays are kept as given."""
+
+    K_L: np.ndarray
+    dist_L: np.ndarray | None
+    K_R: np.ndarray
+    dist_R: np.ndarray | None
+    T_L_R: np.ndarray | None = None
+    image_size: tuple[int, int] | None = None
+
+    @property
+    def T_R_L(self) -> np.ndarray:
+        return invert_transform(self.T_L_R)
+
+
+@dataclass(frozen=True, eq=False)
 class StereoCalibration:
     """Air-stage result: intrinsics, OpenCV distortion and ``T_L_R``.
 
