@@ -80,8 +80,8 @@ def T_W_base(T_W_L: np.ndarray) -> np.ndarray:
 
 
 def rendered_stereo(ds):
-    """The rendered cameras of an open dataset as a :class:`calib.stereo.StereoCameras` (``K_L``, ``dist_L``, ``K_R``, ``dist_R``, ``T_L_R``,
-    ``T_R_L``, ``image_size`` = (width, height) of the images), what
+    """The rendered cameras of an open dataset as a :class:`calib.stereo.StereoCameras` (``K_L``,
+    ``dist_L``, ``K_R``, ``dist_R``, ``T_L_R``, ``image_size`` = (width, height) of the images), what
     :func:`calib.rig_files.kalibr_camchain_dict` reads."""
     from calib.stereo import StereoCameras
 
