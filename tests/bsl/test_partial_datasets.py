@@ -8,6 +8,7 @@ import pytest
 from bsl.cli import main
 from recon.scan import read_ply
 from tests.bsl.fake_datasets import write_dataset
+from tests.cli_lines import one_error_line as _one_line
 
 MESSAGE = "incomplete: 4 of 6 frames written (missing 000004, 000005); run the same bsl render again to finish it, " \
           "or pass --partial"
@@ -18,13 +19,6 @@ def partial_ds(tmp_path_factory):
     root = tmp_path_factory.mktemp("partial") / "ds"
     write_dataset(root, n_frames=6, n_written=4)
     return root
-
-
-def _one_line(capsys):
-    c = capsys.readouterr()
-    lines = c.err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("bsl: error: ") and "Traceback" not in c.err, c.err
-    return lines[0]
 
 
 @pytest.mark.parametrize("argv", [

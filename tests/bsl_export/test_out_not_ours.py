@@ -7,6 +7,7 @@ import pytest
 
 from bsl.cli import main
 from tests.bsl.fake_datasets import write_dataset
+from tests.cli_lines import one_error_line as _one_line, tree_bytes as _tree
 
 
 @pytest.fixture(scope="module")
@@ -14,17 +15,6 @@ def ds(tmp_path_factory):
     root = tmp_path_factory.mktemp("ours") / "ds"
     write_dataset(root, n_frames=3)
     return root
-
-
-def _one_line(capsys):
-    c = capsys.readouterr()
-    lines = c.err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("bsl: error: ") and "Traceback" not in c.err, c.err
-    return lines[0]
-
-
-def _tree(root):
-    return sorted((str(p.relative_to(root)), p.read_bytes() if p.is_file() else None) for p in root.rglob("*"))
 
 
 def test_rosbag_onto_an_existing_file_or_folder(ds, tmp_path, capsys):

@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from bsl.cli import main
 from eval.trajectory import TrajectoryEvalError, evaluate_tum_files
+from tests.cli_lines import one_error_line as _one_line
 
 
 def write_tum(path, t, T):
@@ -32,13 +33,6 @@ def _off(T, dx=0.01):
     T = T.copy()
     T[:, 0, 3] += dx
     return T
-
-
-def _one_line(capsys):
-    c = capsys.readouterr()
-    lines = c.err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("bsl: error: ") and "Traceback" not in c.err, c.err
-    return lines[0]
 
 
 def test_minimum_is_ten():
