@@ -129,3 +129,27 @@ def scene_trajectory(ds):
         return trajectory_from_spec(motion, ds.scene.rig_pose.as_matrix(), ds.root)
     except (OSError, ValueError, BslError):
         return None
+
+
+def refuse_foreign_outputs(out, names, is_ours, command: str) -> None:
+    """Refuse (one :class:`ExportError` line) an ``out`` that is not a folder, or that holds a file of
+    one of our output ``names`` that ``is_ours(name, path) -> bool`` does not recognise as written by
+    ``bsl export <command>``: no command replaces what it did not write (``--force`` skips this)."""
+    import os
+    from pathlib import Path
+
+    out = Path(out)
+    if os.path.lexists(out) and not out.is_dir():
+        raise ExportError(f"--out {out} exists and is not a folder: not replaced (nothing was written); choose "
+                          "another --out, or pass --force to replace it")
+    for name in names:
+        p = out / name
+        if not os.path.lexists(p):
+            continue
+        try:
+            ours = p.is_file() and not p.is_symlink() and bool(is_ours(name, p))
+        except OSError:
+            ours = False
+        if not ours:
+            raise ExportError(f"{p} exists and was not written by bsl export {command}: not replaced (nothing was "
+                              "written); choose another --out, or pass --force to replace it")

@@ -25,7 +25,6 @@ together or not at all.
 """
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -34,7 +33,7 @@ import yaml
 
 from bsl_base.atomic import replace_outputs
 from bsl_dataset.reader import open_dataset
-from bsl_export.common import ExportError, rendered_stereo, stamps_ns
+from bsl_export.common import ExportError, refuse_foreign_outputs, rendered_stereo, stamps_ns
 from bsl_export.euroc import to_8bit
 from recon.tum import DEFAULT_EPOCH_NS
 from scenes.schema import BoardTarget
@@ -173,21 +172,8 @@ def _refuse_foreign_outputs(out: Path) -> None:
     """Refuse to replace any of :data:`KALIBR_OUTPUTS` in ``out`` that this export did not write (one
     ExportError line): its YAML files start with its own comment line, its bag's connections carry
     :data:`CALLERID`."""
-    if os.path.lexists(out) and not out.is_dir():
-        raise ExportError(f"--out {out} exists and is not a folder: not replaced (nothing was written); choose "
-                          "another --out, or pass --force to replace it")
-    for name in KALIBR_OUTPUTS:
-        p = out / name
-        if not os.path.lexists(p):
-            continue
-        try:
-            ours = p.is_file() and not p.is_symlink() and (
-                _bag_is_ours(p) if name == "kalibr.bag" else p.read_bytes()[:128].startswith(_HEADS[name]))
-        except OSError:
-            ours = False
-        if not ours:
-            raise ExportError(f"{p} exists and was not written by bsl export kalibr: not replaced (nothing was "
-                              "written); choose another --out, or pass --force to replace it")
+    refuse_foreign_outputs(out, KALIBR_OUTPUTS, lambda name, p: _bag_is_ours(p) if name == "kalibr.bag"
+                           else p.read_bytes()[:128].startswith(_HEADS[name]), "kalibr")
 
 
 def export_kalibr(dataset, out, epoch_ns: int = DEFAULT_EPOCH_NS, progress: bool = True,

@@ -42,7 +42,7 @@ import numpy as np
 from bsl_base.atomic import replace_outputs
 from bsl_base.jsonio import dumps_strict
 from bsl_dataset.reader import open_dataset
-from bsl_export.common import ExportError, quat_xyzw, rendered_stereo
+from bsl_export.common import ExportError, quat_xyzw, refuse_foreign_outputs, rendered_stereo
 from bsl_export.rosbag import TOPICS
 from recon.se3 import invert_transform
 
@@ -196,22 +196,12 @@ def openvins_files(ds) -> dict[str, str]:
 
 def _refuse_existing(out: Path) -> None:
     """Refuse an ``out`` that holds one of our file names not written by this export."""
-    if os.path.lexists(out) and not out.is_dir():
-        raise ExportError(f"--out {out} exists and is not a folder: not replaced (nothing was written); choose "
-                          "another --out, or pass --force to replace it")
-    for name in OPENVINS_OUTPUTS:
-        p = out / name
-        if not os.path.lexists(p):
-            continue
-        try:
-            head = p.read_bytes()[:256] if p.is_file() and not p.is_symlink() else b""
-        except OSError:
-            head = b""
-        ours = (head.startswith(b"{") and b'"qw"' in head) if name.endswith(".json") else \
+    def ours(name, p):
+        head = p.read_bytes()[:256]
+        return (head.startswith(b"{") and b'"qw"' in head) if name.endswith(".json") else \
             head.startswith(b"%YAML:1.0\n" + _HEAD.encode())
-        if not ours:
-            raise ExportError(f"{p} exists and was not written by bsl export openvins: not replaced (nothing was "
-                              "written); choose another --out, or pass --force to replace it")
+
+    refuse_foreign_outputs(out, OPENVINS_OUTPUTS, ours, "openvins")
 
 
 def export_openvins(dataset, out, force: bool = False) -> dict:
