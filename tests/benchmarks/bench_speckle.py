@@ -1,9 +1,11 @@
-"""Speckle: its cost against the render, and what it does to the stripe, side by side in one run.
+"""Speckle, lens and fixed pattern: their cost against the render, and what speckle does to the
+stripe, side by side in one run.
 
 Plane at 0.85 m, the reference rig, 640x512, 16 spp, clear and turbid water, galvo -5 / 0 / +5 deg,
 no sensor noise. Per frame: the stripe-region render of both cameras
 (:func:`renderer.render_dataset.render_radiance`, the path ``bsl render`` takes) and
-:func:`renderer.render_dataset.speckled` of both cameras, interleaved; then the per-row grey
+:func:`renderer.render_dataset.through_lens`, :func:`renderer.render_dataset.speckled` and the
+fixed pattern's exposure (:func:`renderer.render_dataset.fixed_pattern`) of both cameras, interleaved; then the per-row grey
 centreline (``recon.centreline.extract_centreline``, the rig's row axis) against the true stripe
 interpolated to each row, without and with speckle.
 Target (issue 25): speckle + optics + fixed pattern <= 15 % of the render time.
@@ -31,14 +33,15 @@ def _errors(cl, uv_true) -> np.ndarray:
 def run() -> None:
     from recon.centreline import extract_centreline
     from renderer.mitsuba_scene import MitsubaStereo
-    from renderer.render_dataset import prepare, render_radiance, speckled
+    from renderer.render_dataset import fixed_pattern, prepare, render_radiance, speckled, through_lens
     from renderer.scene_builder import laser_to_world
     from tests.renderer.scenes_for_tests import plane_scene
 
     for water in (None, "turbid"):
-        prep = prepare(plane_scene(0.85, water=water, scale=0.5, spp=16, angles=ANGLES, noise=False, speckle=True))
+        prep = prepare(plane_scene(0.85, water=water, scale=0.5, spp=16, angles=ANGLES, noise=False, speckle=True,
+                                   optics=True, fixed_pattern=True))
         stereo = MitsubaStereo(prep.scene_dict)
-        t_r, t_s, rms0, rms1, mean1 = [], [], [], [], []
+        t_r, t_s, t_l, t_p, rms0, rms1, mean1 = [], [], [], [], [], [], []
         for i in range(len(ANGLES)):
             stereo.set_laser_pose(laser_to_world(prep.T_W_L, prep.rig, float(prep.angles[i])))
             t0 = time.perf_counter()
@@ -46,8 +49,18 @@ def run() -> None:
             t1 = time.perf_counter()
             sp = {c: speckled(prep, i, c, rad[c]) for c in ("left", "right")}
             t2 = time.perf_counter()
+            lens = {c: through_lens(prep, i, c, rad[c]) for c in ("left", "right")}
+            t3 = time.perf_counter()
+            for k, c in enumerate(("left", "right")):
+                prep.sensors[c].expose(lens[c], k, noise=True, pattern=fixed_pattern(prep, c, lens[c].shape))
+            t4 = time.perf_counter()
+            for k, c in enumerate(("left", "right")):
+                prep.sensors[c].expose(lens[c], k, noise=True)
+            t5 = time.perf_counter()
             t_r.append(t1 - t0)
             t_s.append(t2 - t1)
+            t_l.append(t3 - t2)
+            t_p.append(max(0.0, (t4 - t3) - (t5 - t4)))
             st = prep.stripe_at(i)
             for c in ("left", "right"):
                 uv = getattr(st, f"uv_{c}")
@@ -56,9 +69,9 @@ def run() -> None:
                 rms0.append(np.sqrt(np.mean(e0 ** 2)))
                 rms1.append(np.sqrt(np.mean(e1 ** 2)))
                 mean1.append(e1.mean())
-        tr, ts = np.median(t_r[1:] or t_r), np.median(t_s)
-        print(f"{water or 'clear':>6} (640x512, 16 spp): render {tr:.2f} s per pair, speckle {ts:.2f} s per pair: "
-              f"{100 * ts / tr:.0f} % of the render (target <= 15 % with optics and fixed pattern); "
+        tr, ts, tl, tp = np.median(t_r[1:] or t_r), np.median(t_s), np.median(t_l), np.median(t_p)
+        print(f"{water or 'clear':>6} (640x512, 16 spp): render {tr:.2f} s per pair; speckle {ts:.2f} s, lens {tl:.2f} s, "
+              f"fixed pattern {tp:.3f} s: {100 * (ts + tl + tp) / tr:.0f} % of the render (target <= 15 %); "
               f"extractor RMS vs truth {np.mean(rms0):.3f} px ideal, {np.mean(rms1):.3f} px with speckle "
               f"(mean {np.mean(mean1):+.3f} px)")
 
