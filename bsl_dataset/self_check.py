@@ -14,16 +14,18 @@ Lines are image rows for a near-vertical stripe and columns for a near-horizonta
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-__all__ = ["OFFSET_WARN_PX", "stripe_offset"]
+__all__ = ["OFFSET_WARN_PX", "stripe_offset", "true_u_per_line"]
 
 OFFSET_WARN_PX = 1.0
 """A median offset above this many pixels between a camera's image stripe and its truth is
 reported (render log, ``bsl verify``): a correct render stays far below it in any water."""
 
 
-def _true_u_per_line(uv: np.ndarray, n_lines: int) -> tuple[np.ndarray, np.ndarray]:
+def true_u_per_line(uv: np.ndarray, n_lines: int) -> tuple[np.ndarray, np.ndarray]:
     """(lines, u) of a near-vertical stripe: the true u interpolated at every whole image row
     the stripe's finite points span (rows in [0, n_lines))."""
     ok = np.all(np.isfinite(uv), axis=1)
@@ -71,7 +73,7 @@ def stripe_offset(image: np.ndarray, uv_true: np.ndarray, half_window_px: int = 
     if horizontal:  # a horizontal stripe is a vertical one of the transposed image
         img, uv = img.T, uv[:, ::-1]
     H, W = img.shape
-    lines, u_true = _true_u_per_line(uv, H)
+    lines, u_true = true_u_per_line(uv, H)
     out = {"median_offset_px": float("nan"), "median_abs_offset_px": float("nan"), "lines": 0,
            "lines_true": int(len(lines)), "axis": "columns" if horizontal else "rows"}
     if len(lines) == 0 or W < 2 * flank_px[1] + 1:
@@ -92,12 +94,9 @@ def stripe_offset(image: np.ndarray, uv_true: np.ndarray, half_window_px: int = 
     left, right = peak_at[:, None] - offs[None, :], peak_at[:, None] + offs[None, :]
     lv = np.where(left >= 0, np.take_along_axis(rows, np.clip(left, 0, W - 1), axis=1), np.nan)
     rv = np.where(right < W, np.take_along_axis(rows, np.clip(right, 0, W - 1), axis=1), np.nan)
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # a flank wholly outside the image
-            base = np.nanmean(np.column_stack([np.nanmedian(lv, axis=1), np.nanmedian(rv, axis=1)]), axis=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a flank wholly outside the image
+        base = np.nanmean(np.column_stack([np.nanmedian(lv, axis=1), np.nanmedian(rv, axis=1)]), axis=1)
     diffs = np.diff(raw, axis=1)
     sigma = 1.4826 * np.median(np.abs(diffs - np.median(diffs, axis=1, keepdims=True)), axis=1) / np.sqrt(2.0)
     if median_lines > 1:

@@ -42,6 +42,7 @@ import io
 import json
 import sys
 import time
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,7 +56,7 @@ from bsl_dataset.reader import cameras_json
 from bsl_dataset.self_check import frame_log, log_problems
 from bsl_dataset.writer import DatasetWriter
 from recon.rig import StereoRig
-from recon.se3 import check_transform, invert_transform, transform_points
+from recon.se3 import check_transform, invert_transform, transform_directions, transform_points
 from recon.tum import tum_text
 from renderer.camera_chain import SensorModel
 from renderer.groundtruth import (HousingError, SceneRaycaster, check_housings, check_lights, point_map,
@@ -473,7 +474,6 @@ def through_lens(prep: Prepared, i: int, camera: str, radiance: np.ndarray, tile
     thin-lens defocus of the median surface depth of 3 x 3 rays traced through the port (apparent
     distances in the water; the focus ``focus_distance_m`` made apparent the same way)."""
     from renderer.optics import apparent_distance_m, apply_lens, defocus_diameter_m
-    from recon.se3 import transform_directions
 
     rig, sensor = prep.rig, prep.sensors[camera]
     cam = rig.camera(camera)
@@ -491,8 +491,6 @@ def through_lens(prep: Prepared, i: int, camera: str, radiance: np.ndarray, tile
     spec = getattr(prep.scene.rig, camera)
     focal_m = float(cam.K[0, 0]) * sensor.pixel_pitch_m
     s_app = float(apparent_distance_m(spec.focus_distance_m, port_d, n_water))
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a tile that sees no surface
         d_app = apparent_distance_m(np.nanmedian(z, axis=2), port_d, n_water)

@@ -36,21 +36,11 @@ import math
 
 import numpy as np
 
+from bsl_dataset.self_check import true_u_per_line
 from recon.se3 import invert_transform, transform_directions, transform_points
 from renderer.speckle import SpeckleOptics, bin_pixels, coherent_intensity, incoherent_intensity, surface_keys
 
-__all__ = ["speckle_stripe", "stripe_band_rows"]
-
-
-def stripe_band_rows(uv_true: np.ndarray, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, u) of the true stripe at every whole image row its finite points span."""
-    uv = np.asarray(uv_true, np.float64).reshape(-1, 2)
-    uv = uv[np.all(np.isfinite(uv), axis=1)]
-    if len(uv) < 2:
-        return np.zeros(0, int), np.zeros(0)
-    uv = uv[np.argsort(uv[:, 1])]
-    rows = np.arange(max(0, int(np.ceil(uv[0, 1]))), min(height - 1, int(np.floor(uv[-1, 1]))) + 1)
-    return rows, np.interp(rows, uv[:, 1], uv[:, 0])
+__all__ = ["speckle_stripe"]
 
 
 def _fine_irradiance(P_W: np.ndarray, T_sheet_W: np.ndarray, sheet_sigma_rad: float, fan_angle_rad: float):
@@ -112,7 +102,7 @@ def speckle_stripe(radiance: np.ndarray, cam, T_W_C: np.ndarray, caster, T_W_she
     """
     T = np.asarray(radiance, np.float64)
     H, W = T.shape
-    rows, u_true = stripe_band_rows(uv_true, H)
+    rows, u_true = true_u_per_line(np.asarray(uv_true, np.float64).reshape(-1, 2), H)
     out = T.copy()
     if len(rows) == 0:
         return out.astype(np.float32)
