@@ -7,8 +7,8 @@ which Mitsuba does not produce. The per-row peak of the image (independent of th
 position: the whole row is searched) must lie within 0.1 px of the true stripe in the median at
 320x256 and cover most of the image lines (rows, or columns for a horizontal stripe). At 160x128
 the sheet (0.7 mrad) is 0.1 px wide, so a line's centroid is quantised towards a pixel centre and
-a near-vertical stripe's median can keep up to ~0.2 px of it (measured 0.01-0.19 px at 4-64 spp):
-the bound there is 0.3 px. The fx != fy defect this guards against put the stripe 100-150 px away. No water, no sensor noise, 4 spp, galvo +5 deg.
+a near-vertical stripe's median can keep up to ~0.2 px of it (docs/notes.md, session 11): the
+bound there is 0.3 px. No water, no sensor noise, 4 spp, galvo +5 deg.
 """
 from __future__ import annotations
 
@@ -67,3 +67,26 @@ def test_both_cameras_render_on_their_true_stripe(tmp_path, capsys, case):
         assert chk["axis"] == ("columns" if horizontal else "rows"), msg
         assert chk["lines"] >= 0.6 * (img.shape[1] if horizontal else img.shape[0]), msg
         assert abs(chk["median_offset_px"]) < (0.3 if scale < 0.25 else 0.1), msg
+
+
+def test_the_realistic_camera_renders_on_its_true_stripe(tmp_path, capsys):
+    """Speckle, lens and fixed pattern on (the defaults a user gets), fx/fy 1.003 and a tilted port at
+    640x512, through ``bsl render``: both cameras' image stripes stay on their truth (median within
+    0.1 px) and the render's own self-check (``log/000000.json``) agrees."""
+    import json
+
+    d = yaml.safe_load(_scene_file(tmp_path, 0.5, 1 / 1.003, (0.08, -0.05, 1.0), False).read_text())
+    d["render"].update(speckle=True, optics=True, fixed_pattern=True)
+    scene = tmp_path / "realistic.yaml"
+    scene.write_text(yaml.safe_dump(d))
+    out = tmp_path / "ds"
+    assert main(["render", str(scene), "--out", str(out), "-q"]) == 0, capsys.readouterr().err
+    ds = open_dataset(out)
+    truth = ds.truth(0)
+    log = json.loads((out / "log" / "000000.json").read_text())
+    for cam in ("left", "right"):
+        img = ds.image(cam, 0).astype(np.float64) - ds.black_level(cam)
+        chk = stripe_offset(img, truth[f"uv_{cam}"])
+        print(f"realistic {cam}: {chk}")
+        assert chk["lines"] >= 0.6 * img.shape[0] and abs(chk["median_offset_px"]) < 0.1
+        assert abs(log["stripe_check"][cam]["median_offset_px"]) < 0.1
